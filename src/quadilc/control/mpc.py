@@ -1,0 +1,200 @@
+"""The paper's per-axis MPC: condensed QP, set up once, solved exactly every step.
+
+Each axis is a double integrator ``s = [position, rate]`` sampled at the loop's period T with
+the commanded acceleration as input (the Jacobian model; the exact inversion of thrust and
+moments in :mod:`quadilc.control.cascade` makes the axes decouple this way). The decision
+variables are the deviations ``δ_j`` (j < M) of the acceleration from the steady input
+``a_ref − d̂`` (reference feedforward minus the estimated input disturbance), held after the
+control horizon M, plus one slack ε of the soft output constraints. Cost over the prediction
+horizon p:
+
+    J = Σ_i q (p_i − w_i)² + q_rate (v_i − v_ref,i)² + Σ_j r δ_j² + ρ ε²,
+
+with ``w`` the paper's first-order softened reference ``w_i = α w_{i−1} + (1 − α) r_i``,
+``w_0`` the measured position (solved in tracking-error coordinates, where it reads
+``w_i − r_i = α^i (p_0 − r_0)``). Hard input bounds ``u_min ≤ a_ref − d̂ + δ ≤ u_max``; soft
+output bounds ``|p_i − r_i| ≤ e_max + ε``. Weighting δ rather than the absolute input is what
+leaves no steady error under a constant disturbance (with the estimate d̂ of
+:func:`update_disturbance_estimate`, the paper's feedback correction).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from quadilc._validate import finite, nonnegative, positive, positive_int
+from quadilc.control.qp import QP_SOLVED, QPData, setup_qp, solve_qp_kernel
+
+#: Stand-in for an absent bound: finite so the QP data stay finite, never active.
+UNBOUNDED = 1e6
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Tuning of one loop's per-axis MPC.
+
+    Attributes:
+        period: the loop's sampling time T, s (the paper gives none; see the README).
+        horizon: prediction horizon p (paper: 10).
+        control_horizon: control horizon M ≤ p (paper: 5); inputs held after M.
+        q: weight on the position (angle) error (paper: 1).
+        q_rate: weight on the rate error (0 = the paper's position-only reading).
+        r: weight on the input deviation (paper: 0.1).
+        alpha: reference-softening factor in [0, 1) (0 = no softening).
+        rho: weight of the soft-constraint slack.
+        error_bound: soft bound on |position − reference| over the horizon (m or rad).
+        correction_gain: gain K in (0, 1] of the feedback correction from the one-step
+            prediction error (the input-disturbance estimate update).
+    """
+
+    period: float
+    horizon: int = 10
+    control_horizon: int = 5
+    q: float = 1.0
+    q_rate: float = 0.0
+    r: float = 0.1
+    alpha: float = 0.0
+    rho: float = 100.0
+    error_bound: float = 3.0
+    correction_gain: float = 0.02
+
+    def __post_init__(self) -> None:
+        positive("period", self.period)
+        positive_int("horizon", self.horizon)
+        positive_int("control_horizon", self.control_horizon)
+        if self.control_horizon > self.horizon:
+            raise ValueError(f"control_horizon: M = {self.control_horizon} exceeds the "
+                             f"horizon p = {self.horizon}")
+        positive("q", self.q)
+        nonnegative("q_rate", self.q_rate)
+        positive("r", self.r)
+        positive("rho", self.rho)
+        positive("error_bound", self.error_bound)
+        a = finite("alpha", self.alpha)
+        if not 0.0 <= a < 1.0:
+            raise ValueError(f"alpha: must be in [0, 1), got {a}")
+        g = finite("correction_gain", self.correction_gain)
+        if not 0.0 <= g <= 1.0:
+            raise ValueError(f"correction_gain: must be in [0, 1], got {g}")
+
+
+class AxisMPCData(NamedTuple):
+    """Constant matrices of one axis MPC (see :func:`build_axis_mpc`)."""
+
+    phi: np.ndarray  # (2p, 2): free response of [e_i, ė_i] to the initial error
+    gamma: np.ndarray  # (2p, M): response to the moves δ_j (held after M)
+    f_map: np.ndarray  # (M, 2p): f_δ = f_map @ (free − target)
+    q_diag: np.ndarray  # (2p,)
+    scalars: np.ndarray  # [alpha, error_bound, correction_gain, period]
+    est_a: np.ndarray  # (2, 2): one-step model at the control period, for the estimator
+    est_b: np.ndarray  # (2,)
+    est_bpinv: np.ndarray  # (2,): least-squares inverse of est_b
+    qp: QPData
+    f: np.ndarray  # work arrays, (M + 1,)
+    b: np.ndarray  # (2M + 1 + 2p,)
+    z: np.ndarray  # (M + 1,)
+    free: np.ndarray  # (2p,)
+
+
+def _double_integrator(t: float) -> tuple[np.ndarray, np.ndarray]:
+    return np.array([[1.0, t], [0.0, 1.0]]), np.array([0.5 * t * t, t])
+
+
+def build_axis_mpc(s: MPCSettings, control_period: float) -> AxisMPCData:
+    """Condense the horizon into a QP once; only its vectors change each step."""
+    p, m = s.horizon, s.control_horizon
+    a, b = _double_integrator(s.period)
+    phi = np.zeros((2 * p, 2))
+    gamma = np.zeros((2 * p, m))
+    powers = [np.linalg.matrix_power(a, i) for i in range(p + 1)]
+    for i in range(1, p + 1):
+        phi[2 * i - 2:2 * i] = powers[i]
+        for j in range(i):
+            col = powers[i - 1 - j] @ b
+            gamma[2 * i - 2:2 * i, min(j, m - 1)] += col
+    q_diag = np.tile([s.q, s.q_rate], p)
+    h = np.zeros((m + 1, m + 1))
+    h[:m, :m] = 2.0 * (gamma.T @ (q_diag[:, None] * gamma) + s.r * np.eye(m))
+    h[m, m] = 2.0 * s.rho
+    pos_rows = gamma[0::2]
+    rows = [np.hstack([np.eye(m), np.zeros((m, 1))]),
+            np.hstack([-np.eye(m), np.zeros((m, 1))]),
+            np.hstack([np.zeros((1, m)), -np.ones((1, 1))]),
+            np.hstack([pos_rows, -np.ones((p, 1))]),
+            np.hstack([-pos_rows, -np.ones((p, 1))])]
+    constraints = np.vstack(rows)
+    ea, eb = _double_integrator(control_period)
+    return AxisMPCData(
+        phi=phi, gamma=gamma, f_map=2.0 * gamma.T * q_diag[None, :],
+        q_diag=q_diag,
+        scalars=np.array([s.alpha, s.error_bound, s.correction_gain, s.period]),
+        est_a=ea, est_b=eb, est_bpinv=eb / float(eb @ eb),
+        qp=setup_qp(h, constraints),
+        f=np.zeros(m + 1), b=np.zeros(constraints.shape[0]), z=np.zeros(m + 1),
+        free=np.zeros(2 * p))
+
+
+@numba.njit(cache=True)
+def solve_axis_mpc(data, err_pos, err_rate, ff_acc, dhat, u_min, u_max):  # type: ignore[no-untyped-def]
+    """First move δ_0 of one axis and the QP status.
+
+    Works in tracking-error coordinates (``e = state − reference``, ``ë = δ`` once the
+    feedforward ``ff_acc − d̂`` is applied), so the prediction is exact for any reference.
+    ``ff_acc`` (p,) is the reference acceleration over steps 0..p−1 (for the input bounds),
+    ``dhat`` the estimated input disturbance (acceleration units), ``u_min``/``u_max`` the
+    bounds on the commanded acceleration ``ff_acc − d̂ + δ``. The softened target is
+    ``w_i = α^i e_0`` (the paper's first-order filter in error form). On an unsolved QP the
+    fallback is δ_0 = 0 (feedforward plus disturbance compensation), and the status says so.
+    """
+    p = ff_acc.shape[0]
+    m = data.gamma.shape[1]
+    alpha = data.scalars[0]
+    e_max = data.scalars[1]
+    free = data.free
+    for r in range(2 * p):
+        free[r] = data.phi[r, 0] * err_pos + data.phi[r, 1] * err_rate
+    f = data.f
+    b = data.b
+    w = err_pos
+    for j in range(m):
+        f[j] = 0.0
+    for i in range(p):
+        w = alpha * w
+        ep = (free[2 * i] - w) * data.q_diag[2 * i]
+        ev = free[2 * i + 1] * data.q_diag[2 * i + 1]
+        for j in range(m):
+            f[j] += 2.0 * (data.gamma[2 * i, j] * ep + data.gamma[2 * i + 1, j] * ev)
+    f[m] = 0.0
+    for j in range(m):
+        c = ff_acc[j] - dhat
+        b[j] = u_max - c
+        b[m + j] = -(u_min - c)
+    b[2 * m] = 0.0
+    for i in range(p):
+        b[2 * m + 1 + i] = e_max - free[2 * i]
+        b[2 * m + 1 + p + i] = e_max + free[2 * i]
+    status = solve_qp_kernel(data.qp, f, b, data.z)
+    if status != QP_SOLVED:
+        return 0.0, status
+    return data.z[0], status
+
+
+@numba.njit(cache=True, inline="always")
+def update_disturbance_estimate(data, dhat, pred_pos, pred_vel, pos, vel):  # type: ignore[no-untyped-def]
+    """The paper's feedback correction: move d̂ along the one-step prediction error."""
+    err_p = pos - pred_pos
+    err_v = vel - pred_vel
+    return dhat + data.scalars[2] * (data.est_bpinv[0] * err_p + data.est_bpinv[1] * err_v)
+
+
+@numba.njit(cache=True, inline="always")
+def predict_one_step(data, pos, vel, accel):  # type: ignore[no-untyped-def]
+    """One control period of the axis model under ``accel`` (applied + d̂)."""
+    a = data.est_a
+    bb = data.est_b
+    return (a[0, 0] * pos + a[0, 1] * vel + bb[0] * accel,
+            a[1, 0] * pos + a[1, 1] * vel + bb[1] * accel)

@@ -1,0 +1,81 @@
+"""The paper's Newton–Euler equations of motion: the one definition of the physics.
+
+State ``X = [x y z φ θ ψ ẋ ẏ ż φ̇ θ̇ ψ̇]`` (m, rad, m/s, rad/s; world frame, z up, Z-Y-X Euler
+angles), input ``u = [u1 u2 u3 u4]`` (u1 total thrust N, u2 = F4 − F2 and u3 = F3 − F1 in N,
+u4 yaw moment N·m), disturbance ``d = [dx dy dz dφ dθ dψ]`` (N, N·m) entering as −d/m and −d/I.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from quadilc._validate import array_shape
+from quadilc.plant.params import QuadrotorParams
+
+STATE_DIM = 12
+INPUT_DIM = 4
+DISTURBANCE_DIM = 6
+STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi",
+               "vx", "vy", "vz", "phi_dot", "theta_dot", "psi_dot")
+
+
+@numba.njit(cache=True, inline="always")
+def state_derivative(x, u1, u2, u3, u4, d, p, out):  # type: ignore[no-untyped-def]
+    """Write dX/dt into ``out`` (shape (12,)). ``p`` is ``QuadrotorParams.as_array()``."""
+    m, arm, ix, iy, iz, g = p[0], p[1], p[2], p[3], p[4], p[5]
+    phi, theta, psi = x[3], x[4], x[5]
+    p_dot, q_dot, r_dot = x[9], x[10], x[11]
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    out[0] = x[6]
+    out[1] = x[7]
+    out[2] = x[8]
+    out[3] = p_dot
+    out[4] = q_dot
+    out[5] = r_dot
+    out[6] = (cphi * sth * cpsi + sphi * spsi) * u1 / m - d[0] / m
+    out[7] = (cphi * sth * spsi - sphi * cpsi) * u1 / m - d[1] / m
+    out[8] = cphi * cth * u1 / m - g - d[2] / m
+    out[9] = ((iy - iz) * q_dot * r_dot + u2 * arm) / ix - d[3] / ix
+    out[10] = ((iz - ix) * p_dot * r_dot + u3 * arm) / iy - d[4] / iy
+    out[11] = ((ix - iy) * q_dot * p_dot + u4) / iz - d[5] / iz
+
+
+@numba.njit(cache=True)
+def _batch_derivatives(x, u, d, p, out):  # type: ignore[no-untyped-def]
+    for i in range(x.shape[0]):
+        state_derivative(x[i], u[i, 0], u[i, 1], u[i, 2], u[i, 3], d[i], p, out[i])
+
+
+@dataclass(frozen=True)
+class Quadrotor:
+    """The paper's quadrotor model; holds parameters only, state is passed in."""
+
+    params: QuadrotorParams
+
+    def derivatives(self, state: np.ndarray, u: np.ndarray,
+                    d: np.ndarray | None = None) -> np.ndarray:
+        """dX/dt for ``state`` (..., 12), ``u`` (..., 4), ``d`` (..., 6); leading dims broadcast.
+
+        Returns an array of the broadcast leading shape + (12,).
+        """
+        x = array_shape("state", state, (STATE_DIM,))
+        uu = array_shape("u", u, (INPUT_DIM,))
+        dd = np.zeros(DISTURBANCE_DIM) if d is None else array_shape("d", d, (DISTURBANCE_DIM,))
+        lead = np.broadcast_shapes(x.shape[:-1], uu.shape[:-1], dd.shape[:-1])
+        xb = np.ascontiguousarray(np.broadcast_to(x, lead + (STATE_DIM,))).reshape(-1, STATE_DIM)
+        ub = np.ascontiguousarray(np.broadcast_to(uu, lead + (INPUT_DIM,))).reshape(-1, INPUT_DIM)
+        db = np.ascontiguousarray(
+            np.broadcast_to(dd, lead + (DISTURBANCE_DIM,))).reshape(-1, DISTURBANCE_DIM)
+        out = np.empty_like(xb)
+        _batch_derivatives(xb, ub, db, self.params.as_array(), out)
+        return out.reshape(lead + (STATE_DIM,))
+
+    def hover_input(self) -> np.ndarray:
+        """The input that holds a level hover without disturbance: ``[m g, 0, 0, 0]``."""
+        return np.array([self.params.weight, 0.0, 0.0, 0.0])
