@@ -25,12 +25,17 @@ class ControlDiagnostics:
         nonfinite_measurements: periods where the measured state was not finite; the last
             finite measurement (or a hover command) was used instead.
         saturated_steps: periods where the command had to be reduced to fit the rotor limits.
+        rolled_back: a learning controller's safety monitor rolled its memory back to the best
+            trial after this one (and reduced its gain).
+        learning_gain: the gain scale a learning controller will use for its next update.
     """
 
     steps: int = 0
     qp_failures: int = 0
     nonfinite_measurements: int = 0
     saturated_steps: int = 0
+    rolled_back: bool = False
+    learning_gain: float = 1.0
 
 
 @runtime_checkable

@@ -206,14 +206,19 @@ class CascadeController:
         """
         if k + self._lookahead >= self._tables.pos.shape[0]:
             self._tables = self._tabulate(2 * (k + self._lookahead))
-        tb = self._tables
         u = np.empty(4)
         flags = cascade_step(k, np.asarray(measurement, dtype=float), state,
                              self._zero_ff if feedforward is None else feedforward,
-                             tb.pos, tb.vel, tb.acc, tb.att, self._kinds, self._model,
-                             self.position_limits, self.attitude_limits, self._gains,
-                             self._pos_mpc, self._att_mpc, u)
+                             *self.kernel_arguments(), u)
         return u, int(flags)
+
+    def kernel_arguments(self, steps: int = 0) -> tuple:  # type: ignore[type-arg]
+        """The compiled step's constant arguments (tables cover ``steps`` periods)."""
+        if steps + self._lookahead >= self._tables.pos.shape[0]:
+            self._tables = self._tabulate(steps + self._lookahead)
+        tb = self._tables
+        return (tb.pos, tb.vel, tb.acc, tb.att, self._kinds, self._model, self.position_limits,
+                self.attitude_limits, self._gains, self._pos_mpc, self._att_mpc)
 
     # ---- the Controller contract
     def begin_trial(self) -> None:

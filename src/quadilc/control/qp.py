@@ -129,9 +129,10 @@ class QPData(NamedTuple):
         with ``lambda_i >= 0``).
     wset : (n,) int64
         Output: row indices of the working set, first ``info[1]`` entries valid.
-    info : (3,) int64
-        Output: ``[iterations, working-set size q, status]``; iterations counts
-        constraint additions and removals (0 on the fast path).
+    info : (4,) int64
+        Output: ``[iterations, working-set size q, status, updates]``; iterations
+        counts constraint additions and removals (0 on the fast path); ``updates`` counts
+        changes to the factorisation since it was last built from scratch (warm start).
     primal_tol : float
         A row counts as satisfied if its violation per unit row norm is at most
         ``primal_tol * (1 + |b_i| / ||a_i|| + max|z|)`` (relative to the problem scale,
@@ -141,6 +142,12 @@ class QPData(NamedTuple):
         ``||J_2^T a_p|| <= dep_tol * ||J^T a_p||`` (i.e. relative to ``sqrt(a_p^T H^-1 a_p)``).
     max_iter : int
         Limit on additions + removals before returning :data:`QP_MAX_ITER`.
+    warm_start : bool
+        Seed each solve with the previous optimal working set (``wset[:info[1]]``) and
+        its factorisation (``JT``, ``R``, valid because ``H`` and ``A`` are fixed)
+        instead of starting from the unconstrained minimiser; pays off when consecutive
+        problems have similar active sets (receding-horizon MPC).  The result is the same
+        optimum either way.  Do not modify the workspace between warm-started solves.
     """
 
     At: np.ndarray
@@ -157,6 +164,7 @@ class QPData(NamedTuple):
     primal_tol: float
     dep_tol: float
     max_iter: int
+    warm_start: bool
 
 
 def setup_qp(
@@ -166,6 +174,7 @@ def setup_qp(
     primal_tol: float = 1e-12,
     dep_tol: float = 1e-10,
     max_iter: int | None = None,
+    warm_start: bool = False,
 ) -> QPData:
     """Validate ``H`` and ``A`` and precompute the solver workspace.
 
@@ -178,7 +187,7 @@ def setup_qp(
         Inequality matrix of ``A z <= b``; must be finite.  ``m = 0`` is allowed (the
         solver then returns ``-H^{-1} f``).  All-zero rows are allowed (they make the
         problem infeasible iff ``b_i < 0``).
-    primal_tol, dep_tol, max_iter
+    primal_tol, dep_tol, max_iter, warm_start
         See :class:`QPData`.  ``max_iter`` defaults to ``10 * (m + n) + 10``.
 
     Returns
@@ -249,23 +258,37 @@ def setup_qp(
         lam=np.zeros(m),
         active=np.zeros(m, dtype=np.bool_),
         wset=np.zeros(n, dtype=np.int64),
-        info=np.zeros(3, dtype=np.int64),
+        info=np.zeros(4, dtype=np.int64),
         primal_tol=float(primal_tol),
         dep_tol=float(dep_tol),
         max_iter=iters,
+        warm_start=bool(warm_start),
     )
 
 
 # --------------------------------------------------------------------------------------
 # numba kernel
 # --------------------------------------------------------------------------------------
-# error_model="numpy": float division by zero gives inf instead of raising, and avoids the
-# zero-check branches in the hot loops.  No fastmath: results must be IEEE-reproducible.
-# Loops are written over full, contiguous ranges where possible: with n ~ 6 the
-# variable-bound (triangular) loops are several times slower than dense ones.
+# Compilation choices, all measured on n = 6, m = 31 (fast path ~85 ns from njit code):
+# * _nrt=False: the kernel never allocates and never keeps a reference, so numba's
+#   reference counting is pure overhead; with it on, every array pulled out of the
+#   NamedTuple (or sliced from `work`) costs an atomic incref/decref pair that refcount
+#   pruning cannot remove in a function with this much control flow (~300 ns per call,
+#   more than the solve itself), and unboxing from Python is ~2x slower.  numba uses the
+#   same flag for its own allocation-free helpers.  Callers may have NRT enabled.
+# * inline="always" on the helpers: numba-IR inlining avoids passing ~10 array structs
+#   per call.
+# * error_model="numpy": float division by zero gives inf instead of raising, and avoids
+#   zero-check branches in the hot loops.  No fastmath: results must be IEEE-reproducible.
+# * Loops run over full, contiguous ranges where possible (A^T, J^T stored row-major):
+#   with n ~ 6, variable-bound triangular loops are several times slower than dense ones.
+_KERNEL_OPTS: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False}
+_HELPER_OPTS: dict[str, Any] = {**_KERNEL_OPTS, "inline": "always"}
+# Warm start: working-set changes after which the kept factorisation is rebuilt.
+_REFACTOR_EVERY = 64
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(**_HELPER_OPTS)
 def _most_violated(
     At: np.ndarray,
     b: np.ndarray,
@@ -302,7 +325,7 @@ def _most_violated(
     return p
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(**_HELPER_OPTS)
 def _add_constraint(JT: np.ndarray, R: np.ndarray, d: np.ndarray, q: int) -> None:
     """Append column ``d = J^T n_p`` to ``R`` (``q -> q+1``).
 
@@ -329,7 +352,7 @@ def _add_constraint(JT: np.ndarray, R: np.ndarray, d: np.ndarray, q: int) -> Non
         R[i, q] = d[i]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(**_HELPER_OPTS)
 def _drop_constraint(
     JT: np.ndarray,
     R: np.ndarray,
@@ -373,47 +396,138 @@ def _drop_constraint(
             JT[j + 1, i] = c * t2 - s * t1
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _solve_impl(
-    At: np.ndarray,
-    Hinv: np.ndarray,
-    RinvT: np.ndarray,
-    row_inv_norm: np.ndarray,
+@numba.njit(**_HELPER_OPTS)
+def _row_in_basis(
+    JT: np.ndarray, At: np.ndarray, p: int, q: int, tmp: np.ndarray, d: np.ndarray
+) -> tuple[float, float]:
+    """``d = J^T n_p`` with ``n_p = -a_p``; returns ``(||d||^2, ||d[q:]||^2)``.
+
+    (G-I is written for rows ``n^T z >= b'``; here ``n = -a``, ``b' = -b``.)
+    """
+    n = JT.shape[0]
+    for i in range(n):
+        tmp[i] = -At[i, p]
+    dn2 = 0.0
+    d2n2 = 0.0
+    for j in range(n):
+        s = 0.0
+        for i in range(n):
+            s += JT[j, i] * tmp[i]
+        d[j] = s
+        if j < q:
+            dn2 += s * s
+        else:
+            d2n2 += s * s
+    return dn2 + d2n2, d2n2
+
+
+@numba.njit(**_HELPER_OPTS)
+def _eqp_solution(
     JT: np.ndarray,
     R: np.ndarray,
-    z: np.ndarray,
-    d: np.ndarray,
-    sdir: np.ndarray,
-    r: np.ndarray,
-    u: np.ndarray,
-    tmp: np.ndarray,
-    slack: np.ndarray,
-    lam: np.ndarray,
-    active: np.ndarray,
     wset: np.ndarray,
-    info: np.ndarray,
-    tol: float,
-    dep_tol: float,
-    max_iter: int,
+    q: int,
     f: np.ndarray,
     b: np.ndarray,
-    z_out: np.ndarray,
-) -> int:
-    """Goldfarb-Idnani iteration on unpacked arrays (see :func:`solve_qp_kernel`).
+    z: np.ndarray,
+    u: np.ndarray,
+    g: np.ndarray,
+    w: np.ndarray,
+) -> None:
+    """Minimiser ``z`` and multipliers ``u`` of the QP with the working set as equalities.
 
-    Takes plain array arguments (borrowed references) and creates no array views, so the
-    compiled loop body contains no reference-count updates: pulling arrays out of the
-    NamedTuple or slicing ``work`` inside a function with this much control flow costs
-    ~40 atomic incref/decref pairs (~300 ns) per call.
+    From the factorisation (see module docstring): ``w = R_W^{-T} b'_W`` (``b' = -b``),
+    ``g = J^T f``, ``z = J_1 w - J_2 g_2``, ``u = R_W^{-1} (w + g_1)``.
     """
-    n, m = At.shape
-    dep_tol2 = dep_tol * dep_tol
+    n = JT.shape[0]
+    for i in range(q):
+        s = -b[wset[i]]
+        for j in range(i):
+            s -= R[j, i] * w[j]
+        w[i] = s / R[i, i]
+    for j in range(n):
+        s = 0.0
+        for i in range(n):
+            s += JT[j, i] * f[i]
+        g[j] = s
+    for i in range(n):
+        z[i] = 0.0
+    for j in range(n):
+        cj = w[j] if j < q else -g[j]
+        for i in range(n):
+            z[i] += cj * JT[j, i]
+    for i in range(q - 1, -1, -1):
+        s = w[i] + g[i]
+        for j in range(i + 1, q):
+            s -= R[i, j] * u[j]
+        u[i] = s / R[i, i]
 
+
+@numba.njit(**_KERNEL_OPTS)
+def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarray) -> int:
+    """Solve ``min 1/2 z^T H z + f^T z  s.t.  A z <= b`` exactly (dual active set).
+
+    Parameters
+    ----------
+    data : QPData
+        From :func:`setup_qp`; its workspace/output fields are overwritten.  If
+        ``data.warm_start`` is true and the previous solve with this ``data`` returned
+        :data:`QP_SOLVED`, its working set seeds this one (set ``data.info[1] = 0`` to
+        force a cold start).
+    f : (n,) float64
+        Linear cost term.
+    b : (m,) float64
+        Right-hand side of ``A z <= b``.
+    z_out : (n,) float64
+        Receives the result.
+
+    Returns
+    -------
+    int
+        Status code:
+
+        * :data:`QP_SOLVED` -- ``z_out`` is the constrained optimum, ``data.lam`` its
+          multipliers, ``data.active`` / ``data.wset`` the optimal working set.
+        * :data:`QP_INFEASIBLE` / :data:`QP_MAX_ITER` -- ``z_out`` is the last dual
+          iterate: the minimiser of the QP restricted to the rows of the final working
+          set (finite, satisfies those rows, but generally violates others).
+        * :data:`QP_NONFINITE` -- ``f`` or ``b`` has NaN/inf; ``z_out`` is all zeros.
+
+        ``data.info`` holds ``[iterations, working-set size, status]`` in every case.
+        The kernel allocates nothing and does not validate shapes (use
+        :class:`DenseQP` or check in the caller).
+    """
+    At = data.At
+    Hinv = data.Hinv
+    RinvT = data.RinvT
+    row_inv_norm = data.row_inv_norm
+    JT = data.JT
+    R = data.R
+    work = data.work
+    z = work[0]
+    d = work[1]
+    sdir = work[2]
+    r = work[3]
+    u = work[4]
+    tmp = work[5]
+    slack = work[6]
+    lam = data.lam
+    active = data.active
+    wset = data.wset
+    info = data.info
+    tol = data.primal_tol
+    max_iter = data.max_iter
+    n, m = At.shape
+    dep_tol2 = data.dep_tol * data.dep_tol
+
+    prev_q = info[1]
+    warm = data.warm_start and info[2] == QP_SOLVED and prev_q > 0
     for i in range(m):
         lam[i] = 0.0
         active[i] = False
     info[0] = 0
     info[1] = 0
+    info[2] = 0
 
     finite = True
     for i in range(n):
@@ -428,28 +542,69 @@ def _solve_impl(
         info[2] = QP_NONFINITE
         return QP_NONFINITE
 
-    # Unconstrained minimiser z0 = -H^{-1} f.
-    for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s += Hinv[i, j] * f[j]
-        z[i] = -s
-
-    # Fast path: most MPC steps have no active constraint.
-    p = _most_violated(At, b, z, row_inv_norm, active, tol, slack)
-    if p < 0:
-        for i in range(n):
-            z_out[i] = z[i]
-        info[2] = QP_SOLVED
-        return QP_SOLVED
-
-    for i in range(n):
-        for j in range(n):
-            JT[i, j] = RinvT[i, j]
     q = 0
     it = 0
+    if warm:
+        # J and R depend only on the working set (H, A are fixed), so the factorisation
+        # left by the previous solve is valid as is.  It is rebuilt from scratch every
+        # _REFACTOR_EVERY updates so rounding from the rotations cannot accumulate.
+        if info[3] >= _REFACTOR_EVERY:
+            for i in range(n):
+                for j in range(n):
+                    JT[i, j] = RinvT[i, j]
+            for k in range(prev_q):
+                p = wset[k]
+                dn2, d2n2 = _row_in_basis(JT, At, p, q, tmp, d)
+                if d2n2 <= dep_tol2 * dn2:
+                    continue
+                _add_constraint(JT, R, d, q)
+                wset[q] = p  # q <= k: in-place compaction
+                q += 1
+            info[3] = 0
+        else:
+            q = prev_q
+        for k in range(q):
+            active[wset[k]] = True
+        # Drop rows with negative multipliers until the equality-constrained minimiser
+        # is dual feasible: a valid starting pair (z, W) for the dual method, and in
+        # receding-horizon MPC usually already the optimum.
+        while True:
+            _eqp_solution(JT, R, wset, q, f, b, z, u, d, tmp)
+            kmin = -1
+            umin = 0.0
+            for j in range(q):
+                if u[j] < umin:
+                    umin = u[j]
+                    kmin = j
+            if kmin < 0:
+                break
+            _drop_constraint(JT, R, u, wset, active, kmin, q)
+            q -= 1
+            it += 1
+        p = _most_violated(At, b, z, row_inv_norm, active, tol, slack)
+    else:
+        # Unconstrained minimiser z0 = -H^{-1} f.
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += Hinv[i, j] * f[j]
+            z[i] = -s
+        # Fast path: most MPC steps have no active constraint.
+        p = _most_violated(At, b, z, row_inv_norm, active, tol, slack)
+        if p < 0:
+            for i in range(n):
+                z_out[i] = z[i]
+            info[2] = QP_SOLVED
+            return QP_SOLVED
+        for i in range(n):
+            for j in range(n):
+                JT[i, j] = RinvT[i, j]
+        info[3] = 0
+
     status = QP_SOLVED
+    changed = False  # working set modified since the last exact (z, u) computation
     while p >= 0:
+        changed = True
         up = 0.0  # multiplier of the constraint p being added
         added = False
         while not added:
@@ -457,21 +612,7 @@ def _solve_impl(
                 status = QP_MAX_ITER
                 break
             it += 1
-            # d = J^T n_p with n_p = -a_p (G-I works with rows n^T z >= -b).
-            for i in range(n):
-                tmp[i] = -At[i, p]
-            dn2 = 0.0
-            d2n2 = 0.0
-            for j in range(n):
-                s = 0.0
-                for i in range(n):
-                    s += JT[j, i] * tmp[i]
-                d[j] = s
-                if j < q:
-                    dn2 += s * s
-                else:
-                    d2n2 += s * s
-            dn2 += d2n2
+            dn2, d2n2 = _row_in_basis(JT, At, p, q, tmp, d)
             # Dual direction r = R_W^{-1} d_1 (back substitution).
             for i in range(q - 1, -1, -1):
                 s = d[i]
@@ -530,31 +671,10 @@ def _solve_impl(
             break
         p = _most_violated(At, b, z, row_inv_norm, active, tol, slack)
 
-    if status == QP_SOLVED:
+    if status == QP_SOLVED and changed:
         # Polish: exact minimiser and multipliers of the equality QP on the final working
-        # set, from its factorisation (see module docstring):
-        # w = R_W^{-T} b'_W (b' = -b), g = J^T f, z = J_1 w - J_2 g_2, u = R_W^{-1}(w + g_1).
-        for i in range(q):
-            s = -b[wset[i]]
-            for j in range(i):
-                s -= R[j, i] * tmp[j]
-            tmp[i] = s / R[i, i]
-        for j in range(n):
-            s = 0.0
-            for i in range(n):
-                s += JT[j, i] * f[i]
-            d[j] = s
-        for i in range(n):
-            z[i] = 0.0
-        for j in range(n):
-            cj = tmp[j] if j < q else -d[j]
-            for i in range(n):
-                z[i] += cj * JT[j, i]
-        for i in range(q - 1, -1, -1):
-            s = tmp[i] + d[i]
-            for j in range(i + 1, q):
-                s -= R[i, j] * u[j]
-            u[i] = s / R[i, i]
+        # set, so the result does not carry the rounding of the step sequence.
+        _eqp_solution(JT, R, wset, q, f, b, z, u, d, tmp)
     for j in range(q):
         lam[wset[j]] = u[j]
     for i in range(n):
@@ -562,68 +682,8 @@ def _solve_impl(
     info[0] = it
     info[1] = q
     info[2] = status
+    info[3] += it
     return status
-
-
-@numba.njit(cache=True, error_model="numpy")
-def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarray) -> int:
-    """Solve ``min 1/2 z^T H z + f^T z  s.t.  A z <= b`` exactly (dual active set).
-
-    Parameters
-    ----------
-    data : QPData
-        From :func:`setup_qp`; its workspace/output fields are overwritten.
-    f : (n,) float64
-        Linear cost term.
-    b : (m,) float64
-        Right-hand side of ``A z <= b``.
-    z_out : (n,) float64
-        Receives the result.
-
-    Returns
-    -------
-    int
-        Status code:
-
-        * :data:`QP_SOLVED` -- ``z_out`` is the constrained optimum, ``data.lam`` its
-          multipliers, ``data.active`` / ``data.wset`` the optimal working set.
-        * :data:`QP_INFEASIBLE` / :data:`QP_MAX_ITER` -- ``z_out`` is the last dual
-          iterate: the minimiser of the QP restricted to the rows of the final working
-          set (finite, satisfies those rows, but generally violates others).
-        * :data:`QP_NONFINITE` -- ``f`` or ``b`` has NaN/inf; ``z_out`` is all zeros.
-
-        ``data.info`` holds ``[iterations, working-set size, status]`` in every case.
-        The kernel allocates nothing and does not validate shapes (use
-        :class:`DenseQP` or check in the caller).
-    """
-    # Unpack in one basic block so numba's refcount pruning removes all incref/decref
-    # pairs; the impl then runs on borrowed references.
-    w = data.work
-    return _solve_impl(
-        data.At,
-        data.Hinv,
-        data.RinvT,
-        data.row_inv_norm,
-        data.JT,
-        data.R,
-        w[0],
-        w[1],
-        w[2],
-        w[3],
-        w[4],
-        w[5],
-        w[6],
-        data.lam,
-        data.active,
-        data.wset,
-        data.info,
-        data.primal_tol,
-        data.dep_tol,
-        data.max_iter,
-        f,
-        b,
-        z_out,
-    )
 
 
 # --------------------------------------------------------------------------------------
@@ -631,7 +691,7 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
 # --------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(frozen=True, eq=False)
 class QPSolution:
     """Result of :meth:`DenseQP.solve`.
 
@@ -663,20 +723,33 @@ class QPSolution:
         """``True`` iff ``status == QP_SOLVED``."""
         return self.status == QP_SOLVED
 
+    @classmethod
+    def _fast(
+        cls, z: np.ndarray, status: int, active: np.ndarray, lam: np.ndarray, iterations: int
+    ) -> QPSolution:
+        # The generated frozen __init__ does one object.__setattr__ per field (~0.5 us
+        # in total, a quarter of a solve); filling __dict__ directly gives the same
+        # object in ~0.15 us.  Only used with already-validated values.
+        obj = object.__new__(cls)
+        d = obj.__dict__
+        d["z"] = z
+        d["status"] = status
+        d["active"] = active
+        d["lam"] = lam
+        d["iterations"] = iterations
+        return obj
+
 
 _F64 = np.dtype(np.float64)
+_UNIT_STRIDE = (8,)
 
 
 def _as_vector(x: Any, size: int, name: str) -> np.ndarray:
-    """Return ``x`` as a writeable C-contiguous float64 vector of length ``size``."""
-    if (
-        type(x) is np.ndarray
-        and x.dtype == _F64
-        and x.ndim == 1
-        and x.shape[0] == size
-        and x.flags.c_contiguous
-        and x.flags.writeable
-    ):
+    """Return ``x`` as a C-contiguous float64 vector of length ``size``.
+
+    Raises ``ValueError("<name>: expected shape (size,), got ...")`` otherwise.
+    """
+    if type(x) is np.ndarray and x.dtype is _F64 and x.shape == (size,) and x.strides == (8,):
         return x  # fast path: no copy
     arr = np.asarray(x)
     if arr.shape != (size,):
@@ -705,18 +778,22 @@ class DenseQP:
         primal_tol: float = 1e-12,
         dep_tol: float = 1e-10,
         max_iter: int | None = None,
+        warm_start: bool = False,
     ) -> None:
         self.data: QPData = setup_qp(
-            H, A, primal_tol=primal_tol, dep_tol=dep_tol, max_iter=max_iter
+            H, A, primal_tol=primal_tol, dep_tol=dep_tol, max_iter=max_iter, warm_start=warm_start
         )
         self.H: np.ndarray = np.array(H, dtype=np.float64)
         self.A: np.ndarray = np.ascontiguousarray(self.data.At.T)
         self.n: int = self.data.At.shape[0]
         self.m: int = self.data.At.shape[1]
+        self._fshape = (self.n,)
+        self._bshape = (self.m,)
         f0 = np.zeros(self.n)
         b0 = np.zeros(self.m)
         z0 = np.zeros(self.n)
         solve_qp_kernel(self.data, f0, b0, z0)  # compile or load from cache
+        self.data.info[:] = 0  # forget the dummy solve (no warm start from it)
         self._entry: Any = solve_qp_kernel
         sig = tuple(solve_qp_kernel.typeof_pyval(a) for a in (self.data, f0, b0, z0))
         cres = solve_qp_kernel.overloads.get(sig)
@@ -729,20 +806,22 @@ class DenseQP:
 
         Raises ``ValueError("f: expected shape (n,), got ...")`` (likewise ``b``) on a
         shape mismatch.  Non-finite values are not an error: they give
-        ``status == QP_NONFINITE`` and ``z == 0``.
+        ``status == QP_NONFINITE`` and ``z == 0``.  The returned arrays are fresh copies.
         """
-        fv = _as_vector(f, self.n, "f")
-        bv = _as_vector(b, self.m, "b")
+        # The exact-type checks double as the safety condition for calling the compiled
+        # entry point directly (it trusts the argument types it was specialised for).
+        if not (type(f) is np.ndarray and f.dtype is _F64 and f.shape == self._fshape):
+            f = _as_vector(f, self.n, "f")
+        elif f.strides != _UNIT_STRIDE:
+            f = np.ascontiguousarray(f)
+        if not (type(b) is np.ndarray and b.dtype is _F64 and b.shape == self._bshape):
+            b = _as_vector(b, self.m, "b")
+        elif b.strides != _UNIT_STRIDE:
+            b = np.ascontiguousarray(b)
         z = np.empty(self.n)
         data = self.data
-        status = self._entry(data, fv, bv, z)
-        return QPSolution(
-            z=z,
-            status=int(status),
-            active=data.active.copy(),
-            lam=data.lam.copy(),
-            iterations=int(data.info[0]),
-        )
+        status = self._entry(data, f, b, z)
+        return QPSolution._fast(z, status, data.active.copy(), data.lam.copy(), data.info.item(0))
 
     def objective(self, z: np.ndarray, f: np.ndarray) -> float:
         """Cost ``1/2 z^T H z + f^T z`` (for diagnostics)."""

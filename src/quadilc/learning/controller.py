@@ -1,0 +1,154 @@
+"""A feedback controller plus a learning law: the composite ``u = u_fb + u_ILC``.
+
+Composition, not inheritance: the learning controller owns a feedback controller (any
+:class:`~quadilc.control.controllers.CascadeController`) and a law. Within a trial it adds the
+learned feedforward acceleration to the feedback's position command and records what it
+sees; in ``end_trial()`` it learns. Only the learning memory (feedforward, best trial, gain
+scale, cached model) crosses trials; ``begin_trial()`` clears the feedback's state only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from quadilc._validate import positive, positive_int
+from quadilc.control.base import ControlDiagnostics
+from quadilc.control.controllers import CascadeController
+from quadilc.learning.laws import LearningContext, LearningLaw, TrialRecord
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """The learning safety monitor.
+
+    Attributes:
+        growth_limit: a trial whose 3-D RMSE exceeds ``growth_limit`` × the best trial's
+            is rejected: the memory rolls back to the best trial's and the gain is scaled.
+        gain_reduction: factor applied to the learning gain at each rollback.
+        max_feedforward: bound on each component of the learned acceleration, m/s².
+    """
+
+    growth_limit: float = 1.2
+    gain_reduction: float = 0.5
+    max_feedforward: float = 5.0
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        if positive("growth_limit", self.growth_limit) < 1.0:
+            raise ValueError(f"growth_limit: must be >= 1, got {self.growth_limit}")
+        g = positive("gain_reduction", self.gain_reduction)
+        if g >= 1.0:
+            raise ValueError(f"gain_reduction: must be < 1, got {g}")
+        positive("max_feedforward", self.max_feedforward)
+
+
+@dataclass(frozen=True)
+class LearningEvent:
+    trial: int
+    rmse: float  # m, 3-D, as measured by the controller
+    rolled_back: bool
+    gain_scale: float
+
+
+class LearningController:
+    """Iterative learning on top of a feedback controller, through the Controller contract.
+
+    Args:
+        feedback: the feedback controller (its reference is the one learned).
+        law: the learning law.
+        steps: trial length N in control periods (learning acts on this fixed grid).
+        name: registry name.
+        safety: the safety monitor's settings.
+    """
+
+    def __init__(self, feedback: CascadeController, law: LearningLaw, steps: int,
+                 name: str = "ilc", safety: SafetySettings | None = None):
+        self.feedback = feedback
+        self.law = law
+        self.name = name
+        self.steps = positive_int("steps", steps)
+        self.control_period = feedback.control_period
+        self.safety = safety if safety is not None else SafetySettings()
+        self.feedforward = np.zeros((steps, 3))
+        self.events: list[LearningEvent] = []
+        self._ctx = LearningContext(feedback=feedback)
+        self._best: tuple[float, np.ndarray] | None = None
+        self._diag = ControlDiagnostics()
+        self._allocate()
+
+    def _allocate(self) -> None:
+        n = self.steps
+        self._states = np.full((n, 12), np.nan)
+        self._cstates = np.zeros((n, self.feedback.new_state().shape[0]))
+        self._seen = np.zeros(n, dtype=bool)
+
+    # ---- the Controller contract
+    def begin_trial(self) -> None:
+        self.feedback.begin_trial()
+        self._allocate()
+
+    def compute(self, t: float, state: np.ndarray) -> np.ndarray:
+        k = int(round(float(t) / self.control_period))
+        if 0 <= k < self.steps:
+            self._states[k] = state
+            self._cstates[k] = self.feedback.state
+            self._seen[k] = True
+            ff = self.feedforward[k]
+        else:
+            ff = None
+        return self.feedback.compute_with_feedforward(t, state, ff)
+
+    def end_trial(self) -> None:
+        record = self._record()
+        trial = self._ctx.trial
+        rolled_back = False
+        if record is None:
+            rolled_back = self._roll_back()
+            rmse = float("inf")
+        else:
+            rmse = record.rmse
+            best = self._best
+            if (self.safety.enabled and best is not None
+                    and rmse > self.safety.growth_limit * best[0]):
+                rolled_back = self._roll_back()
+            else:
+                if best is None or rmse < best[0]:
+                    self._best = (rmse, self.feedforward.copy())
+                new = self.law.update(self.feedforward, record, self._ctx)
+                lim = self.safety.max_feedforward
+                self.feedforward = np.clip(new, -lim, lim)
+                self._ctx.previous = record
+        self._ctx.trial = trial + 1
+        self.events.append(LearningEvent(trial, rmse, rolled_back, self._ctx.gain_scale))
+        self._diag = replace(self.feedback.diagnostics, rolled_back=rolled_back,
+                             learning_gain=self._ctx.gain_scale)
+
+    @property
+    def diagnostics(self) -> ControlDiagnostics:
+        return self._diag if self._diag.steps else self.feedback.diagnostics
+
+    # ---- learning internals
+    def _roll_back(self) -> bool:
+        if not self.safety.enabled or self._best is None:
+            return False
+        self.feedforward = self._best[1].copy()
+        self._ctx.gain_scale *= self.safety.gain_reduction
+        self._ctx.model = None
+        return True
+
+    def _record(self) -> TrialRecord | None:
+        """The trial as the controller saw it, or None if it did not fly every period."""
+        if not np.all(self._seen) or not np.all(np.isfinite(self._states)):
+            return None
+        n = self.steps
+        ref_p, ref_v = self.feedback.kernel_arguments(n)[:2]
+        err = np.empty((n + 1, 3))
+        rate = np.empty((n + 1, 3))
+        err[:n] = ref_p[:n] - self._states[:, :3]
+        rate[:n] = ref_v[:n] - self._states[:, 6:9]
+        err[n], rate[n] = err[n - 1], rate[n - 1]
+        return TrialRecord(states=self._states.copy(), controller_states=self._cstates.copy(),
+                           feedforward=self.feedforward.copy(), error=err, error_rate=rate,
+                           control_period=self.control_period)

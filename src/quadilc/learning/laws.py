@@ -1,0 +1,252 @@
+"""Learning laws: how the feedforward of the next trial is made from the last one.
+
+Every law maps ``(f_j, trial record, context) → f_{j+1}``, with ``f`` the feedforward
+acceleration (N, 3) in m/s² (world x, y, z) added to the position loop's command, and the
+tracking error ``e = reference − measured`` (m) and its rate (m/s) read from the record.
+The context carries what crosses trials besides the feedforward: the previous record, the
+safety monitor's gain scale and the feedback controller (for the model-based laws).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+
+from quadilc._validate import finite, nonnegative, positive
+from quadilc.learning.filters import QFilter, lead
+from quadilc.learning.lifted import LTVModel, linearize_cascade, norm_optimal_step
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """What a learning controller saw during one trial (N control periods).
+
+    Attributes:
+        states: measured 12-state before each step, (N, 12).
+        controller_states: the feedback controller's state before each step, (N, C).
+        feedforward: feedforward applied, (N, 3), m/s².
+        error: reference − measured position at instants 0..N, (N + 1, 3), m (the last
+            instant is not measured by the controller and repeats instant N − 1).
+        error_rate: reference − measured velocity, (N + 1, 3), m/s.
+        control_period: s.
+    """
+
+    states: np.ndarray
+    controller_states: np.ndarray
+    feedforward: np.ndarray
+    error: np.ndarray
+    error_rate: np.ndarray
+    control_period: float
+
+    @property
+    def rmse(self) -> float:
+        """3-D root-mean-square position error, m."""
+        return float(np.sqrt(np.mean(np.sum(self.error ** 2, axis=1))))
+
+
+@dataclass
+class LearningContext:
+    """State of the learning loop that laws may read or keep between trials."""
+
+    feedback: object
+    trial: int = 0
+    gain_scale: float = 1.0
+    previous: TrialRecord | None = None
+    model: LTVModel | None = None  # a law's cached lifted model
+
+
+class LearningLaw(Protocol):
+    name: str
+
+    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+        """The next trial's feedforward (N, 3)."""
+        ...
+
+
+def _filtered(q: QFilter | None, signal: np.ndarray, dt: float) -> np.ndarray:
+    return signal if q is None else q.apply(signal, dt)
+
+
+def _mu_tanh(mu: float, x: np.ndarray) -> np.ndarray:
+    return mu * np.tanh(x)
+
+
+@dataclass(frozen=True)
+class PaperTanhLaw:
+    """The paper's law, literally: ``u⁺ = u + kp tanh(Δe) e + kd tanh(Δė) ė``, tanh scaled by μ.
+
+    ``reading`` chooses what Δ means, which the paper leaves open: "trial" (the change from
+    the previous trial; the first update uses Δe = e) or "time" (the change from the
+    previous sample). Either way the gain can change sign, so the law can unlearn: it is
+    kept as written and reported as it behaves.
+    """
+
+    kp: float = 0.1
+    kd: float = 10.0
+    mu: float = 1.0
+    reading: Literal["trial", "time"] = "trial"
+    name: str = "paper-tanh"
+
+    def __post_init__(self) -> None:
+        finite("kp", self.kp)
+        finite("kd", self.kd)
+        finite("mu", self.mu)
+        if self.reading not in ("trial", "time"):
+            raise ValueError(f"reading: expected 'trial' or 'time', got {self.reading!r}")
+
+    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+        e, ed = record.error[:-1], record.error_rate[:-1]
+        if self.reading == "trial":
+            prev = ctx.previous
+            de = e - prev.error[:-1] if prev is not None else e
+            ded = ed - prev.error_rate[:-1] if prev is not None else ed
+        else:
+            de = np.diff(e, axis=0, prepend=e[:1])
+            ded = np.diff(ed, axis=0, prepend=ed[:1])
+        step = self.kp * _mu_tanh(self.mu, de) * e + self.kd * _mu_tanh(self.mu, ded) * ed
+        return ff + ctx.gain_scale * step
+
+
+@dataclass(frozen=True)
+class SignSafeTanhLaw:
+    """The paper's tanh idea with a gain that cannot change sign.
+
+    ``u⁺ = Q[u + kp (1 + μ tanh|Δe|) e(k+λ) + kd (1 + μ tanh|Δė|) ė(k+λ)]``: the gain grows
+    with the size of the change (the paper's "accelerate convergence") but stays in
+    [k, (1 + μ) k], with a relative-degree lead λ and a zero-phase Q-filter.
+    """
+
+    kp: float = 1.0
+    kd: float = 1.0
+    mu: float = 1.0
+    lead_time: float = 0.2
+    qfilter: QFilter | None = field(default_factory=lambda: QFilter(2.0))
+    name: str = "sign-safe-tanh"
+
+    def __post_init__(self) -> None:
+        nonnegative("kp", self.kp)
+        nonnegative("kd", self.kd)
+        nonnegative("mu", self.mu)
+        nonnegative("lead_time", self.lead_time)
+
+    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+        dt = record.control_period
+        n = int(round(self.lead_time / dt))
+        e, ed = lead(record.error, n)[:-1], lead(record.error_rate, n)[:-1]
+        prev = ctx.previous
+        de = e - lead(prev.error, n)[:-1] if prev is not None else e
+        ded = ed - lead(prev.error_rate, n)[:-1] if prev is not None else ed
+        step = (self.kp * (1 + _mu_tanh(self.mu, np.abs(de))) * e
+                + self.kd * (1 + _mu_tanh(self.mu, np.abs(ded))) * ed)
+        return _filtered(self.qfilter, ff + ctx.gain_scale * step, dt)
+
+
+@dataclass(frozen=True)
+class PDLeadLaw:
+    """PD-type ILC with a relative-degree lead and a zero-phase Q-filter.
+
+    ``u⁺(k) = Q[u(k) + kp e(k+λ) + kd ė(k+λ)]``; kp in 1/s², kd in 1/s, lead λ in s.
+    """
+
+    kp: float = 1.0
+    kd: float = 1.0
+    lead_time: float = 0.2
+    qfilter: QFilter | None = field(default_factory=lambda: QFilter(2.0))
+    name: str = "pd-lead"
+
+    def __post_init__(self) -> None:
+        nonnegative("kp", self.kp)
+        nonnegative("kd", self.kd)
+        nonnegative("lead_time", self.lead_time)
+
+    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+        dt = record.control_period
+        n = int(round(self.lead_time / dt))
+        step = self.kp * lead(record.error, n)[:-1] + self.kd * lead(record.error_rate, n)[:-1]
+        return _filtered(self.qfilter, ff + ctx.gain_scale * step, dt)
+
+
+@dataclass(frozen=True)
+class NormOptimalLaw:
+    """Norm-optimal ILC on the lifted model of the closed loop actually flown.
+
+    ``Δ = argmin ‖e − P Δ‖² + λ‖Δ‖²``, i.e. ``(PᵀP + λI) Δ = Pᵀe``, solved by a Riccati
+    recursion on the time-varying linearization of controller + controller's plant model
+    along the last trial (:mod:`quadilc.learning.lifted`). ``relinearize`` rebuilds the
+    model every trial (it follows the trajectory as it converges); otherwise the model of
+    the first trial is kept.
+    """
+
+    regularization: float = 1e-6
+    smoothness: float = 1e-2
+    relinearize: bool = True
+    qfilter: QFilter | None = None
+    name: str = "norm-optimal"
+
+    def __post_init__(self) -> None:
+        positive("regularization", self.regularization)
+        positive("smoothness", self.smoothness)
+
+    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+        if ctx.model is None or self.relinearize:
+            ctx.model = linearize_cascade(ctx.feedback, record.states,
+                                          record.controller_states, record.feedforward)
+        delta = norm_optimal_step(ctx.model, record.error, self.regularization, self.smoothness)
+        return _filtered(self.qfilter, ff + ctx.gain_scale * delta, record.control_period)
+
+
+@dataclass(frozen=True)
+class SMCILCLaw:
+    """Sliding-mode ILC (NOTES §2): ``u_ff⁺(k) = Q[u_ff(k) + Γ s(k+1)]``, ``s = ė + λ e``.
+
+    Γ in 1/s (s is a velocity), λ in 1/s; the lead is one sample as written.
+    """
+
+    gamma: float = 2.0
+    lam: float = 1.5
+    lead_samples: int = 1
+    qfilter: QFilter | None = field(default_factory=lambda: QFilter(2.0))
+    name: str = "smc-ilc"
+
+    def __post_init__(self) -> None:
+        positive("gamma", self.gamma)
+        positive("lam", self.lam)
+
+    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+        s = record.error_rate + self.lam * record.error
+        step = self.gamma * lead(s, self.lead_samples)[:-1]
+        return _filtered(self.qfilter, ff + ctx.gain_scale * step, record.control_period)
+
+
+@dataclass(frozen=True)
+class RobustInverseLaw:
+    """Robust inverse-model ILC: ``u⁺ = Q[u + β P̂⁻¹ e]`` with a fixed nominal model P̂.
+
+    P̂ is the lifted model of the closed loop identified once, on the first trial, with the
+    controller's nominal plant; its regularized inverse is applied by the same Riccati
+    solver. 0 < β < 1 and the Q-filter buy robustness to the model error (chosen for a
+    ±20 % mass uncertainty: β = 0.5 keeps |1 − β P/P̂| < 1 for P/P̂ in [0.8, 1.2] with margin).
+    """
+
+    beta: float = 0.5
+    regularization: float = 1e-6
+    smoothness: float = 1e-2
+    qfilter: QFilter | None = field(default_factory=lambda: QFilter(3.0))
+    name: str = "robust-inverse"
+
+    def __post_init__(self) -> None:
+        b = finite("beta", self.beta)
+        if not 0.0 < b < 1.0:
+            raise ValueError(f"beta: must be in (0, 1), got {b}")
+        positive("regularization", self.regularization)
+        positive("smoothness", self.smoothness)
+
+    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+        if ctx.model is None:
+            ctx.model = linearize_cascade(ctx.feedback, record.states,
+                                          record.controller_states, record.feedforward)
+        delta = norm_optimal_step(ctx.model, record.error, self.regularization, self.smoothness)
+        return _filtered(self.qfilter, ff + ctx.gain_scale * self.beta * delta,
+                         record.control_period)

@@ -1,0 +1,214 @@
+"""The closed loop actually flown, linearized along a trial: a time-varying lifted model.
+
+The closed loop of a cascade controller and the controller's own plant model is one map per
+control period, ``(x_k, c_k, f_k) → (x_{k+1}, c_{k+1})`` (plant state, controller state,
+learned feedforward acceleration). Finite-difference Jacobians of that map along the last
+trial give ``z_{k+1} = A_k z_k + B_k Δf_k`` and the position change ``Δy_k = C z_k``: the
+lifted matrix ``P`` (Δy = P Δf) without ever forming it. Attitude loop, cross-axis coupling
+and the time variation along the path are all in it (NOTES §2: an axis-by-axis double
+integrator or one impulse response is not enough).
+
+The norm-optimal update ``min ‖e − P Δ‖²_Q + ‖Δ‖²_R`` is then an LQ tracking problem on that
+model, solved exactly by a backward Riccati recursion and a forward pass (Amann, Owens &
+Rogers 1996): O(N n³) time, O(N n²) memory, no N×N matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from quadilc._validate import positive
+from quadilc.control.cascade import CS_ATT, CS_POS, cascade_step
+from quadilc.plant.integrators import advance_period
+
+# the controller-state entries that carry over from one step to the next (estimates and
+# one-step predictions; held moves are recomputed before use when a loop runs every period)
+_CARRIED = np.array([CS_POS + 4 * a + i for a in range(3) for i in range(3)]
+                    + [CS_ATT + 4 * a + i for a in range(3) for i in range(3)], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class LTVModel:
+    """``z_{k+1} = A_k z_k + B_k Δf_k``, ``Δy_k = z_k[:3]`` for k = 0..N−1.
+
+    Attributes:
+        a: (N, n, n); b: (N, n, 3). z = [plant state (12), carried controller state].
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+
+    @property
+    def steps(self) -> int:
+        return self.a.shape[0]
+
+    def apply(self, delta: np.ndarray) -> np.ndarray:
+        """Δy (N + 1, 3) for a feedforward change Δf (N, 3): one forward run, O(N n²)."""
+        return _forward(self.a, self.b, np.ascontiguousarray(delta, dtype=float))
+
+    def lifted_matrix(self) -> np.ndarray:
+        """The dense lifted P (3N × 3N) mapping Δf to Δy_{1..N}; for small N only."""
+        n = self.steps
+        out = np.zeros((3 * n, 3 * n))
+        for j in range(n):
+            for c in range(3):
+                d = np.zeros((n, 3))
+                d[j, c] = 1.0
+                out[:, 3 * j + c] = self.apply(d)[1:].reshape(-1)
+        return out
+
+
+@numba.njit(cache=True)
+def _forward(a, b, delta):  # type: ignore[no-untyped-def]
+    n_steps, n = a.shape[0], a.shape[1]
+    z = np.zeros(n)
+    out = np.zeros((n_steps + 1, 3))
+    for k in range(n_steps):
+        z = a[k] @ z + b[k] @ delta[k]
+        out[k + 1] = z[:3]
+    return out
+
+
+@numba.njit(cache=True)
+def _linearize(states, cstates, ffs, carried, ref_p, ref_v, ref_a, ref_att, kinds, model,
+               pos_lim, att_lim, gains, pos_mpc, att_mpc, plant, f_min, f_max, dt, n_sub,
+               a_out, b_out):  # type: ignore[no-untyped-def]
+    n_steps = states.shape[0]
+    nc = carried.shape[0]
+    n = 12 + nc
+    d_zero = np.zeros((2 * n_sub + 1, 6))
+    u = np.empty(4)
+    rotor = np.empty(4)
+    base_next = np.empty(n)
+    pert_next = np.empty(n)
+    for k in range(n_steps):
+        for j in range(n + 4):  # the unperturbed step, then n states and 3 inputs
+            x = states[k].copy()
+            cs = cstates[k].copy()
+            ff = ffs[k].copy()
+            if j > 0:
+                jj = j - 1
+                if jj < 12:
+                    h = 1e-6 * max(1.0, abs(x[jj]))
+                    x[jj] += h
+                elif jj < n:
+                    h = 1e-6 * max(1.0, abs(cs[carried[jj - 12]]))
+                    cs[carried[jj - 12]] += h
+                else:
+                    h = 1e-6
+                    ff[jj - n] += h
+            cascade_step(k, x, cs, ff, ref_p, ref_v, ref_a, ref_att, kinds, model, pos_lim,
+                         att_lim, gains, pos_mpc, att_mpc, u)
+            # rotors follow the command within the period (the model has no lag)
+            rotor[:] = 0.0
+            advance_period(x, rotor, u, d_zero, dt, n_sub, plant, f_min, f_max, 0.0)
+            target = base_next if j == 0 else pert_next
+            for i in range(12):
+                target[i] = x[i]
+            for i in range(nc):
+                target[12 + i] = cs[carried[i]]
+            if j > 0:
+                jj = j - 1
+                for i in range(n):
+                    col = (pert_next[i] - base_next[i]) / h
+                    if jj < n:
+                        a_out[k, i, jj] = col
+                    else:
+                        b_out[k, i, jj - n] = col
+
+
+def linearize_cascade(controller, states: np.ndarray, cstates: np.ndarray,  # type: ignore[no-untyped-def]
+                      feedforward: np.ndarray, plant_substeps: int = 10) -> LTVModel:
+    """Jacobians of one closed-loop period of ``controller`` and its model along a trial.
+
+    ``states`` (N, 12) and ``cstates`` (N, C) are the measured plant state and the controller
+    state before each step, ``feedforward`` (N, 3) the learned input that was applied.
+    Held moves of loops that run less often than every period are held at their recorded
+    values (a time-varying model of a multi-rate loop is exact in that sense).
+    """
+    core = controller.kernel_arguments()
+    params = controller.model
+    n_steps = states.shape[0]
+    n = 12 + len(_CARRIED)
+    a = np.zeros((n_steps, n, n))
+    b = np.zeros((n_steps, n, 3))
+    dt = controller.control_period / plant_substeps
+    _linearize(np.ascontiguousarray(states), np.ascontiguousarray(cstates),
+               np.ascontiguousarray(feedforward), _CARRIED, *core,
+               params.as_array(), float(params.min_rotor_thrust), float(params.max_rotor_thrust),
+               dt, plant_substeps, a, b)
+    return LTVModel(a, b)
+
+
+@numba.njit(cache=True)
+def _riccati(a, b, err, q, r, r_rate):  # type: ignore[no-untyped-def]
+    """LQ tracking on the model augmented with the previous feedforward change.
+
+    Augmented state ``[z_k, Δ_{k−1}]``, input ``w_k = Δ_k − Δ_{k−1}``; stage cost
+    ``q ‖e_k − z_k[:3]‖² + r ‖Δ_{k−1}‖² + r_rate ‖w_k‖²``. Penalizing the increments keeps
+    the learned signal smooth, where a per-sample penalty alone lets it spike to reach the
+    errors of the first and last samples (which the relative degree makes almost unreachable).
+    """
+    n_steps, n = a.shape[0], a.shape[1]
+    m = n + 3
+    s_mat = np.zeros((m, m))
+    s_vec = np.zeros(m)
+    for i in range(3):
+        s_mat[i, i] = q
+        s_vec[i] = q * err[n_steps, i]
+        s_mat[n + i, n + i] = r
+    gains = np.empty((n_steps, 3, m))
+    offsets = np.empty((n_steps, 3))
+    r_eye = r_rate * np.eye(3)
+    aa = np.zeros((m, m))
+    bb = np.zeros((m, 3))
+    for i in range(3):
+        aa[n + i, n + i] = 1.0
+        bb[n + i, i] = 1.0
+    for k in range(n_steps - 1, -1, -1):
+        aa[:n, :n] = a[k]
+        aa[:n, n:] = b[k]
+        bb[:n, :] = b[k]
+        sb = s_mat @ bb
+        g = r_eye + bb.T @ sb
+        g_inv = np.linalg.inv(g)
+        kk = g_inv @ (sb.T @ aa)
+        kf = g_inv @ (bb.T @ s_vec)
+        gains[k] = kk
+        offsets[k] = kf
+        acl = aa - bb @ kk
+        s_vec = acl.T @ s_vec
+        s_mat = aa.T @ (s_mat @ acl)
+        s_mat = 0.5 * (s_mat + s_mat.T)
+        if k > 0:
+            for i in range(3):
+                s_mat[i, i] += q
+                s_vec[i] += q * err[k, i]
+                s_mat[n + i, n + i] += r
+    z = np.zeros(m)
+    delta = np.empty((n_steps, 3))
+    for k in range(n_steps):
+        w = offsets[k] - gains[k] @ z
+        aa[:n, :n] = a[k]
+        aa[:n, n:] = b[k]
+        bb[:n, :] = b[k]
+        z = aa @ z + bb @ w
+        delta[k] = z[n:]
+    return delta
+
+
+def norm_optimal_step(model: LTVModel, error: np.ndarray, regularization: float = 1e-6,
+                      smoothness: float = 1e-2) -> np.ndarray:
+    """The norm-optimal change of the feedforward, (N, 3) m/s², for ``error`` (N + 1, 3) m.
+
+    Minimizes ``Σ_k ‖e_k − Δy_k‖² + regularization ‖Δf_k‖² + smoothness ‖Δf_k − Δf_{k−1}‖²``
+    on ``model`` (Δy = P Δf); ``error`` is the last trial's reference − measured position at
+    instants 0..N.
+    """
+    if error.shape != (model.steps + 1, 3):
+        raise ValueError(f"error: expected shape {(model.steps + 1, 3)}, got {error.shape}")
+    return _riccati(model.a, model.b, np.ascontiguousarray(error, dtype=float), 1.0,
+                    positive("regularization", regularization), positive("smoothness", smoothness))
