@@ -36,19 +36,26 @@ constraint ``p`` (largest violation per unit row norm):
 * if ``n_p`` is linearly dependent on ``W`` (:math:`J_2^\top n_p \approx 0`) and no
   :math:`r_j > 0` exists, the problem is primal infeasible.
 
-Every iterate is the exact minimiser over its working set with non-negative multipliers,
-so termination (no violated constraint) gives the constrained optimum to rounding error;
-it is not a clipped unconstrained solution.  A final "polish" recomputes ``z`` and the
-multipliers from the factorisation of the final working set,
+Every full step ends at the exact minimiser over its working set with non-negative
+multipliers, so termination (no violated constraint) gives the constrained optimum to
+rounding error; it is not a clipped unconstrained solution.  After each addition ``z``
+and the multipliers are recomputed from the factorisation of the working set,
 
 .. math::
 
     w = R_W^{-\top} b'_W,\quad g = J^\top f,\quad z = J_1 w - J_2 g_2,\quad
     \lambda_W = R_W^{-1}(w + g_1),\qquad b'_W = -b_W,
 
-so the result depends only on the optimal active set and not on accumulated step errors.
-The most common MPC case, no active constraint, is a fast path: :math:`z_0` is computed
-(:math:`n^2` flops) and checked against ``A z <= b`` (:math:`mn` flops) before anything else.
+so no rounding accumulates over the step sequence and the result depends only on the
+optimal active set.  The most common MPC case, no active constraint, is a fast path:
+:math:`z_0` is computed (:math:`n^2` flops) and checked against ``A z <= b``
+(:math:`mn` flops) before anything else.
+
+Optional warm start (``warm_start=True``): the working set *and its factorisation* from
+the previous solve are reused (they depend only on ``H``, ``A`` and the set, not on ``f``,
+``b``); rows with negative multipliers are dropped until the start is dual feasible, then
+the same iteration runs.  In receding-horizon MPC the previous active set is usually
+optimal again and a solve costs one equality-QP solve plus one feasibility check.
 
 Multipliers follow the usual sign convention
 :math:`H z + f + A^\top \lambda = 0,\ \lambda \ge 0,\ \lambda_i (a_i^\top z - b_i) = 0`.
@@ -167,6 +174,14 @@ class QPData(NamedTuple):
     warm_start: bool
 
 
+def _as_real_array(x: Any, name: str) -> np.ndarray:
+    """``np.asarray(x, float64)`` with a ``ValueError`` naming the field on failure."""
+    arr = np.asarray(x)
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"{name}: expected a real numeric array, got dtype {arr.dtype}")
+    return arr.astype(np.float64, copy=False)
+
+
 def setup_qp(
     H: np.ndarray,
     A: np.ndarray,
@@ -201,7 +216,7 @@ def setup_qp(
         Messages start with ``"H: "`` or ``"A: "`` naming the offending input (or the
         name of the offending keyword).
     """
-    H_arr = np.asarray(H, dtype=np.float64)
+    H_arr = _as_real_array(H, "H")
     if H_arr.ndim != 2 or H_arr.shape[0] != H_arr.shape[1] or H_arr.shape[0] == 0:
         raise ValueError(f"H: expected a non-empty square 2-D array, got shape {H_arr.shape}")
     if not np.all(np.isfinite(H_arr)):
@@ -228,7 +243,7 @@ def setup_qp(
     if not (np.all(np.isfinite(RinvT)) and np.all(np.isfinite(Hinv))):
         raise ValueError("H: too ill-conditioned to invert")
 
-    A_arr = np.asarray(A, dtype=np.float64)
+    A_arr = _as_real_array(A, "A")
     if A_arr.ndim == 1 and A_arr.size == 0:
         A_arr = np.zeros((0, n))
     if A_arr.ndim != 2 or A_arr.shape[1] != n:
@@ -602,9 +617,7 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
         info[3] = 0
 
     status = QP_SOLVED
-    changed = False  # working set modified since the last exact (z, u) computation
     while p >= 0:
-        changed = True
         up = 0.0  # multiplier of the constraint p being added
         added = False
         while not added:
@@ -669,12 +682,18 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
                 q -= 1
         if not added:
             break
+        # After a full step, (z, u) is the minimiser of the equality QP on the working
+        # set (G-I theory).  Recompute it exactly from the factorisation instead of
+        # keeping the step-accumulated values: this removes drift (an equality written as
+        # two opposite rows would otherwise look violated by rounding, and being exactly
+        # dependent, trigger a false infeasibility exit) and is the final polish when
+        # no violated row remains.  Rounding-level negative multipliers are clipped.
+        _eqp_solution(JT, R, wset, q, f, b, z, u, d, tmp)
+        for j in range(q):
+            if u[j] < 0.0:
+                u[j] = 0.0
         p = _most_violated(At, b, z, row_inv_norm, active, tol, slack)
 
-    if status == QP_SOLVED and changed:
-        # Polish: exact minimiser and multipliers of the equality QP on the final working
-        # set, so the result does not carry the rounding of the step sequence.
-        _eqp_solution(JT, R, wset, q, f, b, z, u, d, tmp)
     for j in range(q):
         lam[wset[j]] = u[j]
     for i in range(n):

@@ -1,0 +1,3 @@
+from quadilc.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,139 @@
+"""Command line: ``quadilc reproduce | run | check | plot | bench``.
+
+Bad input gives one line naming the key and the problem on stderr and exit status 2; no
+traceback, nothing half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+
+from quadilc.experiments.config import ConfigError, ExperimentConfig, load_config
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.toml"
+
+
+def _progress_bar(cfg: ExperimentConfig):  # type: ignore[no-untyped-def]
+    total = cfg.trials * len(cfg.controllers)
+    if not sys.stderr.isatty():
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="trial", file=sys.stderr, leave=False)
+
+    def tick(name: str, trial: int) -> None:
+        bar.set_description(name)
+        bar.update(1)
+
+    return bar, tick
+
+
+def _fly(cfg: ExperimentConfig, out: Path | None) -> int:
+    from quadilc.experiments.runner import run_experiment
+    from quadilc.report.plots import plot_all
+    from quadilc.report.store import write_results
+    from quadilc.report.tables import convergence_table, rmse_table
+
+    bar, tick = _progress_bar(cfg)
+    start = time.perf_counter()
+    result = run_experiment(cfg, tick)
+    if bar is not None:
+        bar.close()
+    print(f"{cfg.name}: {cfg.trials} trials x {len(cfg.controllers)} controllers")
+    print(rmse_table(result))
+    print()
+    print(convergence_table(result))
+    if out is not None:
+        dest = write_results(result, out, time.perf_counter() - start,
+                             extra=lambda tmp: plot_all(result, tmp))
+        print(f"\nresults in {dest} ({time.perf_counter() - start:.1f} s)")
+    failed = [f"{n} trial {t.trial + 1}: {t.status}" for n, r in result.runs.items()
+              for t in r.trials if not t.status.ok]
+    for line in failed:
+        print(f"note: {line}")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    if args.iterations is not None:
+        if args.iterations < 1:
+            raise ConfigError(f"--iterations: must be >= 1, got {args.iterations}")
+        cfg = ExperimentConfig(cfg.name, cfg.scenario, cfg.model, cfg.controllers,
+                               args.iterations, cfg.seed, cfg.raw)
+    return _fly(cfg, Path(args.out))
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    return _fly(cfg, Path(args.out) if args.out else None)
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    sc = cfg.scenario
+    print(f"{args.config}: ok ({type(sc.reference).__name__}, {sc.grid.steps} steps, "
+          f"{cfg.trials} trials, controllers {', '.join(cfg.controllers)})")
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from quadilc.report.plots import plot_all
+    from quadilc.report.store import ResultsDirError, load_results
+
+    out = Path(args.dir)
+    try:
+        result = load_results(out)
+    except ResultsDirError as exc:
+        raise ConfigError(str(exc)) from None
+    for p in plot_all(result, out):
+        print(p)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from quadilc import bench
+
+    return int(bench.main(args.rest))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="quadilc", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("reproduce", help="fly the paper's experiment for every controller")
+    p.add_argument("--iterations", type=int, default=None, help="trials (default: config)")
+    p.add_argument("--out", default="results", help="results directory (default: results)")
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), help=argparse.SUPPRESS)
+    p.set_defaults(func=_cmd_reproduce)
+    p = sub.add_parser("run", help="fly any scenario file")
+    p.add_argument("config")
+    p.add_argument("--out", default=None)
+    p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("check", help="validate a scenario file")
+    p.add_argument("config")
+    p.set_defaults(func=_cmd_check)
+    p = sub.add_parser("plot", help="redraw the plots of a results directory")
+    p.add_argument("dir")
+    p.set_defaults(func=_cmd_plot)
+    p = sub.add_parser("bench", help="benchmarks: sim | mpc | learning | all [--json PATH]")
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"quadilc: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("quadilc: interrupted", file=sys.stderr)
+        return 130
+
+

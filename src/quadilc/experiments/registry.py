@@ -1,0 +1,90 @@
+"""Controllers by name: the one place where strings become objects.
+
+Feedback controllers share one cascade structure and differ in their loops' laws; learning
+controllers are a feedback controller plus a law (composition). Tunings are stated here once
+and are the same for every reference, disturbance and vehicle (nothing is tuned per scenario).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from quadilc.control.controllers import CascadeController, CascadeSettings, PIDGains, SMCGains
+from quadilc.control.mpc import MPCSettings
+from quadilc.learning.controller import LearningController, SafetySettings
+from quadilc.learning.laws import (
+    LearningLaw,
+    NormOptimalLaw,
+    PaperTanhLaw,
+    PDLeadLaw,
+    RobustInverseLaw,
+    SignSafeTanhLaw,
+    SMCILCLaw,
+)
+from quadilc.plant.params import QuadrotorParams
+from quadilc.references import Reference
+
+#: The paper's MPC (p = 10, M = 5, q = 1, r = 0.1) on the position loop, predicting at 0.1 s.
+POSITION_MPC = MPCSettings(period=0.1, horizon=10, control_horizon=5, q=1.0, r=0.1)
+#: Attitude MPC, same horizons, sized to the attitude authority (NOTES §2).
+ATTITUDE_MPC = MPCSettings(period=0.01, horizon=10, control_horizon=5, q=1.0, q_rate=0.01,
+                           r=1e-4, error_bound=1.0, correction_gain=0.05)
+#: Attitude PD with the same closed-loop poles as the attitude MPC (ωn ≈ 6 rad/s, ζ ≈ 0.7).
+ATTITUDE_PD = PIDGains(kp=36.0, kd=8.3)
+
+FEEDBACK: dict[str, CascadeSettings] = {
+    "mpc": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC),
+    "pid": CascadeSettings(position=PIDGains(kp=2.5, kd=1.6, ki=0.5), attitude=ATTITUDE_PD),
+    "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=0.2, linear=1.5),
+                           attitude=ATTITUDE_PD),
+}
+
+
+@dataclass(frozen=True)
+class LearningPreset:
+    feedback: str
+    law: Callable[[], LearningLaw]
+    safety: SafetySettings
+    description: str
+
+
+LEARNING: dict[str, LearningPreset] = {
+    "mpc-ilc": LearningPreset("mpc", NormOptimalLaw, SafetySettings(),
+                              "MPC + norm-optimal ILC on the linearized flown closed loop"),
+    "mpc-ilc-paper": LearningPreset(
+        "mpc", lambda: PaperTanhLaw(reading="trial"), SafetySettings(enabled=False),
+        "MPC + the paper's tanh law as written (Δ between trials), no safety net"),
+    "mpc-ilc-paper-time": LearningPreset(
+        "mpc", lambda: PaperTanhLaw(reading="time"), SafetySettings(enabled=False),
+        "MPC + the paper's tanh law as written (Δ in time), no safety net"),
+    "mpc-ilc-tanh": LearningPreset("mpc", SignSafeTanhLaw, SafetySettings(),
+                                   "MPC + sign-safe tanh-scheduled PD-ILC with lead and Q"),
+    "mpc-ilc-pd": LearningPreset("mpc", PDLeadLaw, SafetySettings(),
+                                 "MPC + PD-ILC with relative-degree lead and Q-filter"),
+    "smc-ilc": LearningPreset("smc", SMCILCLaw, SafetySettings(),
+                              "sliding-mode control + sliding-mode ILC"),
+    "robust-ilc": LearningPreset("pid", RobustInverseLaw, SafetySettings(),
+                                 "PID + robust inverse-model ILC (fixed nominal model, β, Q)"),
+}
+
+CONTROLLERS = tuple(FEEDBACK) + tuple(LEARNING)
+
+
+def make_controller(name: str, reference: Reference, model: QuadrotorParams,
+                    control_period: float = 0.01, duration: float = 20.0
+                    ) -> CascadeController | LearningController:
+    """Build a registered controller for ``reference`` with the vehicle ``model``.
+
+    ``duration`` (s) is the trial length a learning controller learns over.
+    """
+    if name in FEEDBACK:
+        return CascadeController(reference, model, FEEDBACK[name], control_period, name,
+                                 duration)
+    if name in LEARNING:
+        preset = LEARNING[name]
+        fb = CascadeController(reference, model, FEEDBACK[preset.feedback], control_period,
+                               preset.feedback, duration)
+        steps = int(round(duration / control_period))
+        return LearningController(fb, preset.law(), steps, name, preset.safety)
+    raise ValueError(f"controller: unknown name {name!r}; choose from {', '.join(CONTROLLERS)}")
