@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from quadilc.experiments.config import ConfigError, ExperimentConfig, load_config
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.toml"
@@ -96,7 +95,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from quadilc import bench
+    from quadilc import bench  # type: ignore[attr-defined]
 
     return int(bench.main(args.rest))
 

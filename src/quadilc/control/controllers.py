@@ -207,7 +207,7 @@ class CascadeController:
         if k + self._lookahead >= self._tables.pos.shape[0]:
             self._tables = self._tabulate(2 * (k + self._lookahead))
         u = np.empty(4)
-        flags = cascade_step(k, np.asarray(measurement, dtype=float), state,
+        flags = cascade_step(k, np.asarray(measurement, dtype=float), state,  # type: ignore[call-arg]
                              self._zero_ff if feedforward is None else feedforward,
                              *self.kernel_arguments(), u)
         return u, int(flags)

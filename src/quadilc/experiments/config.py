@@ -11,9 +11,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-
-from quadilc.disturbances import Disturbance, MeasurementNoise, make_disturbance
-from quadilc.disturbances import make_measurement_noise
+from quadilc.disturbances import (
+    Disturbance,
+    MeasurementNoise,
+    make_disturbance,
+    make_measurement_noise,
+)
 from quadilc.experiments.registry import CONTROLLERS
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference, make_reference

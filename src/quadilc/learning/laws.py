@@ -58,7 +58,8 @@ class LearningContext:
 
 
 class LearningLaw(Protocol):
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
         """The next trial's feedforward (N, 3)."""
@@ -180,7 +181,7 @@ class NormOptimalLaw:
     """
 
     regularization: float = 1e-6
-    smoothness: float = 1e-2
+    smoothness: float = 5e-3
     relinearize: bool = True
     qfilter: QFilter | None = None
     name: str = "norm-optimal"

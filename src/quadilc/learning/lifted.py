@@ -136,10 +136,11 @@ def linearize_cascade(controller, states: np.ndarray, cstates: np.ndarray,  # ty
     a = np.zeros((n_steps, n, n))
     b = np.zeros((n_steps, n, 3))
     dt = controller.control_period / plant_substeps
-    _linearize(np.ascontiguousarray(states), np.ascontiguousarray(cstates),
-               np.ascontiguousarray(feedforward), _CARRIED, *core,
-               params.as_array(), float(params.min_rotor_thrust), float(params.max_rotor_thrust),
-               dt, plant_substeps, a, b)
+    args = (np.ascontiguousarray(states), np.ascontiguousarray(cstates),
+            np.ascontiguousarray(feedforward), _CARRIED, *core, params.as_array(),
+            float(params.min_rotor_thrust), float(params.max_rotor_thrust), dt, plant_substeps,
+            a, b)
+    _linearize(*args)
     return LTVModel(a, b)
 
 

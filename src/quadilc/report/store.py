@@ -97,7 +97,7 @@ def write_results(result: ExperimentResult, out: str | Path, wall_time: float,
                 arrays[f"trial{j}_reference"] = t.reference
                 arrays[f"trial{j}_inputs"] = t.inputs
                 arrays[f"trial{j}_disturbances"] = t.disturbances
-            np.savez_compressed(tmp / "logs" / f"{name}.npz", **arrays)
+            np.savez_compressed(tmp / "logs" / f"{name}.npz", **arrays)  # type: ignore[arg-type]
         if extra is not None:
             extra(tmp)
         old = None
