@@ -19,15 +19,17 @@ Every function returns a plain dict and prints a summary. DAQP and OSQP are the 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import json
 import math
+import os
 import resource
 import statistics
 import sys
 import time
 import tracemalloc
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numba
@@ -44,8 +46,8 @@ from quadilc.learning.lifted import linearize_cascade, norm_optimal_step
 from quadilc.plant.dynamics import Quadrotor
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Lemniscate
-from quadilc.sim.runner import SafetyBounds, Scenario, run_trial
 from quadilc.sim.grid import TimeGrid
+from quadilc.sim.runner import SafetyBounds, Scenario, run_trial
 
 __all__ = ["bench_learning", "bench_mpc", "bench_sim", "main"]
 
@@ -61,6 +63,22 @@ def _median_time(fn: Callable[[], Any], repeats: int) -> tuple[float, list[float
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times), times
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence C-level writes to stdout (file descriptor 1) inside the block."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def _ratio(a: float, b: float) -> float:
@@ -106,7 +124,9 @@ def bench_sim(repeats: int = 5, scipy_repeats: int = 3) -> dict[str, Any]:
     grid = TimeGrid(duration=20.0, control_period=0.01, plant_substeps=10)
     quad = Quadrotor(params)
     u = quad.hover_input()
-    scenario = Scenario(params, Lemniscate(), grid=grid, initial="rest",
+    # start on the moving reference (velocity, tilt and rates) so the flight is not an
+    # equilibrium: with the hover input it drifts and tumbles, a real integration workload
+    scenario = Scenario(params, Lemniscate(), grid=grid, initial="reference",
                         bounds=SafetyBounds(max_position_error=1e9, max_tilt=1e9))
     ctrl = _ConstantInput(u, grid.control_period)
     result = run_trial(scenario, ctrl)  # warm-up (compiles or loads the numba cache)
@@ -151,8 +171,9 @@ def bench_sim(repeats: int = 5, scipy_repeats: int = 3) -> dict[str, Any]:
     print(f"  scipy solve_ivp RK45, per period  {out['scipy_per_period_ms']:9.2f} ms  "
           f"-> quadilc {out['ratio_per_period']:.0f}x faster")
     print(f"  scipy solve_ivp RK45, whole 20 s  {out['scipy_whole_horizon_ms']:9.2f} ms  "
-          f"-> quadilc {out['ratio_whole_horizon']:.1f}x faster")
-    print(f"  end-state max |diff| vs scipy (per period): {end_diff:.2e}")
+          f"-> ratio {out['ratio_whole_horizon']:.2f} (scipy time / quadilc time)")
+    print(f"  end-state max |diff| vs scipy: per period {end_diff:.2e}, whole horizon "
+          f"{out['end_state_max_abs_diff_whole']:.2e}")
     return out
 
 
@@ -227,8 +248,8 @@ def _collect_qps(rec: _Recorder, result: Any, bound: float | None
         for a in range(3):
             dhat = rec.cstates[k, CS_POS + 4 * a]
             ff = np.ascontiguousarray(acc[k, :, a])
-            _, status = solve_axis_mpc(data, err_p[k, a], err_v[k, a], ff, dhat, -lim, lim)
-            if status == QP_SOLVED:
+            solved = solve_axis_mpc(data, err_p[k, a], err_v[k, a], ff, dhat, -lim, lim)
+            if solved[1] == QP_SOLVED:
                 fs.append(data.f.copy())
                 bs.append(data.b.copy())
                 active += int(data.qp.info[1] > 0)
@@ -249,7 +270,7 @@ def bench_mpc(json_path: str | None = None, target_active: float = 0.25) -> dict
     """The MPC's own QP sequence: project kernel vs DAQP vs OSQP, and one control step."""
     ctrl, rec, result, _ = _fly_mpc(20.0)
     # the tightest bound, from a ladder, that keeps every QP feasible and activates enough
-    data, fs, bs, frac, bound = None, np.empty(0), np.empty(0), 0.0, 0.0
+    data, fs, bs, frac, bound = None, np.empty((0, 0)), np.empty((0, 0)), 0.0, 0.0
     natural = _collect_qps(rec, result, None)[3]
     for bound in (6.0, 4.0, 3.0, 2.5, 2.0, 1.5, 1.2, 1.0, 0.8):
         data, fs, bs, frac = _collect_qps(rec, result, bound)
@@ -353,8 +374,9 @@ def bench_mpc(json_path: str | None = None, target_active: float = 0.25) -> dict
                 total += res.info.solve_time
             osqp_internal[0] = total
 
-        osqp_loop()
-        t_osqp, _ = _median_time(osqp_loop, 3)
+        with _quiet_stdout():  # OSQP 1.x prints "Polishing not needed" from C
+            osqp_loop()
+            t_osqp, _ = _median_time(osqp_loop, 3)
         out["osqp_us"] = 1e6 * t_osqp / count
         out["osqp_internal_us"] = 1e6 * osqp_internal[0] / count
         out["osqp_max_abs_diff"] = float(np.max(np.abs(zo - z_ref)))
@@ -449,7 +471,7 @@ def bench_learning(lengths: tuple[int, ...] = (2_000, 20_000, 200_000)) -> dict[
         })
         del model, delta, ctrl, rec, result
         gc.collect()
-    for prev, row in zip(rows, rows[1:]):
+    for prev, row in zip(rows, rows[1:], strict=False):
         decades = math.log10(row["samples"] / prev["samples"])
         row["time_growth_per_decade"] = (row["total_s"] / prev["total_s"]) ** (1 / decades)
         row["memory_growth_per_decade"] = (

@@ -47,8 +47,11 @@ def _mpc_like_rhs(rng: np.random.Generator, n_soft: int = 20) -> tuple[np.ndarra
 
 
 def _scale(H: np.ndarray, f: np.ndarray, b: np.ndarray, z: np.ndarray) -> float:
-    return 1.0 + np.max(np.abs(f)) + np.max(np.abs(b), initial=0.0) + np.max(np.abs(H)) * np.max(
-        np.abs(z)
+    return (
+        1.0
+        + np.max(np.abs(f))
+        + np.max(np.abs(b), initial=0.0)
+        + np.max(np.abs(H)) * np.max(np.abs(z))
     )
 
 
@@ -127,24 +130,24 @@ def test_matches_tight_daqp_reference() -> None:
 
 
 def test_constrained_optimum_is_not_the_clipped_unconstrained_solution() -> None:
-    # Strongly coupled H: clipping -H^{-1} f to the box is feasible but not optimal.
-    H = np.array([[2.0, 1.8], [1.8, 2.0]])
+    # Coupled H: the unconstrained minimiser is (2, 0); clipping it to the box gives (1, 0),
+    # but with z0 = 1 held the optimal z1 is (1.8 - 0.9 * 1) / 1 = 0.9.
+    H = np.array([[1.0, 0.9], [0.9, 1.0]])
     A = np.vstack([np.eye(2), -np.eye(2)])
     b = np.ones(4)
-    f = np.array([-6.0, 1.0])
+    f = -H @ np.array([2.0, 0.0])
     sol = DenseQP(H, A).solve(f, b)
     assert sol.status == QP_SOLVED
+    np.testing.assert_allclose(sol.z, [1.0, 0.9], rtol=0, atol=1e-15)
+    assert sol.active.tolist() == [True, False, False, False]
+    np.testing.assert_allclose(sol.lam, [0.19, 0.0, 0.0, 0.0], rtol=0, atol=1e-15)
     _assert_kkt(H, f, A, b, sol.z, sol.lam)
     z_clip = np.clip(-np.linalg.solve(H, f), -1.0, 1.0)
 
     def cost(z: np.ndarray) -> float:
         return float(0.5 * z @ H @ z + f @ z)
 
-    assert cost(sol.z) < cost(z_clip) - 1e-3
-    # Exact solution: z0 = 1 (active), z1 = (-f1 - H10) / H11 = -1.4 -> clipped to -1? No:
-    # with z0 = 1, the free minimiser is z1 = -(1 + 1.8) / 2 = -1.4, so z1 = -1 is active too.
-    np.testing.assert_allclose(sol.z, [1.0, -1.0], atol=1e-14)
-    assert sol.active.tolist() == [True, False, False, True]
+    assert cost(sol.z) < cost(z_clip) - 0.1
 
 
 def test_row_scaling_does_not_change_solution() -> None:
@@ -162,20 +165,24 @@ def test_row_scaling_does_not_change_solution() -> None:
 
 def test_degenerate_rows_duplicates_equalities_and_zero_rows() -> None:
     rng = np.random.default_rng(11)
-    for trial in range(100):
+    z_feas = np.zeros(N)
+    z_feas[N_U] = 1.0  # u = 0, s = 1 satisfies every row of _mpc_like_qp
+    for _ in range(100):
         H, A = _mpc_like_qp(rng)
         f, b = _mpc_like_rhs(rng)
         k = 2 * N_U + 1
         A[k + 1], b[k + 1] = A[k], b[k]  # duplicate row
         A[k + 3], b[k + 3] = 3.0 * A[k + 2], 3.0 * b[k + 2]  # scaled duplicate
-        A[k + 5], b[k + 5] = -A[k + 4], -b[k + 4]  # equality written as two inequalities
+        b[k + 4] = A[k + 4] @ z_feas  # equality written as two opposite inequalities
+        A[k + 5], b[k + 5] = -A[k + 4], -b[k + 4]
         A[k + 6], b[k + 6] = 0.0, 0.5  # zero row, satisfied
-        f = f * 10.0  # push the optimum into the constraints
-        sol = DenseQP(H, A, warm_start=bool(trial % 2)).solve(f, b)
-        assert sol.status == QP_SOLVED
-        _assert_kkt(H, f, A, b, sol.z, sol.lam)
-        _assert_optimal_by_certificate(H, f, A, b, sol.z)
-        assert abs(A[k + 4] @ sol.z - b[k + 4]) <= 1e-9 * (1 + abs(b[k + 4]))
+        qp = DenseQP(H, A, warm_start=True)
+        for ff in (10.0 * f, 12.0 * f, -10.0 * f):  # second/third solve start warm
+            sol = qp.solve(ff, b)
+            assert sol.status == QP_SOLVED
+            _assert_kkt(H, ff, A, b, sol.z, sol.lam)
+            _assert_optimal_by_certificate(H, ff, A, b, sol.z)
+            assert abs(A[k + 4] @ sol.z - b[k + 4]) <= 1e-9 * (1 + abs(b[k + 4]))
 
 
 # --------------------------------------------------------------------------------------
@@ -369,7 +376,9 @@ def test_non_contiguous_and_non_float_inputs_are_converted() -> None:
         sol = qp.solve(ff, bb)  # type: ignore[arg-type]
         np.testing.assert_array_equal(sol.z, ref.z)
     ints = qp.solve(np.arange(N), np.full(b.size, 2))
-    np.testing.assert_array_equal(ints.z, qp.solve(np.arange(N, dtype=float), np.full(b.size, 2.0)).z)
+    np.testing.assert_array_equal(
+        ints.z, qp.solve(np.arange(N, dtype=float), np.full(b.size, 2.0)).z
+    )
 
 
 def test_solution_is_frozen_and_owns_its_arrays() -> None:

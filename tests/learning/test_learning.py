@@ -1,0 +1,132 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from quadilc.disturbances import PaperDisturbance
+from quadilc.experiments.config import load_config
+from quadilc.experiments.registry import make_controller
+from quadilc.experiments.runner import run_experiment
+from quadilc.learning.analysis import convergence, iterate, norm_optimal_learning_matrix
+from quadilc.learning.controller import LearningController, SafetySettings
+from quadilc.learning.laws import LearningContext, PaperTanhLaw, PDLeadLaw, TrialRecord
+from quadilc.learning.lifted import linearize_cascade, norm_optimal_step
+from quadilc.plant.params import QuadrotorParams
+from quadilc.references import Circle
+from quadilc.sim.grid import TimeGrid
+from quadilc.sim.runner import Scenario, run_trial
+
+P = QuadrotorParams.paper()
+
+
+def _lifted_double_integrator(n, dt=0.05, damping=0.3):
+    # a stable, lightly damped second-order discrete plant: lower-triangular Toeplitz P
+    a = np.array([[1, dt], [-dt, 1 - damping * dt]])
+    b = np.array([0.5 * dt * dt, dt])
+    h = [(np.linalg.matrix_power(a, k) @ b)[0] for k in range(n)]
+    return np.array([[h[i - j] if i >= j else 0.0 for j in range(n)] for i in range(n)])
+
+
+@pytest.mark.parametrize("gain", [50.0, 400.0, 4000.0])
+def test_monotone_exactly_when_the_norm_condition_holds(gain):
+    p = _lifted_double_integrator(40)
+    lead = np.eye(40, k=1)  # one-sample lead: L = gain * shift
+    lmat = gain * lead
+    c = convergence(p, lmat)
+    rng = np.random.default_rng(0)
+    worst_growth = 0.0
+    for _ in range(20):
+        e0 = rng.normal(size=40)
+        norms = iterate(p, lmat, e0, 6)
+        worst_growth = max(worst_growth, float(np.max(np.diff(norms))))
+    # with the top right singular vector of (I - P L) as the initial error, it grows iff norm > 1
+    t = np.eye(40) - p @ lmat
+    _, _, vt = np.linalg.svd(t)
+    grows = np.linalg.norm(t @ vt[0]) > 1.0
+    assert grows == (not c.monotone)
+    if c.monotone:
+        assert worst_growth <= 1e-12
+
+
+def test_norm_optimal_matrix_converges_monotonically():
+    p = _lifted_double_integrator(30)
+    c = convergence(p, norm_optimal_learning_matrix(p, 1e-3))
+    assert c.monotone and c.spectral_radius < 1
+
+
+def test_lifted_model_predicts_the_nonlinear_closed_loop():
+    ref = Circle()
+    steps = 300
+    ctl = make_controller("mpc-ilc", ref, P, duration=3.0)
+    sc = Scenario(params=P, reference=ref, grid=TimeGrid(3.0, 0.01, 10))
+    assert isinstance(ctl, LearningController)
+    ctl.feedforward[:] = 0.0
+
+    class Keep:
+        name = "keep"
+
+        def update(self, ff, record, ctx):
+            self.record = record
+            return ff
+
+    keep = Keep()
+    ctl.law = keep
+    base = run_trial(sc, ctl)
+    rec = keep.record
+    model = linearize_cascade(ctl.feedback, rec.states, rec.controller_states, rec.feedforward)
+    t = np.arange(steps) * 0.01
+    delta = np.stack([0.05 * np.sin(2 * t), 0.05 * np.cos(3 * t), 0.03 + 0 * t], axis=1)
+    ctl.feedforward = delta.copy()
+    moved = run_trial(sc, ctl)
+    actual = moved.states[:, :3] - base.states[:, :3]
+    predicted = model.apply(delta)
+    assert np.abs(actual).max() > 5e-3
+    assert np.abs(actual - predicted).max() < 0.02 * np.abs(actual).max()
+
+
+def test_norm_optimal_step_reduces_the_model_error():
+    rng = np.random.default_rng(1)
+    n, dim = 200, 8
+    a = np.tile(np.eye(dim) * 0.95, (n, 1, 1))
+    a[:, 0, 6] = a[:, 1, 7] = a[:, 2, 5] = 0.01
+    b = np.zeros((n, dim, 3))
+    b[:, 6, 0] = b[:, 7, 1] = b[:, 5, 2] = 0.01
+    from quadilc.learning.lifted import LTVModel
+
+    model = LTVModel(a, b)
+    err = model.apply(rng.normal(size=(n, 3)))
+    delta = norm_optimal_step(model, err, 1e-9, 1e-9)
+    assert np.linalg.norm(err - model.apply(delta)) < 0.05 * np.linalg.norm(err)
+
+
+def test_mpc_ilc_meets_the_paper_targets():
+    cfg = load_config("configs/paper.toml")
+    cfg = dataclasses.replace(cfg, controllers=("mpc-ilc",))
+    rmse = run_experiment(cfg).runs["mpc-ilc"].rmse()
+    assert np.all(rmse[1] <= 0.0101), rmse[1]
+    assert np.all(rmse[4] <= 0.005), rmse[4]
+    r3 = np.linalg.norm(rmse, axis=1)
+    assert np.all(np.diff(r3) < 0), r3
+
+
+def test_safety_monitor_rolls_back_a_diverging_law():
+    ref = Circle()
+    sc = Scenario(params=P, reference=ref, disturbance=PaperDisturbance(gains=(0.02,) * 3 + (0,) * 3),
+                  grid=TimeGrid(4.0, 0.01, 10))
+    fb = make_controller("mpc", ref, P, duration=4.0)
+    ctl = LearningController(fb, PaperTanhLaw(kp=0.0, kd=2000.0, reading="time"), 400,
+                             safety=SafetySettings(growth_limit=1.1))
+    results = [run_trial(sc, ctl, trial=j) for j in range(4)]
+    assert any(r.diagnostics.rolled_back for r in results)
+    assert results[-1].diagnostics.learning_gain < 1.0
+    assert np.all(np.abs(ctl.feedforward) <= ctl.safety.max_feedforward)
+
+
+def test_pd_law_shape_and_lead():
+    rec = TrialRecord(states=np.zeros((10, 12)), controller_states=np.zeros((10, 37)),
+                      feedforward=np.zeros((10, 3)), error=np.arange(33.0).reshape(11, 3),
+                      error_rate=np.zeros((11, 3)), control_period=0.01)
+    law = PDLeadLaw(kp=1.0, kd=0.0, lead_time=0.02, qfilter=None)
+    out = law.update(np.zeros((10, 3)), rec, LearningContext(feedback=None))
+    assert out.shape == (10, 3)
+    assert np.array_equal(out[0], rec.error[2])
