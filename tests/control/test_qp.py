@@ -401,18 +401,21 @@ def test_solution_is_frozen_and_owns_its_arrays() -> None:
 
 
 # Not cached on purpose: a cached caller keeps the kernel version it was compiled against.
+# Plain loops (no slicing/allocation) keep its compile time low.
 @numba.njit
-def _solve_many(data: QPData, F: np.ndarray, B: np.ndarray, Z: np.ndarray) -> np.ndarray:
-    status = np.empty(F.shape[0], dtype=np.int64)
-    f = np.empty(F.shape[1])
-    b = np.empty(B.shape[1])
-    z = np.empty(F.shape[1])
+def _solve_many(
+    data: QPData, F: np.ndarray, B: np.ndarray, f: np.ndarray, b: np.ndarray, Z: np.ndarray
+) -> int:
+    """Solve problem k with f = F[k], b = B[k] into Z[k]; return the number solved."""
+    n_solved = 0
     for k in range(F.shape[0]):
-        f[:] = F[k]
-        b[:] = B[k]
-        status[k] = solve_qp_kernel(data, f, b, z)
-        Z[k] = z
-    return status
+        for i in range(f.shape[0]):
+            f[i] = F[k, i]
+        for i in range(b.shape[0]):
+            b[i] = B[k, i]
+        if solve_qp_kernel(data, f, b, Z[k]) == QP_SOLVED:
+            n_solved += 1
+    return n_solved
 
 
 @pytest.mark.parametrize("warm", [False, True])
@@ -424,10 +427,9 @@ def test_kernel_is_callable_from_njit_code(warm: bool) -> None:
     B = np.empty((K, A.shape[0]))
     for k in range(K):
         F[k], B[k] = _mpc_like_rhs(rng)
-    Z = np.empty((K, N))
+    Z = np.full((K, N), np.nan)
     data = setup_qp(H, A, warm_start=warm)
-    status = _solve_many(data, F, B, Z)
-    assert np.all(status == QP_SOLVED)
+    assert _solve_many(data, F, B, np.empty(N), np.empty(A.shape[0]), Z) == K
     qp = DenseQP(H, A)
     for k in range(K):
         np.testing.assert_allclose(Z[k], qp.solve(F[k], B[k]).z, rtol=0, atol=1e-12)
