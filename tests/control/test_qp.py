@@ -294,6 +294,14 @@ def test_nonfinite_input_gives_status_and_zeros(where: str, bad: float) -> None:
     np.testing.assert_allclose(again.z, good.z, rtol=0, atol=1e-13)
 
 
+def test_overflow_never_returns_inf() -> None:
+    H = np.array([[1.0, 0.9], [0.9, 1.0]])  # -H^{-1} f overflows for |f| ~ 1e308
+    qp = DenseQP(H, np.vstack([np.eye(2), -np.eye(2)]))
+    sol = qp.solve(np.array([1e308, -1e308]), np.full(4, 1e308))
+    assert sol.status == QP_NONFINITE
+    np.testing.assert_array_equal(sol.z, [0.0, 0.0])
+
+
 def test_iteration_limit_is_reported() -> None:
     rng = np.random.default_rng(4)
     for _ in range(200):

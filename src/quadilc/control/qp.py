@@ -94,7 +94,7 @@ QP_SOLVED = 1
 QP_INFEASIBLE = -1
 #: Iteration limit hit (numerical cycling); ``z_out`` holds the last dual iterate.
 QP_MAX_ITER = -2
-#: ``f`` or ``b`` contains NaN/inf; ``z_out`` is set to zeros.
+#: ``f`` or ``b`` contains NaN/inf (or the solve overflowed); ``z_out`` is set to zeros.
 QP_NONFINITE = -3
 
 _SYM_RTOL = 1e-12
@@ -506,7 +506,8 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
         * :data:`QP_INFEASIBLE` / :data:`QP_MAX_ITER` -- ``z_out`` is the last dual
           iterate: the minimiser of the QP restricted to the rows of the final working
           set (finite, satisfies those rows, but generally violates others).
-        * :data:`QP_NONFINITE` -- ``f`` or ``b`` has NaN/inf; ``z_out`` is all zeros.
+        * :data:`QP_NONFINITE` -- ``f`` or ``b`` has NaN/inf (or the solve overflowed,
+          ``|f|, |b| ~ 1e308``); ``z_out`` is all zeros, ``data.lam`` zero.
 
         ``data.info`` holds ``[iterations, working-set size, status]`` in every case.
         The kernel allocates nothing and does not validate shapes (use
@@ -607,10 +608,14 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
         # Fast path: most MPC steps have no active constraint.
         p = _most_violated(At, b, z, row_inv_norm, active, tol, slack)
         if p < 0:
+            status = QP_SOLVED
             for i in range(n):
-                z_out[i] = z[i]
-            info[2] = QP_SOLVED
-            return QP_SOLVED
+                if not np.isfinite(z[i]):
+                    status = QP_NONFINITE  # overflow (|f| ~ 1e308)
+            for i in range(n):
+                z_out[i] = z[i] if status == QP_SOLVED else 0.0
+            info[2] = status
+            return status
         for i in range(n):
             for j in range(n):
                 JT[i, j] = RinvT[i, j]
@@ -694,6 +699,15 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
                 u[j] = 0.0
         p = _most_violated(At, b, z, row_inv_norm, active, tol, slack)
 
+    for i in range(n):
+        if not np.isfinite(z[i]):
+            status = QP_NONFINITE  # overflow: never hand out inf/NaN
+    if status == QP_NONFINITE:
+        q = 0
+        for i in range(n):
+            z[i] = 0.0
+        for i in range(m):
+            active[i] = False
     for j in range(q):
         lam[wset[j]] = u[j]
     for i in range(n):
