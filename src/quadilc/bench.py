@@ -308,7 +308,7 @@ def bench_mpc(json_path: str | None = None, target_active: float = 0.25) -> dict
 
     out: dict[str, Any] = {
         "qp_count": count, "n_variables": nz, "n_constraints": int(a_mat.shape[0]),
-        "input_bound": bound, "active_fraction": frac, "active_fraction_natural_bounds": natural,
+        "input_bound": bound, "active_fraction": frac, "active_fraction_unbounded_inputs": natural,
         "quadilc_qp_us": kernel_us, "quadilc_dense_python_us": dense_us,
         "quadilc_solved": solved, "quadilc_kkt_residual": kkt_quadilc,
     }
@@ -400,7 +400,7 @@ def bench_mpc(json_path: str | None = None, target_active: float = 0.25) -> dict
 
     print(f"== mpc: {count} position-MPC QPs (n={nz}, m={a_mat.shape[0]}) from a 20 s "
           f"lemniscate flight, |input| <= {bound} m/s^2 ==")
-    print(f"  bounds active on {100 * frac:.1f} % of QPs (natural limits: "
+    print(f"  bounds active on {100 * frac:.1f} % of QPs (no input bounds: "
           f"{100 * natural:.1f} %); solved {solved}/{count}")
     print(f"  quadilc solve_qp_kernel (njit loop) {kernel_us:8.3f} us/QP   KKT residual "
           f"{kkt_quadilc:.1e}")

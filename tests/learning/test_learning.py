@@ -111,8 +111,8 @@ def test_mpc_ilc_meets_the_paper_targets():
 
 def test_safety_monitor_rolls_back_a_diverging_law():
     ref = Circle()
-    sc = Scenario(params=P, reference=ref, disturbance=PaperDisturbance(gains=(0.02,) * 3 + (0,) * 3),
-                  grid=TimeGrid(4.0, 0.01, 10))
+    dist = PaperDisturbance(gains=(0.02,) * 3 + (0,) * 3)
+    sc = Scenario(params=P, reference=ref, disturbance=dist, grid=TimeGrid(4.0, 0.01, 10))
     fb = make_controller("mpc", ref, P, duration=4.0)
     ctl = LearningController(fb, PaperTanhLaw(kp=0.0, kd=2000.0, reading="time"), 400,
                              safety=SafetySettings(growth_limit=1.1))
