@@ -798,6 +798,9 @@ class DenseQP:
     ``DenseQP(H, A)`` factorises once; ``solve(f, b)`` then solves
     ``min 1/2 z^T H z + f^T z s.t. A z <= b`` for new ``f`` (n,) and ``b`` (m,).
     Not thread-safe (the workspace is shared); use one instance per thread.
+    ``warm_start=True`` seeds each solve with the previous optimal working set and its
+    factorisation (same optimum, fewer iterations on slowly varying MPC data).
+    ``data`` is the :class:`QPData` to hand to numba code.
 
     The compiled kernel is called through its specialised entry point, which skips
     numba's per-call argument type resolution (about 1 microsecond for a NamedTuple).
