@@ -111,9 +111,8 @@ def cascade_step(k, meas, cs, ff, ref_p, ref_v, ref_a, ref_att, kinds, model, po
                 cs[base] = update_disturbance_estimate(pos_mpc, cs[base], cs[base + 1],
                                                        cs[base + 2], x[ax], x[6 + ax])
             if k % n_pos == 0:
-                p = pos_mpc.free.shape[0] // 2
-                fa = np.empty(p)
-                for i in range(p):
+                fa = pos_mpc.ff_acc
+                for i in range(fa.shape[0]):
                     fa[i] = ref_a[k + i * h_pos, ax]
                 move, status = solve_axis_mpc(pos_mpc, err, err_rate, fa, cs[base],
                                               pos_lim[ax, 0], pos_lim[ax, 1])
@@ -158,9 +157,8 @@ def cascade_step(k, meas, cs, ff, ref_p, ref_v, ref_a, ref_att, kinds, model, po
                 cs[base] = update_disturbance_estimate(att_mpc, cs[base], cs[base + 1],
                                                        cs[base + 2], ang, rate)
             if k % n_att == 0:
-                p = att_mpc.free.shape[0] // 2
-                fa = np.empty(p)
-                for i in range(p):
+                fa = att_mpc.ff_acc
+                for i in range(fa.shape[0]):
                     fa[i] = ref_att[k + i * h_att, 6 + ax]
                 move, status = solve_axis_mpc(att_mpc, err, err_rate, fa, cs[base],
                                               att_lim[ax, 0], att_lim[ax, 1])

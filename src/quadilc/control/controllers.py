@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -312,12 +312,3 @@ def command_limits(model: QuadrotorParams, s: CascadeSettings
     att = np.array([[-roll / model.Ix, roll / model.Ix], [-roll / model.Iy, roll / model.Iy],
                     [-yaw, yaw]])
     return pos, att
-
-
-@dataclass(frozen=True)
-class ControllerPreset:
-    """A named cascade configuration (the registry's entries)."""
-
-    name: str
-    settings: CascadeSettings
-    description: str = field(default="")

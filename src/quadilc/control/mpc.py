@@ -87,7 +87,6 @@ class AxisMPCData(NamedTuple):
 
     phi: np.ndarray  # (2p, 2): free response of [e_i, ė_i] to the initial error
     gamma: np.ndarray  # (2p, M): response to the moves δ_j (held after M)
-    f_map: np.ndarray  # (M, 2p): f_δ = f_map @ (free − target)
     q_diag: np.ndarray  # (2p,)
     scalars: np.ndarray  # [alpha, error_bound, correction_gain, period]
     est_a: np.ndarray  # (2, 2): one-step model at the control period, for the estimator
@@ -98,6 +97,7 @@ class AxisMPCData(NamedTuple):
     b: np.ndarray  # (2M + 1 + 2p,)
     z: np.ndarray  # (M + 1,)
     free: np.ndarray  # (2p,)
+    ff_acc: np.ndarray  # (p,): feedforward over the horizon, filled by the caller
 
 
 def _double_integrator(t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -129,13 +129,13 @@ def build_axis_mpc(s: MPCSettings, control_period: float) -> AxisMPCData:
     constraints = np.vstack(rows)
     ea, eb = _double_integrator(control_period)
     return AxisMPCData(
-        phi=phi, gamma=gamma, f_map=2.0 * gamma.T * q_diag[None, :],
+        phi=phi, gamma=gamma,
         q_diag=q_diag,
         scalars=np.array([s.alpha, s.error_bound, s.correction_gain, s.period]),
         est_a=ea, est_b=eb, est_bpinv=eb / float(eb @ eb),
         qp=setup_qp(h, constraints),
         f=np.zeros(m + 1), b=np.zeros(constraints.shape[0]), z=np.zeros(m + 1),
-        free=np.zeros(2 * p))
+        free=np.zeros(2 * p), ff_acc=np.zeros(p))
 
 
 @numba.njit(cache=True)

@@ -70,6 +70,12 @@ def _filtered(q: QFilter | None, signal: np.ndarray, dt: float) -> np.ndarray:
     return signal if q is None else q.apply(signal, dt)
 
 
+def _led_errors(record: TrialRecord, lead_time: float) -> tuple[np.ndarray, np.ndarray]:
+    """Error and error rate ``lead_time`` s ahead, at instants 0..N−1: (N, 3) each."""
+    n = int(round(lead_time / record.control_period))
+    return lead(record.error, n)[:-1], lead(record.error_rate, n)[:-1]
+
+
 def _mu_tanh(mu: float, x: np.ndarray) -> np.ndarray:
     return mu * np.tanh(x)
 
@@ -133,15 +139,14 @@ class SignSafeTanhLaw:
         nonnegative("lead_time", self.lead_time)
 
     def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
-        dt = record.control_period
-        n = int(round(self.lead_time / dt))
-        e, ed = lead(record.error, n)[:-1], lead(record.error_rate, n)[:-1]
-        prev = ctx.previous
-        de = e - lead(prev.error, n)[:-1] if prev is not None else e
-        ded = ed - lead(prev.error_rate, n)[:-1] if prev is not None else ed
+        e, ed = _led_errors(record, self.lead_time)
+        de, ded = e, ed
+        if ctx.previous is not None:
+            pe, ped = _led_errors(ctx.previous, self.lead_time)
+            de, ded = e - pe, ed - ped
         step = (self.kp * (1 + _mu_tanh(self.mu, np.abs(de))) * e
                 + self.kd * (1 + _mu_tanh(self.mu, np.abs(ded))) * ed)
-        return _filtered(self.qfilter, ff + ctx.gain_scale * step, dt)
+        return _filtered(self.qfilter, ff + ctx.gain_scale * step, record.control_period)
 
 
 @dataclass(frozen=True)
@@ -163,10 +168,9 @@ class PDLeadLaw:
         nonnegative("lead_time", self.lead_time)
 
     def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
-        dt = record.control_period
-        n = int(round(self.lead_time / dt))
-        step = self.kp * lead(record.error, n)[:-1] + self.kd * lead(record.error_rate, n)[:-1]
-        return _filtered(self.qfilter, ff + ctx.gain_scale * step, dt)
+        e, ed = _led_errors(record, self.lead_time)
+        return _filtered(self.qfilter, ff + ctx.gain_scale * (self.kp * e + self.kd * ed),
+                         record.control_period)
 
 
 @dataclass(frozen=True)

@@ -35,28 +35,37 @@ def plot_paths(result: ExperimentResult, path: Path) -> Path:
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
     fig.axes[0].legend(loc="upper left", fontsize=7)
+    return _save(fig, path)
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def _last_trial_panels(result: ExperimentResult, path: Path, title: str,
+                       labels: list[str], series) -> Path:  # type: ignore[no-untyped-def]
+    """One panel per label; ``series(trial) -> (times, values (K, len(labels)))``."""
+    fig, axes = plt.subplots(len(labels), 1, figsize=(9, 2 * len(labels) + 1), sharex=True)
+    for name, run in result.runs.items():
+        times, values = series(run.trials[-1])
+        for k, ax in enumerate(axes):
+            ax.plot(times, values[:, k], lw=0.8, label=name)
+    for ax, label in zip(axes, labels, strict=True):
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].legend(fontsize=7, ncol=3)
+    return _save(fig, path)
 
 
 def plot_errors(result: ExperimentResult, path: Path) -> Path:
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    for name, run in result.runs.items():
-        last = run.trials[-1]
-        for k, ax in enumerate(axes):
-            ax.plot(last.times, last.position_error[:, k], lw=0.8, label=name)
-    for k, ax in enumerate(axes):
-        ax.set_ylabel(f"e_{'xyz'[k]} (m)")
-        ax.grid(alpha=0.3)
-    axes[0].set_title("position error at the last trial")
-    axes[-1].set_xlabel("t (s)")
-    axes[0].legend(fontsize=7, ncol=3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _last_trial_panels(result, path, "position error at the last trial",
+                              ["e_x (m)", "e_y (m)", "e_z (m)"],
+                              lambda t: (t.times, t.position_error))
 
 
 def plot_convergence(result: ExperimentResult, path: Path) -> Path:
@@ -72,26 +81,10 @@ def plot_convergence(result: ExperimentResult, path: Path) -> Path:
         ax.grid(alpha=0.3, which="both")
     axes[0].set_ylabel("m")
     axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_inputs(result: ExperimentResult, path: Path) -> Path:
-    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
-    labels = ["u1 (N)", "u2 (N)", "u3 (N)", "u4 (N m)"]
-    for name, run in result.runs.items():
-        last = run.trials[-1]
-        for k, ax in enumerate(axes):
-            ax.plot(last.times[:-1], last.inputs[:, k], lw=0.7, label=name)
-    for k, ax in enumerate(axes):
-        ax.set_ylabel(labels[k])
-        ax.grid(alpha=0.3)
-    axes[0].set_title("control inputs at the last trial")
-    axes[-1].set_xlabel("t (s)")
-    axes[0].legend(fontsize=7, ncol=3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _last_trial_panels(result, path, "control inputs at the last trial",
+                              ["u1 (N)", "u2 (N)", "u3 (N)", "u4 (N m)"],
+                              lambda t: (t.times[:-1], t.inputs))

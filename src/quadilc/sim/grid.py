@@ -51,11 +51,3 @@ class TimeGrid:
     def half_step_times(self) -> np.ndarray:
         """Times of every RK4 stage: half plant steps, shape (2 N S + 1,)."""
         return np.arange(2 * self.steps * self.plant_substeps + 1) * (0.5 * self.plant_dt)
-
-    def multiple_of_period(self, name: str, period: float) -> int:
-        """How many control periods make ``period``; error naming ``name`` if not whole."""
-        ratio = positive(name, period) / self.control_period
-        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
-            raise ValueError(f"{name}: {period} s is not a multiple of the control period "
-                             f"{self.control_period} s")
-        return int(round(ratio))
