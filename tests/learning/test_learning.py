@@ -130,3 +130,24 @@ def test_pd_law_shape_and_lead():
     out = law.update(np.zeros((10, 3)), rec, LearningContext(feedback=None))
     assert out.shape == (10, 3)
     assert np.array_equal(out[0], rec.error[2])
+
+
+def test_mpc_ilc_survives_gusts_noise_and_mass_mismatch():
+    cfg = load_config("configs/realistic.toml")
+    assert cfg.model.mass == pytest.approx(1.2 * cfg.scenario.params.mass)
+    cfg = dataclasses.replace(cfg, controllers=("mpc-ilc",))
+    run = run_experiment(cfg).runs["mpc-ilc"]
+    assert len(run.trials) == 20 and all(t.status.ok for t in run.trials)
+    r3 = np.array([t.rmse_3d() for t in run.trials])
+    assert np.all(r3[1:] <= r3[0]), r3
+    assert r3[-1] < 0.5 * r3[0]
+
+
+def test_smc_ilc_and_robust_ilc_converge_but_stay_behind_mpc_ilc():
+    cfg = load_config("configs/paper.toml")
+    cfg = dataclasses.replace(cfg, controllers=("mpc-ilc", "smc-ilc", "robust-ilc"))
+    runs = run_experiment(cfg).runs
+    for name in ("smc-ilc", "robust-ilc"):
+        r3 = np.linalg.norm(runs[name].rmse(), axis=1)
+        assert np.all(np.diff(r3) < 0), (name, r3)
+        assert np.all(runs["mpc-ilc"].rmse()[-1] < runs[name].rmse()[-1])

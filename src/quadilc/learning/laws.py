@@ -125,11 +125,11 @@ class SignSafeTanhLaw:
     [k, (1 + μ) k], with a relative-degree lead λ and a zero-phase Q-filter.
     """
 
-    kp: float = 1.0
-    kd: float = 1.0
+    kp: float = 0.5
+    kd: float = 0.5
     mu: float = 1.0
-    lead_time: float = 0.2
-    qfilter: QFilter | None = field(default_factory=lambda: QFilter(2.0))
+    lead_time: float = 0.4
+    qfilter: QFilter | None = field(default_factory=lambda: QFilter(0.5))
     name: str = "sign-safe-tanh"
 
     def __post_init__(self) -> None:
@@ -156,10 +156,10 @@ class PDLeadLaw:
     ``u⁺(k) = Q[u(k) + kp e(k+λ) + kd ė(k+λ)]``; kp in 1/s², kd in 1/s, lead λ in s.
     """
 
-    kp: float = 1.0
-    kd: float = 1.0
-    lead_time: float = 0.2
-    qfilter: QFilter | None = field(default_factory=lambda: QFilter(2.0))
+    kp: float = 0.5
+    kd: float = 0.5
+    lead_time: float = 0.4
+    qfilter: QFilter | None = field(default_factory=lambda: QFilter(0.5))
     name: str = "pd-lead"
 
     def __post_init__(self) -> None:
@@ -182,10 +182,17 @@ class NormOptimalLaw:
     along the last trial (:mod:`quadilc.learning.lifted`). ``relinearize`` rebuilds the
     model every trial (it follows the trajectory as it converges); otherwise the model of
     the first trial is kept.
+
+    The first update takes the full step: trial 1's error is almost all repeatable. Later
+    updates take ``later_gain`` of it, which averages what does not repeat (gusts, noise)
+    over trials instead of learning the last trial's realization of it (a full step doubles
+    the variance of the non-repeating error), and still removes what the linearization
+    missed geometrically.
     """
 
     regularization: float = 1e-6
     smoothness: float = 5e-3
+    later_gain: float = 0.5
     relinearize: bool = True
     qfilter: QFilter | None = None
     name: str = "norm-optimal"
@@ -193,35 +200,43 @@ class NormOptimalLaw:
     def __post_init__(self) -> None:
         positive("regularization", self.regularization)
         positive("smoothness", self.smoothness)
+        g = positive("later_gain", self.later_gain)
+        if g > 1.0:
+            raise ValueError(f"later_gain: must be in (0, 1], got {g}")
 
     def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
         if ctx.model is None or self.relinearize:
             ctx.model = linearize_cascade(ctx.feedback, record.states,
                                           record.controller_states, record.feedforward)
         delta = norm_optimal_step(ctx.model, record.error, self.regularization, self.smoothness)
-        return _filtered(self.qfilter, ff + ctx.gain_scale * delta, record.control_period)
+        step = 1.0 if ctx.previous is None else self.later_gain
+        return _filtered(self.qfilter, ff + ctx.gain_scale * step * delta, record.control_period)
 
 
 @dataclass(frozen=True)
 class SMCILCLaw:
-    """Sliding-mode ILC (NOTES §2): ``u_ff⁺(k) = Q[u_ff(k) + Γ s(k+1)]``, ``s = ė + λ e``.
+    """Sliding-mode ILC (NOTES §2): ``u_ff⁺(k) = Q[u_ff(k) + Γ s(k + λ_t)]``, ``s = ė + λ e``.
 
-    Γ in 1/s (s is a velocity), λ in 1/s; the lead is one sample as written.
+    Γ in 1/s (s is a velocity), λ in 1/s, lead λ_t in s. NOTES writes the lead as one sample;
+    with the attitude loop's lag between the feedforward and the position that diverges on
+    x for every Γ tried, so the lead and the Q-filter are tuned like the PD-type laws'
+    (same budget: a grid over Γ, λ, lead and cutoff on two references).
     """
 
     gamma: float = 2.0
     lam: float = 1.5
-    lead_samples: int = 1
-    qfilter: QFilter | None = field(default_factory=lambda: QFilter(2.0))
+    lead_time: float = 0.4
+    qfilter: QFilter | None = field(default_factory=lambda: QFilter(0.5))
     name: str = "smc-ilc"
 
     def __post_init__(self) -> None:
         positive("gamma", self.gamma)
         positive("lam", self.lam)
+        nonnegative("lead_time", self.lead_time)
 
     def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
-        s = record.error_rate + self.lam * record.error
-        step = self.gamma * lead(s, self.lead_samples)[:-1]
+        e, ed = _led_errors(record, self.lead_time)
+        step = self.gamma * (ed + self.lam * e)
         return _filtered(self.qfilter, ff + ctx.gain_scale * step, record.control_period)
 
 
