@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from quadilc.experiments.config import ConfigError, ExperimentConfig, load_config
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.toml"
@@ -94,6 +96,38 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from quadilc.experiments.registry import make_controller
+    from quadilc.learning.analysis import analyze_learning
+    from quadilc.learning.controller import LearningController
+    from quadilc.sim.runner import run_trial
+
+    cfg = load_config(args.config)
+    sc = cfg.scenario
+    window = int(round(args.window / sc.grid.control_period))
+    if window < 2:
+        raise ConfigError(f"--window: must cover at least two control periods, got {args.window}")
+    print(f"Convergence of the learning laws at their first update, lifted model of the closed "
+          f"loop flown in trial 1 ({args.window} s window)")
+    print(f"{'controller':<22}{'law':<18}{'rho(Q(I-LP))':>14}{'||Q(I-LP)||2':>14}"
+          f"{'||I-PL||2':>11}")
+    for name in cfg.controllers:
+        ctl = make_controller(name, sc.reference, cfg.model, sc.grid.control_period,
+                              sc.grid.duration)
+        if not isinstance(ctl, LearningController):
+            continue
+        run_trial(sc, ctl)
+        if ctl.last_record is None:
+            print(f"{name:<22}trial 1 did not complete; nothing to analyze")
+            continue
+        a = analyze_learning(ctl, ctl.last_record, window)
+        f = a.figures
+        err = "-" if np.isnan(a.error_norm) else f"{a.error_norm:.4f}"
+        print(f"{name:<22}{a.law:<18}{f.spectral_radius:14.4f}{f.norm:14.4f}{err:>11}"
+              f"{'  (' + a.note + ')' if a.note else ''}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from quadilc import bench  # type: ignore[attr-defined]
 
@@ -118,6 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="redraw the plots of a results directory")
     p.add_argument("dir")
     p.set_defaults(func=_cmd_plot)
+    p = sub.add_parser("analyze", help="convergence figures of each learning law")
+    p.add_argument("config")
+    p.add_argument("--window", type=float, default=2.0, help="seconds analyzed (default 2)")
+    p.set_defaults(func=_cmd_analyze)
     p = sub.add_parser("bench", help="benchmarks: sim | mpc | learning | all [--json PATH]")
     p.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=_cmd_bench)

@@ -151,3 +151,19 @@ def test_smc_ilc_and_robust_ilc_converge_but_stay_behind_mpc_ilc():
         r3 = np.linalg.norm(runs[name].rmse(), axis=1)
         assert np.all(np.diff(r3) < 0), (name, r3)
         assert np.all(runs["mpc-ilc"].rmse()[-1] < runs[name].rmse()[-1])
+
+
+def test_analysis_of_the_flown_loop_separates_converging_from_diverging_laws():
+    from quadilc.learning.analysis import analyze_learning
+
+    ref = Circle()
+    sc = Scenario(params=P, reference=ref, grid=TimeGrid(3.0, 0.01, 10),
+                  disturbance=PaperDisturbance(gains=(0.02,) * 3 + (0,) * 3))
+    figures = {}
+    for name in ("mpc-ilc", "mpc-ilc-paper"):
+        ctl = make_controller(name, ref, P, duration=3.0)
+        run_trial(sc, ctl)
+        figures[name] = analyze_learning(ctl, ctl.last_record, 100)
+    assert figures["mpc-ilc"].error_norm <= 1.0 + 1e-6
+    assert figures["mpc-ilc"].figures.spectral_radius <= 1.0 + 1e-6
+    assert figures["mpc-ilc-paper"].error_norm > 1.0

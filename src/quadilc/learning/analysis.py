@@ -10,7 +10,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+
+from quadilc.learning.controller import LearningController
+from quadilc.learning.filters import QFilter
+from quadilc.learning.laws import (
+    NormOptimalLaw,
+    PaperTanhLaw,
+    PDLeadLaw,
+    RobustInverseLaw,
+    SignSafeTanhLaw,
+    SMCILCLaw,
+    TrialRecord,
+)
+from quadilc.learning.lifted import LTVModel, linearize_cascade
 
 
 @dataclass(frozen=True)
@@ -53,3 +67,130 @@ def iterate(p: np.ndarray, learning: np.ndarray, reference: np.ndarray, trials: 
         norms.append(float(np.linalg.norm(e)))
         u = q @ (u + learning @ e)
     return np.array(norms)
+
+
+# ---- the analysis of a registered learning controller on the closed loop it flies
+
+@dataclass(frozen=True)
+class LawAnalysis:
+    """Convergence figures of one learning law over the first ``window`` samples."""
+
+    controller: str
+    law: str
+    window: int
+    figures: Convergence
+    error_norm: float  # ||I − P L||_2 of the error map (laws without a Q-filter), else nan
+    note: str = ""
+
+
+def lifted_responses(model: LTVModel, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity lifted maps (3w × 3w) of the first ``window`` steps of ``model``.
+
+    Columns: feedforward Δf_j (j = 0..w−1, x y z interleaved); rows: instants 1..w.
+    """
+    w = min(window, model.steps)
+    pos, vel = _impulse_responses(model.a[:w], model.b[:w])
+    return pos, vel
+
+
+@numba.njit(cache=True)
+def _impulse_responses(a, b):  # type: ignore[no-untyped-def]
+    w = a.shape[0]
+    pos = np.zeros((3 * w, 3 * w))
+    vel = np.zeros((3 * w, 3 * w))
+    for j in range(w):
+        for c in range(3):
+            z = b[j][:, c].copy()
+            for k in range(j + 1, w + 1):
+                for i in range(3):
+                    pos[3 * (k - 1) + i, 3 * j + c] = z[i]
+                    vel[3 * (k - 1) + i, 3 * j + c] = z[6 + i]
+                if k < w:
+                    z = a[k] @ z
+    return pos, vel
+
+
+def _shift(w: int, lead_samples: int) -> np.ndarray:
+    """Maps errors at instants 1..w to inputs 0..w−1 reading instant k + lead (clipped)."""
+    s = np.zeros((w, w))
+    for k in range(w):
+        s[k, min(max(k + lead_samples - 1, 0), w - 1)] = 1.0
+    return np.kron(s, np.eye(3))
+
+
+def _qfilter_matrix(q: QFilter | None, w: int, dt: float) -> np.ndarray:
+    if q is None:
+        return np.eye(3 * w)
+    return np.kron(q.apply(np.eye(w), dt), np.eye(3))
+
+
+def _norm_optimal_matrix(p: np.ndarray, regularization: float, smoothness: float) -> np.ndarray:
+    m = p.shape[1]
+    d1 = np.eye(m // 3) - np.eye(m // 3, k=-1)
+    d = np.kron(d1, np.eye(3))
+    return np.linalg.solve(p.T @ p + regularization * np.eye(m) + smoothness * d.T @ d, p.T)
+
+
+def law_update_map(law: object, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+                   later: bool = False) -> tuple[np.ndarray, str]:
+    """``Q (I − L_e P − L_v P_v)``, the map of the feedforward from one trial to the next.
+
+    Linear laws exactly; the paper's tanh law and the sign-safe one at their first update
+    (Δe = e of trial 1), where their gains are frozen. ``later`` uses the gain of updates
+    after the first (norm-optimal's ``later_gain``).
+    """
+    m = pos.shape[1]
+    w = m // 3
+    dt = record.control_period
+    ident = np.eye(m)
+    note = ""
+    if isinstance(law, (NormOptimalLaw, RobustInverseLaw)):
+        lmat = _norm_optimal_matrix(pos, law.regularization, law.smoothness)
+        gain = law.beta if isinstance(law, RobustInverseLaw) else (
+            law.later_gain if later else 1.0)
+        return _qfilter_matrix(law.qfilter, w, dt) @ (ident - gain * lmat @ pos), note
+    if isinstance(law, (PDLeadLaw, SMCILCLaw, SignSafeTanhLaw)):
+        n = int(round(law.lead_time / dt))
+        s = _shift(w, n)
+        if isinstance(law, SMCILCLaw):
+            le, lv = law.gamma * law.lam * s, law.gamma * s
+        elif isinstance(law, PDLeadLaw):
+            le, lv = law.kp * s, law.kd * s
+        else:
+            e = record.error[1:w + 1].reshape(-1)
+            ed = record.error_rate[1:w + 1].reshape(-1)
+            le = s @ np.diag(law.kp * (1 + law.mu * np.tanh(np.abs(e))))
+            lv = s @ np.diag(law.kd * (1 + law.mu * np.tanh(np.abs(ed))))
+            note = "gains frozen at the first update"
+        return _qfilter_matrix(law.qfilter, w, dt) @ (ident - le @ pos - lv @ vel), note
+    if isinstance(law, PaperTanhLaw):
+        e = record.error[1:w + 1]
+        ed = record.error_rate[1:w + 1]
+        if law.reading == "trial":
+            de, ded = e, ed
+        else:
+            de = np.diff(record.error[:w + 1], axis=0)
+            ded = np.diff(record.error_rate[:w + 1], axis=0)
+        s = _shift(w, 1)
+        le = s @ np.diag(law.kp * law.mu * np.tanh(de).reshape(-1))
+        lv = s @ np.diag(law.kd * law.mu * np.tanh(ded).reshape(-1))
+        return ident - le @ pos - lv @ vel, "gains frozen at the first update; they change sign"
+    raise ValueError(f"law: no lifted form for {type(law).__name__}")
+
+
+def analyze_learning(controller: LearningController, record: TrialRecord, window: int
+                     ) -> LawAnalysis:
+    """Convergence figures of ``controller``'s law on the closed loop of ``record``."""
+    model = linearize_cascade(controller.feedback, record.states, record.controller_states,
+                              record.feedforward)
+    pos, vel = lifted_responses(model, window)
+    t, note = law_update_map(controller.law, pos, vel, record)
+    eig = np.linalg.eigvals(t)
+    figs = Convergence(float(np.max(np.abs(eig))), float(np.linalg.norm(t, 2)))
+    error_norm = float("nan")
+    if getattr(controller.law, "qfilter", None) is None:
+        # without a Q-filter the error obeys e⁺ = (I − P L) e, with P L = I − (update map)
+        # restricted to what P reaches: ||P T P⁺|| is its norm on reachable errors
+        error_norm = float(np.linalg.norm(pos @ t @ np.linalg.pinv(pos, rcond=1e-10), 2))
+    return LawAnalysis(controller.name, controller.law.name, pos.shape[1] // 3, figs,
+                       error_norm, note)

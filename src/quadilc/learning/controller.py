@@ -73,6 +73,7 @@ class LearningController:
         self.safety = safety if safety is not None else SafetySettings()
         self.feedforward = np.zeros((steps, 3))
         self.events: list[LearningEvent] = []
+        self.last_record: TrialRecord | None = None  # what the last trial looked like
         self._ctx = LearningContext(feedback=feedback)
         self._best: tuple[float, np.ndarray] | None = None
         self._diag = ControlDiagnostics()
@@ -102,6 +103,7 @@ class LearningController:
 
     def end_trial(self) -> None:
         record = self._record()
+        self.last_record = record
         trial = self._ctx.trial
         rolled_back = False
         if record is None:
