@@ -128,6 +128,27 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from quadilc.experiments.sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.sweep)
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(spec.tasks), unit="task", file=sys.stderr, leave=False)
+    start = time.perf_counter()
+    rows = run_sweep(spec, args.out, args.scheduler,
+                     "sequential" if args.sequential else "dask",
+                     on_done=(lambda row: bar.update(1)) if bar is not None else None)
+    if bar is not None:
+        bar.close()
+    print(f"{spec.name}: {len(rows)} of {len(spec.tasks)} tasks stored in {args.out} "
+          f"({time.perf_counter() - start:.1f} s)")
+    print((Path(args.out) / "summary.csv").read_text(), end="")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from quadilc import bench  # type: ignore[attr-defined]
 
@@ -156,6 +177,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("config")
     p.add_argument("--window", type=float, default=2.0, help="seconds analyzed (default 2)")
     p.set_defaults(func=_cmd_analyze)
+    p = sub.add_parser("sweep", help="Monte Carlo sweep on Dask, resumable")
+    p.add_argument("sweep")
+    p.add_argument("--out", required=True, help="results directory (resumed if it exists)")
+    p.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of a Dask scheduler")
+    p.add_argument("--sequential", action="store_true", help="run in this process, no Dask")
+    p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser("bench", help="benchmarks: sim | mpc | learning | all [--json PATH]")
     p.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=_cmd_bench)

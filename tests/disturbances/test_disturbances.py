@@ -395,3 +395,15 @@ def test_make_measurement_noise_errors() -> None:
         make_measurement_noise({"sd": 0.1, "seed": 0})
     with pytest.raises(ValueError, match=r"^measurement_noise\.std: expected non-negative"):
         make_measurement_noise({"std": -1.0, "seed": 0})
+
+
+def test_scaled_multiplies_its_part_and_is_built_from_a_spec():
+    from quadilc.disturbances import Scaled, make_disturbance
+
+    t = np.array([0.0, 0.25])
+    base = PaperDisturbance(gains=(1, 0, 0, 0, 0, 0))
+    assert np.allclose(Scaled(part=base, factor=0.5).realize(t)[:, 0], [5.0, 15.0])
+    d = make_disturbance({"type": "scaled", "factor": 2.0, "part": {"type": "paper"}})
+    assert np.allclose(d.realize(t)[:, 3], [20.0, 60.0])
+    with pytest.raises(ValueError, match="factor"):
+        Scaled(part=base, factor=-1.0)

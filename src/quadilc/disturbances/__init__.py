@@ -14,6 +14,7 @@ from quadilc.disturbances.base import N_CHANNELS, N_STATES, Disturbance
 from quadilc.disturbances.deterministic import (
     Constant,
     PaperDisturbance,
+    Scaled,
     Sinusoid,
     Step,
     Sum,
@@ -38,6 +39,7 @@ __all__ = [
     "PaperDisturbance",
     "Sinusoid",
     "Step",
+    "Scaled",
     "Sum",
     "Zero",
     "make_disturbance",

@@ -194,3 +194,29 @@ class Sum:
                 )
             total += sample
         return total
+
+
+@dataclass(frozen=True)
+class Scaled:
+    """``factor`` times another disturbance (amplitude sweeps without rewriting its spec).
+
+    Attributes:
+        part: the disturbance scaled.
+        factor: the multiplier (finite, ≥ 0).
+    """
+
+    part: Disturbance
+    factor: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.part, Disturbance):
+            raise ValueError(f"part: expected a disturbance, got {type(self.part).__name__}")
+        f = self.factor
+        if isinstance(f, bool) or not isinstance(f, int | float) or not np.isfinite(f) or f < 0:
+            raise ValueError(f"factor: expected a finite number >= 0, got {f!r}")
+        object.__setattr__(self, "factor", float(f))
+
+    def realize(self, times: npt.ArrayLike, trial: int = 0) -> FloatArray:
+        """``factor`` × the part's samples, shape ``(len(times), 6)``."""
+        t = as_times(times)
+        return self.factor * np.asarray(self.part.realize(t, trial), dtype=np.float64)

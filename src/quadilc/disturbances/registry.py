@@ -18,6 +18,7 @@ from quadilc.disturbances.base import Disturbance
 from quadilc.disturbances.deterministic import (
     Constant,
     PaperDisturbance,
+    Scaled,
     Sinusoid,
     Step,
     Sum,
@@ -36,6 +37,7 @@ DISTURBANCES: dict[str, type] = {
     "dryden": DrydenGust,
     "zero": Zero,
     "sum": Sum,
+    "scaled": Scaled,
 }
 """Spec ``"type"`` name -> disturbance class. ``"sum"`` takes ``parts``: a list of specs."""
 
@@ -99,6 +101,8 @@ def make_disturbance(spec: Mapping[str, Any], *, path: str = "disturbance") -> D
         params["parts"] = tuple(
             make_disturbance(part, path=f"{path}.parts[{i}]") for i, part in enumerate(parts)
         )
+    if cls is Scaled and "part" in params:
+        params["part"] = make_disturbance(params["part"], path=f"{path}.part")
     built: Disturbance = _build(cls, params, path)
     return built
 

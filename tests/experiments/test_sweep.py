@@ -1,0 +1,134 @@
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from quadilc.cli import main
+from quadilc.experiments.sweep import SweepError, load_sweep, run_sweep
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+TINY = f"""
+name = "tiny"
+base = "{CONFIGS / 'paper.toml'}"
+[factors]
+controller = ["mpc", "mpc-ilc"]
+seed = [0, 1]
+gust_intensity = [0.5]
+trials = [2]
+[overrides.grid]
+duration = 1.0
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    p = tmp_path / "tiny.toml"
+    p.write_text(TINY)
+    return p
+
+
+def test_grid_and_random_task_lists(tiny, tmp_path):
+    spec = load_sweep(tiny)
+    assert len(spec.tasks) == 4
+    assert [t.task_id for t in spec.tasks] == ["00000", "00001", "00002", "00003"]
+    rnd = tmp_path / "rnd.toml"
+    rnd.write_text(TINY.replace('name = "tiny"', 'name = "r"\nmode = "random"\nsamples = 3'))
+    a, b = load_sweep(rnd), load_sweep(rnd)
+    assert len(a.tasks) == 3 and a.tasks == b.tasks
+
+
+def test_smoke_sweep_has_at_least_8_tasks():
+    assert len(load_sweep(CONFIGS / "sweep-smoke.toml").tasks) >= 8
+
+
+@pytest.mark.parametrize("patch,key", [("[factors]\n", "[factors]\ncolour = [1]\n"),
+                                       ('"mpc", "mpc-ilc"', '"mpc", "nope"'),
+                                       ('name = "tiny"', 'name = "tiny"\nbogus = 1')])
+def test_bad_sweep_files_name_the_key(tiny, patch, key):
+    tiny.write_text(TINY.replace(patch, key))
+    with pytest.raises(SweepError, match=r"colour|nope|bogus"):
+        load_sweep(tiny)
+
+
+def test_resume_reruns_only_what_is_missing(tiny, tmp_path):
+    spec = load_sweep(tiny)
+    out = tmp_path / "out"
+    run_sweep(spec, out, executor="sequential")
+    full = (out / "results.csv").read_text()
+    assert len(full.splitlines()) == 5 and full.startswith("task_id,")
+    (out / "tasks" / "00002.json").unlink()
+    rerun = []
+    run_sweep(spec, out, executor="sequential", on_done=lambda row: rerun.append(row["task_id"]))
+    assert rerun == ["00002"]
+    assert (out / "results.csv").read_text() == full
+    assert (out / "summary.csv").exists()
+
+
+def test_refuses_foreign_and_corrupt_stores(tiny, tmp_path):
+    spec = load_sweep(tiny)
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(SweepError, match="refusing"):
+        run_sweep(spec, foreign, executor="sequential")
+    assert (foreign / "notes.txt").read_text() == "mine"
+    out = tmp_path / "out"
+    run_sweep(spec, out, executor="sequential")
+    (out / "tasks" / "00001.json").write_text("{not json")
+    with pytest.raises(SweepError, match="corrupt"):
+        run_sweep(spec, out, executor="sequential")
+    other = tmp_path / "other.toml"
+    other.write_text(TINY.replace("seed = [0, 1]", "seed = [5, 6]"))
+    with pytest.raises(SweepError, match="different sweep"):
+        run_sweep(load_sweep(other), tmp_path / "out", executor="sequential")
+
+
+def test_unreachable_scheduler_fails_fast(tiny, tmp_path, capsys):
+    start = time.perf_counter()
+    assert main(["sweep", str(tiny), "--out", str(tmp_path / "o"),
+                 "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert time.perf_counter() - start < 20
+    assert "cannot reach" in capsys.readouterr().err
+
+
+def test_killed_dask_sweep_resumes_to_the_uninterrupted_rows(tiny, tmp_path):
+    reference = tmp_path / "ref"
+    run_sweep(load_sweep(tiny), reference, executor="sequential")
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "quadilc", "sweep", str(tiny), "--out", str(out)]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list((out / "tasks").glob("*.json")):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    stored = len(list((out / "tasks").glob("*.json")))
+    assert 1 <= stored < 4  # killed mid-sweep
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    assert (out / "results.csv").read_text() == (reference / "results.csv").read_text()
+
+
+def test_a_worker_dying_mid_task_is_rescheduled(tmp_path):
+    from quadilc.experiments.sweep import _client
+
+    marker = tmp_path / "died-once"
+
+    def flaky(x):
+        if not marker.exists():
+            marker.write_text("x")
+            os._exit(1)  # the worker process dies mid-task
+        return x * 2
+
+    client, cluster = _client(None)
+    try:
+        assert client.submit(flaky, 21, pure=False, retries=2).result(timeout=60) == 42
+    finally:
+        client.close()
+        cluster.close()
+    assert marker.exists()
