@@ -1,6 +1,7 @@
 """Property-based tests over the public API (hypothesis)."""
 
 import copy
+import re
 import tomllib
 from pathlib import Path
 
@@ -128,4 +129,7 @@ def test_config_loader_only_ever_raises_config_errors(key, value):
     try:
         parse_config(doc)
     except ConfigError as exc:
-        assert key[1] in str(exc) or "config" in str(exc)
+        # one line that starts with the dotted key it is about (a cross-field conflict may
+        # name the other field, e.g. a period that no longer divides the duration)
+        msg = str(exc)
+        assert "\n" not in msg and re.match(r"^[\w.\[\]]+: ", msg), msg
