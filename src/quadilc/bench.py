@@ -49,7 +49,7 @@ from quadilc.references import Lemniscate
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import SafetyBounds, Scenario, run_trial
 
-__all__ = ["bench_learning", "bench_mpc", "bench_sim", "main"]
+__all__ = ["bench_batch", "bench_learning", "bench_mpc", "bench_sim", "main"]
 
 #: The paper's disturbance scaled to this vehicle: 0.027 on the forces, 0.002 on roll/pitch.
 BENCH_DISTURBANCE_GAINS = (0.027, 0.027, 0.027, 0.002, 0.002, 0.0)
@@ -490,11 +490,89 @@ def bench_learning(lengths: tuple[int, ...] = (2_000, 20_000, 200_000)) -> dict[
     return {"rows": rows}
 
 
+# -------------------------------------------------------------------------------------- batch
+#: Rollouts of ``bench batch`` (``--rollouts N`` overrides).
+BATCH_ROLLOUTS = 1_000
+
+
+def bench_batch(rollouts: int = BATCH_ROLLOUTS, workers: int = 2, repeats: int = 3
+                ) -> dict[str, Any]:
+    """Monte Carlo throughput: ``rollouts`` 20 s ``mpc`` trials by :func:`simulate_batch`.
+
+    Paper lemniscate, 100 Hz control, 1 kHz RK4, the paper's disturbance plus a Dryden gust
+    (intensity 1 m/s, drawn per trial, so every rollout differs), on ``workers`` processes.
+    The wall time includes starting the workers and building a controller in each. Peers,
+    measured in the same run: one trial through :func:`run_trial` (the Python loop) and one
+    compiled rollout of the batch kernel in this process, each the median of ``repeats``.
+    """
+    from quadilc.disturbances import DrydenGust, Sum
+    from quadilc.sim import batch
+
+    if rollouts < 1:
+        raise ValueError(f"rollouts: expected a positive integer, got {rollouts}")
+    params = QuadrotorParams.paper()
+    grid = TimeGrid(duration=20.0, control_period=0.01, plant_substeps=10)
+    disturbance = Sum(parts=(PaperDisturbance(gains=(0.027,) * 3 + (0.0019,) * 2 + (0.00011,)),
+                             DrydenGust(intensity=1.0, seed=1)))
+    scenario = Scenario(params, Lemniscate(), disturbance, grid)
+
+    ctrl = make_controller("mpc", scenario.reference, params, grid.control_period,
+                           grid.duration)
+    first = run_trial(scenario, ctrl, 0)  # warm-up (compiles or loads the numba cache)
+    t_loop, _ = _median_time(lambda: run_trial(scenario, ctrl, 0), repeats)
+
+    prep = batch._prepare(scenario, "mpc", params)
+    rollout = batch._fly(scenario, prep, 0)  # warm-up
+    identical = all(np.array_equal(getattr(rollout, f), getattr(first, f)) for f in (
+        "states", "inputs", "applied_inputs", "disturbances")) and (
+        rollout.status == first.status and rollout.diagnostics == first.diagnostics)
+    t_kernel, _ = _median_time(lambda: batch._fly(scenario, prep, 0), repeats)
+    t_realize, _ = _median_time(lambda: disturbance.realize(grid.half_step_times, 0), repeats)
+
+    t0 = time.perf_counter()
+    results = batch.simulate_batch(scenario, "mpc", params, range(rollouts), workers=workers)
+    t_batch = time.perf_counter() - t0
+    completed = sum(r.status.ok for r in results)
+    rmse = np.array([r.rmse_3d() for r in results])
+    identical = identical and bool(np.array_equal(results[0].states, first.states))
+    del results
+
+    rate = rollouts / t_batch
+    out: dict[str, Any] = {
+        "rollouts": rollouts, "workers": workers, "trial_duration_s": grid.duration,
+        "batch_wall_s": t_batch, "batch_rollouts_per_s": rate,
+        "run_trial_s": t_loop, "kernel_rollout_s": t_kernel, "disturbance_realize_s": t_realize,
+        "run_trial_rollouts_per_s": 1.0 / t_loop, "kernel_rollouts_per_s": 1.0 / t_kernel,
+        "kernel_vs_run_trial": _ratio(t_loop, t_kernel),
+        "batch_vs_run_trial": rate * t_loop, "batch_vs_one_kernel": rate * t_kernel,
+        "parallel_efficiency": rate * t_kernel / workers,
+        "completed": completed, "rmse_3d_median_m": float(np.median(rmse)),
+        "rmse_3d_spread_m": float(np.max(rmse) - np.min(rmse)),
+        "bit_identical_to_run_trial": bool(identical),
+    }
+    print(f"== batch: {rollouts} rollouts of a 20 s 'mpc' lemniscate trial (paper disturbance "
+          f"+ Dryden gust), {workers} workers, {os.cpu_count()} CPUs ==")
+    print(f"  run_trial (Python loop)     {1e3 * t_loop:9.1f} ms/trial  "
+          f"{1.0 / t_loop:8.1f} rollouts/s")
+    print(f"  batch kernel, one rollout   {1e3 * t_kernel:9.1f} ms/trial  "
+          f"{1.0 / t_kernel:8.1f} rollouts/s  ({out['kernel_vs_run_trial']:.1f}x run_trial)")
+    print(f"    (both include realizing the disturbance: {1e3 * t_realize:.1f} ms/trial)")
+    print(f"  simulate_batch, {workers} workers   {t_batch:9.2f} s wall    {rate:8.1f} rollouts/s"
+          f"  ({out['batch_vs_run_trial']:.1f}x run_trial, {out['batch_vs_one_kernel']:.2f}x "
+          f"one kernel rollout; parallel efficiency {100 * out['parallel_efficiency']:.0f} %)")
+    print(f"  completed {completed}/{rollouts}; 3-D RMSE median {1e3 * out['rmse_3d_median_m']:.2f}"
+          f" mm, spread {1e3 * out['rmse_3d_spread_m']:.2f} mm; kernel bit-identical to "
+          f"run_trial: {identical}")
+    return out
+
+
 # --------------------------------------------------------------------------------------- main
 def main(argv: list[str] | None = None) -> int:
-    """``bench sim|mpc|learning|all [--json PATH]``; returns the exit code."""
+    """``bench sim|mpc|learning|batch|all [--json PATH] [--rollouts N]``; the exit code."""
     parser = argparse.ArgumentParser(prog="quadilc bench", description=__doc__.split("\n")[0])
-    parser.add_argument("which", choices=("sim", "mpc", "learning", "all"))
+    parser.add_argument("which", choices=("sim", "mpc", "learning", "batch", "all"))
+    parser.add_argument("--rollouts", type=int, default=BATCH_ROLLOUTS, metavar="N",
+                        help=f"rollouts of 'batch' (default {BATCH_ROLLOUTS})")
     parser.add_argument("--json", metavar="PATH", default=None,
                         help="write the results as JSON (for 'mpc': the MPC results; for "
                              "'all': every benchmark under its name)")
@@ -506,6 +584,8 @@ def main(argv: list[str] | None = None) -> int:
         results["mpc"] = bench_mpc(args.json if args.which == "mpc" else None)
     if args.which in ("learning", "all"):
         results["learning"] = bench_learning()
+    if args.which in ("batch", "all"):
+        results["batch"] = bench_batch(args.rollouts)
     if args.json and args.which != "mpc":
         payload = results if args.which == "all" else results[args.which]
         with open(args.json, "w", encoding="utf-8") as fh:
