@@ -19,7 +19,7 @@ from gymnasium import spaces
 
 from quadilc.experiments.config import load_config
 from quadilc.plant.integrators import ActuatorModel, advance_period
-from quadilc.sim.runner import Scenario, _initial_rotors, _violation, initial_state
+from quadilc.sim.runner import Scenario, bound_violation, initial_rotor_forces, initial_state
 
 
 class QuadrotorTrackingEnv(gym.Env):  # type: ignore[misc]
@@ -64,7 +64,7 @@ class QuadrotorTrackingEnv(gym.Env):  # type: ignore[misc]
         n = sc.grid.steps
         self._noise = sc.noise.sample(n, trial) if sc.noise is not None else np.zeros((n, 12))
         self._x = initial_state(sc.params, sc.reference, sc.initial)
-        self._rotor = _initial_rotors(sc.params, sc.reference, self._x, sc.initial)
+        self._rotor = initial_rotor_forces(sc.params, sc.reference, self._x, sc.initial)
         self._k = 0
         return self._observe(), {"trial": trial, "t": 0.0}
 
@@ -80,7 +80,7 @@ class QuadrotorTrackingEnv(gym.Env):  # type: ignore[misc]
                        grid.plant_dt, s, self._act.params_array, self._act.f_min,
                        self._act.f_max, self._act.tau)
         self._k = k + 1
-        reason = _violation(self._x, self._ref[self._k], self.scenario.bounds)
+        reason = bound_violation(self._x, self._ref[self._k], self.scenario.bounds)
         err = self._x[:3] - self._ref[self._k]
         reward = -float(err @ err) if np.all(np.isfinite(err)) else -1e6
         if not np.all(np.isfinite(self._x)):

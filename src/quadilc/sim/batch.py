@@ -35,12 +35,12 @@ from quadilc.control.controllers import CascadeController
 from quadilc.plant.integrators import ActuatorModel, advance_period
 from quadilc.plant.params import QuadrotorParams
 from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
-from quadilc.sim.runner import Scenario, _initial_rotors, _violation, initial_state
+from quadilc.sim.runner import Scenario, bound_violation, initial_rotor_forces, initial_state
 
 __all__ = ["STOP_CHECK", "STOP_COMMAND", "STOP_NONE", "fly_cascade", "simulate_batch"]
 
 #: :func:`fly_cascade` return codes: flew to the end; the command was not finite; a state
-#: may cross a safety bound (the caller decides with :func:`quadilc.sim.runner._violation`).
+#: may cross a safety bound (the caller decides with :func:`quadilc.sim.runner.bound_violation`).
 STOP_NONE, STOP_COMMAND, STOP_CHECK = 0, 1, 2
 
 #: Relative margin under the position-error bound at which the kernel hands the decision to
@@ -164,7 +164,7 @@ def _prepare(scenario: Scenario, controller_name: str, model: QuadrotorParams) -
                      dtype=np.int64)
     ref = scenario.reference.evaluate(times)
     x0 = initial_state(scenario.params, scenario.reference, scenario.initial)
-    rotor0 = _initial_rotors(scenario.params, scenario.reference, x0, scenario.initial)
+    rotor0 = initial_rotor_forces(scenario.params, scenario.reference, x0, scenario.initial)
     bounds = scenario.bounds
     ctrl.kernel_arguments(n)  # tabulate the reference far enough once
     return _Prepared(
@@ -218,7 +218,7 @@ def _fly(scenario: Scenario, prep: _Prepared, trial: int) -> TrialResult:
                                 f"controller returned {u_bad.copy()!r}")
             kept = k + 1
             break
-        reason = _violation(x, prep.ref_position[k + 1], bounds)
+        reason = bound_violation(x, prep.ref_position[k + 1], bounds)
         if reason:
             kind = ExitKind.CRASHED if reason.startswith("below") else ExitKind.DIVERGED
             status = ExitStatus(kind, float(times[k + 1]), reason)

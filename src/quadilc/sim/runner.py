@@ -87,8 +87,9 @@ def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCo
     return x
 
 
-def _initial_rotors(params: QuadrotorParams, reference: Reference, state: np.ndarray,
-                    mode: InitialCondition) -> np.ndarray:
+def initial_rotor_forces(params: QuadrotorParams, reference: Reference, state: np.ndarray,
+                         mode: InitialCondition) -> np.ndarray:
+    """Rotor forces (4,), N, that hold the initial state's thrust (level at rest)."""
     acc = np.zeros(3) if mode == "rest" else reference.evaluate(0.0).acceleration[0]
     thrust, _, _ = thrust_and_attitude(acc, state[5], params.mass, params.gravity)
     return rotor_forces(np.array([float(thrust), 0.0, 0.0, 0.0]), params)
@@ -119,7 +120,7 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
     inputs = np.empty((n, 4))
     applied = np.empty((n, 4))
     x = initial_state(params, scenario.reference, scenario.initial)
-    rotor = _initial_rotors(params, scenario.reference, x, scenario.initial)
+    rotor = initial_rotor_forces(params, scenario.reference, x, scenario.initial)
     states[0] = x
     status = ExitStatus(ExitKind.COMPLETED)
     kept = n + 1  # state samples kept in the log: never a non-finite one
@@ -135,7 +136,7 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
         applied[k] = advance_period(x, rotor, u, d_half[2 * k * n_sub: 2 * (k + 1) * n_sub + 1],
                                     dt, n_sub, act.params_array, act.f_min, act.f_max, act.tau)
         states[k + 1] = x
-        reason = _violation(x, ref.position[k + 1], bounds)
+        reason = bound_violation(x, ref.position[k + 1], bounds)
         if reason:
             kind = ExitKind.CRASHED if reason.startswith("below") else ExitKind.DIVERGED
             status = ExitStatus(kind, float(times[k + 1]), reason)
@@ -151,7 +152,8 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
         status=status, trial=trial, diagnostics=controller.diagnostics)
 
 
-def _violation(x: np.ndarray, ref_pos: np.ndarray, bounds: SafetyBounds) -> str:
+def bound_violation(x: np.ndarray, ref_pos: np.ndarray, bounds: SafetyBounds) -> str:
+    """Why state ``x`` (12,) ends the trial against ``ref_pos`` (3,), or "" if it does not."""
     if not np.all(np.isfinite(x)):
         return "non-finite state"
     err = float(np.linalg.norm(x[:3] - ref_pos))
