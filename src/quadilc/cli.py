@@ -75,11 +75,27 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)
+    path = Path(args.config)
+    if path.is_file() and "base" in _toml_keys(path):  # a sweep file names its base scenario
+        from quadilc.experiments.sweep import load_sweep
+
+        spec = load_sweep(path)
+        print(f"{args.config}: ok (sweep {spec.name}, {len(spec.tasks)} tasks)")
+        return 0
+    cfg = load_config(path)
     sc = cfg.scenario
     print(f"{args.config}: ok ({type(sc.reference).__name__}, {sc.grid.steps} steps, "
           f"{cfg.trials} trials, controllers {', '.join(cfg.controllers)})")
     return 0
+
+
+def _toml_keys(path: Path) -> set[str]:
+    import tomllib
+
+    try:
+        return set(tomllib.loads(path.read_text()))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return set()
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
