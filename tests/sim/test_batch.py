@@ -36,7 +36,7 @@ def assert_same(got, want):
     assert got.status == want.status
     assert got.trial == want.trial
     assert got.diagnostics == want.diagnostics
-    assert got.extras == want.extras
+    assert got.events == want.events
 
 
 @pytest.mark.parametrize("name", ["mpc", "pid"])

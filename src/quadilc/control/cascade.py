@@ -30,7 +30,8 @@ CS_STARTED = 0
 CS_POS = 1  # 3 axes x [dhat or integral, predicted position, predicted rate, held move]
 CS_ATT = 13  # 3 axes x [dhat or integral, predicted angle, predicted rate, held move]
 CS_LAST = 25  # last finite measurement (12)
-CONTROLLER_STATE_SIZE = 37
+CS_SATURATED = 37  # 1 when the last command had to be cut to the rotor limits
+CONTROLLER_STATE_SIZE = 38
 
 # model array layout
 M_MASS, M_G, M_IX, M_IY, M_IZ, M_ARM, M_KYAW, M_FMIN, M_FMAX, M_TILT, M_DT = range(11)
@@ -44,6 +45,14 @@ def _wrap(a):  # type: ignore[no-untyped-def]
 @numba.njit(cache=True, inline="always")
 def _sat(x):  # type: ignore[no-untyped-def]
     return min(1.0, max(-1.0, x))
+
+
+@numba.njit(cache=True, inline="always")
+def _bounded(dhat, lim):  # type: ignore[no-untyped-def]
+    # anti-windup: a disturbance estimate beyond the command range cannot be compensated,
+    # and when the rotors saturate unseen (a fault) the estimate would otherwise run away
+    span = 0.5 * max(abs(lim[0]), abs(lim[1]))
+    return min(span, max(-span, dhat))
 
 
 @numba.njit(cache=True)
@@ -99,6 +108,9 @@ def cascade_step(k, meas, cs, ff, ref_p, ref_v, ref_a, ref_att, kinds, model, po
     h_pos, h_att = kinds[4], kinds[5]
     mass, g = model[M_MASS], model[M_G]
     started = cs[CS_STARTED] != 0.0
+    # conditional integration (anti-windup): after a command cut to the rotor limits, what
+    # the vehicle did says nothing about the disturbance, so the estimates hold
+    correct = started and cs[CS_SATURATED] == 0.0
 
     # ---- position loop -> thrust acceleration (world frame)
     a_cmd = np.empty(3)
@@ -107,9 +119,10 @@ def cascade_step(k, meas, cs, ff, ref_p, ref_v, ref_a, ref_att, kinds, model, po
         err = x[ax] - ref_p[k, ax]
         err_rate = x[6 + ax] - ref_v[k, ax]
         if pos_kind == LAW_MPC:
-            if started:
-                cs[base] = update_disturbance_estimate(pos_mpc, cs[base], cs[base + 1],
-                                                       cs[base + 2], x[ax], x[6 + ax])
+            if correct:
+                cs[base] = _bounded(update_disturbance_estimate(
+                    pos_mpc, cs[base], cs[base + 1], cs[base + 2], x[ax], x[6 + ax]),
+                    pos_lim[ax])
             if k % n_pos == 0:
                 fa = pos_mpc.ff_acc
                 for i in range(fa.shape[0]):
@@ -153,9 +166,9 @@ def cascade_step(k, meas, cs, ff, ref_p, ref_v, ref_a, ref_att, kinds, model, po
         err_rate = rate - ref_att[k, 3 + ax]
         acc_ff = ref_att[k, 6 + ax]
         if att_kind == LAW_MPC:
-            if started:
-                cs[base] = update_disturbance_estimate(att_mpc, cs[base], cs[base + 1],
-                                                       cs[base + 2], ang, rate)
+            if correct:
+                cs[base] = _bounded(update_disturbance_estimate(
+                    att_mpc, cs[base], cs[base + 1], cs[base + 2], ang, rate), att_lim[ax])
             if k % n_att == 0:
                 fa = att_mpc.ff_acc
                 for i in range(fa.shape[0]):
@@ -202,4 +215,5 @@ def cascade_step(k, meas, cs, ff, ref_p, ref_v, ref_a, ref_att, kinds, model, po
             cs[base + 1], cs[base + 2] = predict_one_step(att_mpc, x[3 + ax], x[9 + ax],
                                                           applied[ax] + cs[base])
     cs[CS_STARTED] = 1.0
+    cs[CS_SATURATED] = 1.0 if flags & FLAG_SATURATED else 0.0
     return flags

@@ -20,6 +20,7 @@ from quadilc.disturbances import (
 from quadilc.experiments.registry import CONTROLLERS
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference, make_reference
+from quadilc.sim.faults import make_fault
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import SafetyBounds, Scenario
 
@@ -30,7 +31,7 @@ class ConfigError(ValueError):
 
 SCHEMA: dict[str, set[str]] = {
     "": {"name", "description", "vehicle", "model", "reference", "disturbance", "noise",
-         "grid", "experiment", "bounds"},
+         "grid", "experiment", "bounds", "faults"},
     "vehicle": {"preset", "thrust_to_weight", "motor_time_constant", "mass", "arm_length", "Ix",
                 "Iy", "Iz", "gravity", "yaw_moment_coefficient"},
     "model": {"mass_scale", "inertia_scale"},
@@ -191,8 +192,16 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
             raise ConfigError(f"experiment.controllers: unknown controller {c!r}; choose from "
                               f"{', '.join(CONTROLLERS)}")
     seed = _int(exp_t, "experiment", "seed", 0)
+    fault_specs = raw.get("faults", [])
+    if not isinstance(fault_specs, list):
+        raise ConfigError("faults: expected an array of tables ([[faults]])")
+    try:
+        faults = tuple(make_fault(f, f"faults[{i}]") if isinstance(f, dict) else
+                       make_fault({}, f"faults[{i}]") for i, f in enumerate(fault_specs))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     scenario = Scenario(params=params, reference=reference, disturbance=disturbance, grid=grid,
-                        initial=initial, noise=noise, bounds=bounds)
+                        initial=initial, noise=noise, bounds=bounds, faults=faults)
     return ExperimentConfig(name=str(raw.get("name", name)), scenario=scenario, model=model,
                             controllers=tuple(controllers), trials=trials, seed=seed, raw=raw)
 

@@ -141,9 +141,21 @@ class LearningController:
         return True
 
     def _record(self) -> TrialRecord | None:
-        """The trial as the controller saw it, or None if it did not fly every period."""
-        if not np.all(self._seen) or not np.all(np.isfinite(self._states)):
+        """The trial as the controller saw it, or None if it did not fly every period.
+
+        Samples whose measurement was not finite (a sensor dropout) are interpolated from
+        their neighbours; a trial missing more than a tenth of them is not learned from.
+        """
+        if not np.all(self._seen):
             return None
+        bad = ~np.all(np.isfinite(self._states), axis=1)
+        if bad.mean() > 0.1:
+            return None
+        if bad.any():
+            good = np.flatnonzero(~bad)
+            for j in range(12):
+                self._states[bad, j] = np.interp(np.flatnonzero(bad), good,
+                                                 self._states[good, j])
         n = self.steps
         ref_p, ref_v = self.feedback.kernel_arguments(n)[:2]
         err = np.empty((n + 1, 3))

@@ -36,6 +36,9 @@ def _mix(f, k, out):  # type: ignore[no-untyped-def]
     out[3] = k * (f[3] + f[1] - f[0] - f[2])
 
 
+_HEALTHY = np.ones(4)
+
+
 @numba.njit(cache=True)
 def advance_period(x, rotor, u_cmd, d_half, dt, n_sub, p, f_min, f_max, tau):  # type: ignore[no-untyped-def]
     """Advance state ``x`` (12,) and rotor forces ``rotor`` (4,) in place over ``n_sub`` steps.
@@ -44,10 +47,23 @@ def advance_period(x, rotor, u_cmd, d_half, dt, n_sub, p, f_min, f_max, tau):  #
     half-step times, ``dt`` the plant step (s). Returns the input the rotors actually applied
     at the start of the period (4,), after clipping.
     """
+    return advance_period_with(x, rotor, u_cmd, d_half, dt, n_sub, p, f_min, f_max, tau,
+                               _HEALTHY)
+
+
+@numba.njit(cache=True)
+def advance_period_with(x, rotor, u_cmd, d_half, dt, n_sub, p, f_min, f_max, tau,  # type: ignore[no-untyped-def]
+                        efficiency):
+    """:func:`advance_period` with each rotor producing ``efficiency[i]`` (4,) of its force.
+
+    A damaged rotor (efficiency < 1) is a fault the controller does not know about.
+    """
     k = p[6]
     target = np.empty(4)
     forces_from_input(u_cmd[0], u_cmd[1], u_cmd[2], u_cmd[3], k, target)
     clip_rotor_forces(target, f_min, f_max)
+    for i in range(4):
+        target[i] *= efficiency[i]
     if tau <= 0.0:
         for i in range(4):
             rotor[i] = target[i]

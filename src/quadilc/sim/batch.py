@@ -295,6 +295,8 @@ def simulate_batch(scenario: Scenario, controller_name: str, model: QuadrotorPar
     """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers: expected a positive integer, got {workers!r}")
+    if scenario.faults:
+        raise ValueError("faults: the batch kernel flies healthy vehicles; use run_trial")
     todo = [int(t) for t in trials]
     if not todo:
         return []

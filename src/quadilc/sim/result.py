@@ -46,7 +46,7 @@ class TrialResult:
         status: how the trial ended.
         trial: index of the trial in its experiment (0-based).
         diagnostics: the controller's counts for the trial.
-        extras: per-trial figures a learning law reports (e.g. a rollback event).
+        events: the faults that acted during the trial, described.
     """
 
     times: np.ndarray
@@ -59,7 +59,7 @@ class TrialResult:
     status: ExitStatus
     trial: int = 0
     diagnostics: ControlDiagnostics = field(default_factory=ControlDiagnostics)
-    extras: dict[str, float] = field(default_factory=dict)
+    events: tuple[str, ...] = ()
 
     @property
     def position_error(self) -> np.ndarray:

@@ -11,10 +11,11 @@ import numpy as np
 from quadilc.control.base import Controller
 from quadilc.disturbances import Disturbance, MeasurementNoise, Zero
 from quadilc.plant.flatness import thrust_and_attitude
-from quadilc.plant.integrators import ActuatorModel, advance_period
+from quadilc.plant.integrators import ActuatorModel, advance_period_with
 from quadilc.plant.mixer import rotor_forces
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference
+from quadilc.sim.faults import MEAS_HOLD, MEAS_NAN, Fault, schedule
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
 
@@ -51,6 +52,7 @@ class Scenario:
             point, level and still.
         noise: measurement noise added to the state the controller sees.
         bounds: divergence and crash bounds.
+        faults: events within the trial (:mod:`quadilc.sim.faults`).
     """
 
     params: QuadrotorParams
@@ -60,6 +62,7 @@ class Scenario:
     initial: InitialCondition = "reference"
     noise: MeasurementNoise | None = None
     bounds: SafetyBounds = field(default_factory=SafetyBounds)
+    faults: tuple[Fault, ...] = ()
 
     def __post_init__(self) -> None:
         if self.initial not in ("reference", "rest"):
@@ -115,6 +118,11 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
              else np.zeros((n, 12)))
     act = ActuatorModel(params)
     bounds = scenario.bounds
+    faults = schedule(scenario.faults, grid, act.f_max)
+    if scenario.faults:
+        d_half = d_half.copy()
+        d_half[:, :3] += faults.extra_force
+    delivered = np.full(12, np.nan)  # what the sensor last delivered
 
     states = np.empty((n + 1, 12))
     inputs = np.empty((n, 4))
@@ -127,14 +135,24 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
     controller.begin_trial()
     for k in range(n):
         t = float(times[k])
-        u = np.asarray(controller.compute(t, x + noise[k]), dtype=float)
+        mode = faults.measurement[k]
+        if mode == MEAS_NAN:
+            measured = np.full(12, np.nan)
+        elif mode == MEAS_HOLD and np.all(np.isfinite(delivered)):
+            measured = delivered.copy()
+        else:
+            measured = x + noise[k]
+            delivered = measured
+        u = np.asarray(controller.compute(t, measured), dtype=float)
         if u.shape != (4,) or not np.all(np.isfinite(u)):
             status = ExitStatus(ExitKind.CRASHED, t, f"controller returned {u!r}")
             kept = k + 1
             break
         inputs[k] = u
-        applied[k] = advance_period(x, rotor, u, d_half[2 * k * n_sub: 2 * (k + 1) * n_sub + 1],
-                                    dt, n_sub, act.params_array, act.f_min, act.f_max, act.tau)
+        applied[k] = advance_period_with(
+            x, rotor, u, d_half[2 * k * n_sub: 2 * (k + 1) * n_sub + 1], dt, n_sub,
+            act.params_array, act.f_min, faults.max_rotor_thrust[k], act.tau,
+            faults.efficiency[k])
         states[k + 1] = x
         reason = bound_violation(x, ref.position[k + 1], bounds)
         if reason:
@@ -149,7 +167,8 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
         reference_yaw=ref.yaw[:m].copy(), inputs=inputs[:m - 1].copy(),
         applied_inputs=applied[:m - 1].copy(),
         disturbances=d_half[0:2 * n * n_sub:2 * n_sub][:m - 1].copy(),
-        status=status, trial=trial, diagnostics=controller.diagnostics)
+        status=status, trial=trial, diagnostics=controller.diagnostics,
+        events=tuple(f.describe() for f in scenario.faults))
 
 
 def bound_violation(x: np.ndarray, ref_pos: np.ndarray, bounds: SafetyBounds) -> str:
