@@ -112,6 +112,18 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    from quadilc.report.html import write_report
+    from quadilc.report.store import ResultsDirError, load_results
+
+    try:
+        result = load_results(Path(args.dir))
+    except ResultsDirError as exc:
+        raise ConfigError(str(exc)) from None
+    print(write_report(result, args.dir))
+    return 0
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from quadilc.experiments.registry import make_controller
     from quadilc.learning.analysis import analyze_learning
@@ -189,6 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="redraw the plots of a results directory")
     p.add_argument("dir")
     p.set_defaults(func=_cmd_plot)
+    p = sub.add_parser("report", help="write DIR/report.html (self-contained, offline)")
+    p.add_argument("dir")
+    p.set_defaults(func=_cmd_report)
     p = sub.add_parser("analyze", help="convergence figures of each learning law")
     p.add_argument("config")
     p.add_argument("--window", type=float, default=2.0, help="seconds analyzed (default 2)")
