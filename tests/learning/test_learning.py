@@ -167,3 +167,18 @@ def test_analysis_of_the_flown_loop_separates_converging_from_diverging_laws():
     assert figures["mpc-ilc"].error_norm <= 1.0 + 1e-6
     assert figures["mpc-ilc"].figures.spectral_radius <= 1.0 + 1e-6
     assert figures["mpc-ilc-paper"].error_norm > 1.0
+
+
+def test_safe_learning_extends_the_horizon_and_never_leaves_the_bound():
+    safe = load_config("configs/safe-learning.toml")
+    plain = dataclasses.replace(safe, scenario=dataclasses.replace(
+        safe.scenario, bounds=dataclasses.replace(safe.scenario.bounds, stop_distance=None)))
+    s_run = run_experiment(safe).runs["mpc-ilc"]
+    p_run = run_experiment(plain).runs["mpc-ilc"]
+    horizons = [t.times[-1] for t in s_run.trials]
+    assert horizons[0] < 5.0 and horizons[-1] == pytest.approx(20.0)
+    assert all(b >= a - 1e-9 for a, b in zip(horizons, horizons[1:], strict=False))
+    stop = safe.scenario.bounds.stop_distance
+    assert max(t.max_error() for t in s_run.trials) < stop + 0.01
+    assert max(t.max_error() for t in p_run.trials) > stop  # plain learning leaves it
+    assert s_run.trials[-1].rmse_3d() < p_run.trials[-1].rmse_3d()

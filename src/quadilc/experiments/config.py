@@ -37,7 +37,7 @@ SCHEMA: dict[str, set[str]] = {
     "model": {"mass_scale", "inertia_scale"},
     "grid": {"duration", "control_period", "plant_substeps", "initial"},
     "experiment": {"trials", "controllers", "seed"},
-    "bounds": {"max_position_error", "max_tilt", "floor"},
+    "bounds": {"max_position_error", "max_tilt", "floor", "stop_distance"},
 }
 
 
@@ -173,8 +173,13 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
     floor = b_t.get("floor")
     if floor is not None:
         floor = _number(b_t, "bounds", "floor", 0.0)
+    stop = b_t.get("stop_distance")
+    if stop is not None:
+        stop = _number(b_t, "bounds", "stop_distance", 0.0)
+        if stop <= 0:
+            raise ConfigError(f"bounds.stop_distance: must be > 0, got {stop}")
     bounds = SafetyBounds(_number(b_t, "bounds", "max_position_error", 10.0),
-                          _number(b_t, "bounds", "max_tilt", 0.5 * math.pi), floor)
+                          _number(b_t, "bounds", "max_tilt", 0.5 * math.pi), floor, stop)
     if bounds.max_position_error <= 0:
         raise ConfigError("bounds.max_position_error: must be > 0")
 

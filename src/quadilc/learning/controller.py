@@ -28,12 +28,16 @@ class SafetySettings:
             is rejected: the memory rolls back to the best trial's and the gain is scaled.
         gain_reduction: factor applied to the learning gain at each rollback.
         max_feedforward: bound on each component of the learned acceleration, m/s².
+        enabled: the monitor's rollback (the bound on the feedforward always applies).
+        learn_partial: learn from a trial that ended early (a safety stop) over the part that
+            was flown, so the usable horizon grows trial by trial (safe learning).
     """
 
     growth_limit: float = 1.2
     gain_reduction: float = 0.5
     max_feedforward: float = 5.0
     enabled: bool = True
+    learn_partial: bool = True
 
     def __post_init__(self) -> None:
         if positive("growth_limit", self.growth_limit) < 1.0:
@@ -116,11 +120,12 @@ class LearningController:
                     and rmse > self.safety.growth_limit * best[0]):
                 rolled_back = self._roll_back()
             else:
-                if best is None or rmse < best[0]:
+                flown = record.steps
+                if flown == self.steps and (best is None or rmse < best[0]):
                     self._best = (rmse, self.feedforward.copy())
-                new = self.law.update(self.feedforward, record, self._ctx)
+                new = self.law.update(self.feedforward[:flown], record, self._ctx)
                 lim = self.safety.max_feedforward
-                self.feedforward = np.clip(new, -lim, lim)
+                self.feedforward[:flown] = np.clip(new, -lim, lim)
                 self._ctx.previous = record
         self._ctx.trial = trial + 1
         self.events.append(LearningEvent(trial, rmse, rolled_back, self._ctx.gain_scale))
@@ -141,28 +146,29 @@ class LearningController:
         return True
 
     def _record(self) -> TrialRecord | None:
-        """The trial as the controller saw it, or None if it did not fly every period.
+        """The trial as the controller saw it: every period, or the first n of them when
+        the trial was stopped early and ``learn_partial`` is set; else None.
 
         Samples whose measurement was not finite (a sensor dropout) are interpolated from
         their neighbours; a trial missing more than a tenth of them is not learned from.
         """
-        if not np.all(self._seen):
+        n = int(np.argmin(self._seen)) if not np.all(self._seen) else self.steps
+        if np.any(self._seen[n:]) or n < 10 or (n < self.steps and not self.safety.learn_partial):
             return None
-        bad = ~np.all(np.isfinite(self._states), axis=1)
+        states = self._states[:n]
+        bad = ~np.all(np.isfinite(states), axis=1)
         if bad.mean() > 0.1:
             return None
         if bad.any():
             good = np.flatnonzero(~bad)
             for j in range(12):
-                self._states[bad, j] = np.interp(np.flatnonzero(bad), good,
-                                                 self._states[good, j])
-        n = self.steps
+                states[bad, j] = np.interp(np.flatnonzero(bad), good, states[good, j])
         ref_p, ref_v = self.feedback.kernel_arguments(n)[:2]
         err = np.empty((n + 1, 3))
         rate = np.empty((n + 1, 3))
-        err[:n] = ref_p[:n] - self._states[:, :3]
-        rate[:n] = ref_v[:n] - self._states[:, 6:9]
+        err[:n] = ref_p[:n] - states[:, :3]
+        rate[:n] = ref_v[:n] - states[:, 6:9]
         err[n], rate[n] = err[n - 1], rate[n - 1]
-        return TrialRecord(states=self._states.copy(), controller_states=self._cstates.copy(),
-                           feedforward=self.feedforward.copy(), error=err, error_rate=rate,
+        return TrialRecord(states=states.copy(), controller_states=self._cstates[:n].copy(),
+                           feedforward=self.feedforward[:n].copy(), error=err, error_rate=rate,
                            control_period=self.control_period)

@@ -41,6 +41,11 @@ class TrialRecord:
     control_period: float
 
     @property
+    def steps(self) -> int:
+        """Control periods flown (N, or fewer after a safety stop)."""
+        return int(self.states.shape[0])
+
+    @property
     def rmse(self) -> float:
         """3-D root-mean-square position error, m."""
         return float(np.sqrt(np.mean(np.sum(self.error ** 2, axis=1))))
@@ -76,6 +81,11 @@ def _led_errors(record: TrialRecord, lead_time: float) -> tuple[np.ndarray, np.n
     return lead(record.error, n)[:-1], lead(record.error_rate, n)[:-1]
 
 
+def _same_length(previous: TrialRecord | None, record: TrialRecord) -> TrialRecord | None:
+    """The previous trial if it covers the same horizon (after a safety stop it may not)."""
+    return previous if previous is not None and previous.steps == record.steps else None
+
+
 def _mu_tanh(mu: float, x: np.ndarray) -> np.ndarray:
     return mu * np.tanh(x)
 
@@ -106,7 +116,7 @@ class PaperTanhLaw:
     def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
         e, ed = record.error[:-1], record.error_rate[:-1]
         if self.reading == "trial":
-            prev = ctx.previous
+            prev = _same_length(ctx.previous, record)
             de = e - prev.error[:-1] if prev is not None else e
             ded = ed - prev.error_rate[:-1] if prev is not None else ed
         else:
@@ -141,8 +151,9 @@ class SignSafeTanhLaw:
     def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
         e, ed = _led_errors(record, self.lead_time)
         de, ded = e, ed
-        if ctx.previous is not None:
-            pe, ped = _led_errors(ctx.previous, self.lead_time)
+        prev = _same_length(ctx.previous, record)
+        if prev is not None:
+            pe, ped = _led_errors(prev, self.lead_time)
             de, ded = e - pe, ed - ped
         step = (self.kp * (1 + _mu_tanh(self.mu, np.abs(de))) * e
                 + self.kd * (1 + _mu_tanh(self.mu, np.abs(ded))) * ed)
@@ -264,7 +275,7 @@ class RobustInverseLaw:
         positive("smoothness", self.smoothness)
 
     def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
-        if ctx.model is None:
+        if ctx.model is None or ctx.model.steps != record.steps:
             ctx.model = linearize_cascade(ctx.feedback, record.states,
                                           record.controller_states, record.feedforward)
         delta = norm_optimal_step(ctx.model, record.error, self.regularization, self.smoothness)

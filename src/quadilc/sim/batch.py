@@ -35,7 +35,13 @@ from quadilc.control.controllers import CascadeController
 from quadilc.plant.integrators import ActuatorModel, advance_period
 from quadilc.plant.params import QuadrotorParams
 from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
-from quadilc.sim.runner import Scenario, bound_violation, initial_rotor_forces, initial_state
+from quadilc.sim.runner import (
+    Scenario,
+    bound_violation,
+    exit_kind,
+    initial_rotor_forces,
+    initial_state,
+)
 
 __all__ = ["STOP_CHECK", "STOP_COMMAND", "STOP_NONE", "fly_cascade", "simulate_batch"]
 
@@ -172,7 +178,7 @@ def _prepare(scenario: Scenario, controller_name: str, model: QuadrotorParams) -
         ref_position=np.ascontiguousarray(ref.position, dtype=float),
         ref_yaw=np.asarray(ref.yaw, dtype=float), x0=x0, rotor0=rotor0,
         actuator=ActuatorModel(scenario.params),
-        error_guard=float(bounds.max_position_error) * (1.0 - _POSITION_GUARD),
+        error_guard=float(bounds.position_limit) * (1.0 - _POSITION_GUARD),
         floor=math.nan if bounds.floor is None else float(bounds.floor))
 
 
@@ -220,7 +226,7 @@ def _fly(scenario: Scenario, prep: _Prepared, trial: int) -> TrialResult:
             break
         reason = bound_violation(x, prep.ref_position[k + 1], bounds)
         if reason:
-            kind = ExitKind.CRASHED if reason.startswith("below") else ExitKind.DIVERGED
+            kind = exit_kind(reason)
             status = ExitStatus(kind, float(times[k + 1]), reason)
             kept = k + 2 if np.all(np.isfinite(x)) else k + 1
             break

@@ -14,6 +14,7 @@ class ExitKind(StrEnum):
     COMPLETED = "completed"
     DIVERGED = "diverged"  # non-finite state or a safety bound crossed
     CRASHED = "crashed"  # hit the floor, or the controller failed
+    STOPPED = "stopped"  # a safety stop: the deviation reached the configured stop distance
 
 
 @dataclass(frozen=True)

@@ -31,11 +31,22 @@ class SafetyBounds:
         max_tilt: |φ| or |θ| beyond which it has diverged (flipped), rad.
         floor: altitude, m, below which it has crashed (None: no ground, as in the paper,
             whose reference goes down to z = −1 m).
+        stop_distance: distance from the reference, m, at which the trial is stopped on
+            purpose (safe learning: a learning controller learns from the flown part);
+            None: never.
     """
 
     max_position_error: float = 10.0
     max_tilt: float = 0.5 * math.pi
     floor: float | None = None
+    stop_distance: float | None = None
+
+    @property
+    def position_limit(self) -> float:
+        """The smallest distance from the reference that ends a trial, m."""
+        if self.stop_distance is None:
+            return self.max_position_error
+        return min(self.max_position_error, self.stop_distance)
 
 
 @dataclass(frozen=True)
@@ -156,7 +167,7 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
         states[k + 1] = x
         reason = bound_violation(x, ref.position[k + 1], bounds)
         if reason:
-            kind = ExitKind.CRASHED if reason.startswith("below") else ExitKind.DIVERGED
+            kind = exit_kind(reason)
             status = ExitStatus(kind, float(times[k + 1]), reason)
             kept = k + 2 if np.all(np.isfinite(x)) else k + 1
             break
@@ -176,6 +187,8 @@ def bound_violation(x: np.ndarray, ref_pos: np.ndarray, bounds: SafetyBounds) ->
     if not np.all(np.isfinite(x)):
         return "non-finite state"
     err = float(np.linalg.norm(x[:3] - ref_pos))
+    if bounds.stop_distance is not None and err > bounds.stop_distance:
+        return f"safety stop: deviation {err:.3f} m > {bounds.stop_distance} m"
     if err > bounds.max_position_error:
         return f"position error {err:.2f} m > {bounds.max_position_error} m"
     if abs(x[3]) > bounds.max_tilt or abs(x[4]) > bounds.max_tilt:
@@ -183,3 +196,10 @@ def bound_violation(x: np.ndarray, ref_pos: np.ndarray, bounds: SafetyBounds) ->
     if bounds.floor is not None and x[2] < bounds.floor:
         return f"below the floor z={bounds.floor} m"
     return ""
+
+
+def exit_kind(reason: str) -> ExitKind:
+    """How a trial ended, from :func:`bound_violation`'s reason."""
+    if reason.startswith("safety stop"):
+        return ExitKind.STOPPED
+    return ExitKind.CRASHED if reason.startswith("below") else ExitKind.DIVERGED
