@@ -182,3 +182,27 @@ def test_safe_learning_extends_the_horizon_and_never_leaves_the_bound():
     assert max(t.max_error() for t in s_run.trials) < stop + 0.01
     assert max(t.max_error() for t in p_run.trials) > stop  # plain learning leaves it
     assert s_run.trials[-1].rmse_3d() < p_run.trials[-1].rmse_3d()
+
+
+def test_kalman_filter_learns_less_noise_than_the_raw_error():
+    from quadilc.learning.laws import TrialKalman
+
+    kf = TrialKalman(process_noise=1e-9, measurement_noise=1e-2)
+    rng = np.random.default_rng(0)
+    repeating = np.ones((11, 3)) * 0.1
+    state = None
+    for _ in range(30):
+        state = kf.correct(state, repeating + 0.1 * rng.normal(size=(11, 3)))
+        state.predicted_change = np.zeros((11, 3))  # no learning in this test
+    assert abs(state.rms - np.sqrt(3) * 0.1) < 0.02  # the mean survives, the noise averages
+    assert state.gain < 0.05
+
+
+def test_mpc_ilc_kf_reports_its_estimate():
+    cfg = load_config("configs/realistic.toml")
+    grid = dataclasses.replace(cfg.scenario.grid, duration=3.0)
+    cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, grid=grid),
+                              controllers=("mpc-ilc-kf",), trials=3)
+    trials = run_experiment(cfg).runs["mpc-ilc-kf"].trials
+    est = [t.diagnostics.repeating_error for t in trials]
+    assert all(np.isfinite(est)) and est[0] == pytest.approx(trials[0].rmse_3d(), rel=0.05)

@@ -21,6 +21,7 @@ from quadilc.learning.laws import (
     RobustInverseLaw,
     SignSafeTanhLaw,
     SMCILCLaw,
+    TrialKalman,
 )
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference
@@ -52,6 +53,9 @@ class LearningPreset:
 LEARNING: dict[str, LearningPreset] = {
     "mpc-ilc": LearningPreset("mpc", NormOptimalLaw, SafetySettings(),
                               "MPC + norm-optimal ILC on the linearized flown closed loop"),
+    "mpc-ilc-kf": LearningPreset(
+        "mpc", lambda: NormOptimalLaw(kalman=TrialKalman()), SafetySettings(),
+        "mpc-ilc learning from a Kalman estimate of the repeating error across trials"),
     "mpc-ilc-paper": LearningPreset(
         "mpc", lambda: PaperTanhLaw(reading="trial"), SafetySettings(enabled=False),
         "MPC + the paper's tanh law as written (Δ between trials), no safety net"),

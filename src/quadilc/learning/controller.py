@@ -9,6 +9,7 @@ scale, cached model) crosses trials; ``begin_trial()`` clears the feedback's sta
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -129,8 +130,11 @@ class LearningController:
                 self._ctx.previous = record
         self._ctx.trial = trial + 1
         self.events.append(LearningEvent(trial, rmse, rolled_back, self._ctx.gain_scale))
+        est = self._ctx.estimate
         self._diag = replace(self.feedback.diagnostics, rolled_back=rolled_back,
-                             learning_gain=self._ctx.gain_scale)
+                             learning_gain=self._ctx.gain_scale,
+                             repeating_error=est.rms if est is not None else math.nan,
+                             constraint_activity=self._ctx.constraint_activity)
 
     @property
     def diagnostics(self) -> ControlDiagnostics:

@@ -9,6 +9,7 @@ safety monitor's gain scale and the feedback controller (for the model-based law
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -60,6 +61,64 @@ class LearningContext:
     gain_scale: float = 1.0
     previous: TrialRecord | None = None
     model: LTVModel | None = None  # a law's cached lifted model
+    estimate: TrialEstimate | None = None  # the cross-trial filter's state, if any
+    constraint_activity: float = math.nan  # of the last constrained update
+
+
+@dataclass
+class TrialEstimate:
+    """A Kalman filter's estimate of the repeating error, carried from trial to trial.
+
+    Attributes:
+        error: estimated repeating part of the error at instants 0..N, (N + 1, 3), m.
+        variance: its variance per sample, m² (the same for every sample and axis).
+        predicted_change: what the last update is predicted to change it by, (N + 1, 3), m.
+        gain: the Kalman gain of the last correction (1 at the first trial).
+    """
+
+    error: np.ndarray
+    variance: float
+    predicted_change: np.ndarray
+    gain: float = 1.0
+
+    @property
+    def rms(self) -> float:
+        """3-D RMS of the estimated repeating error, m."""
+        return float(np.sqrt(np.mean(np.sum(self.error ** 2, axis=1))))
+
+
+@dataclass(frozen=True)
+class TrialKalman:
+    """Kalman filter across trials of the repeating part of the error, sample by sample.
+
+    The repeating error evolves from trial to trial by the change the learning update is
+    predicted to make (from the lifted model) plus a random walk of variance
+    ``process_noise`` (m²: how the repeating disturbance drifts between trials); each trial
+    measures it with noise of variance ``measurement_noise`` (m²: gusts, sensor noise, what
+    does not repeat). Learning from the estimate instead of the last raw error averages the
+    non-repeating part out (the gain falls like 1/j until the drift balances it).
+
+    The defaults state priors, not a tuning: a repeating error that drifts by about 1 mm
+    between trials and a non-repeating one of about 3 cm RMS. (Estimating the noise from the
+    innovations was tried: the linearization's own error inflates it and learning stalls.)
+    """
+
+    process_noise: float = 1e-6
+    measurement_noise: float = 1e-3
+
+    def __post_init__(self) -> None:
+        positive("process_noise", self.process_noise)
+        positive("measurement_noise", self.measurement_noise)
+
+    def correct(self, state: TrialEstimate | None, error: np.ndarray) -> TrialEstimate:
+        """The estimate after seeing a trial's ``error`` (N + 1, 3)."""
+        if state is None or state.error.shape != error.shape:
+            return TrialEstimate(error.copy(), self.measurement_noise, np.zeros_like(error))
+        prior = state.error - state.predicted_change
+        var = state.variance + self.process_noise
+        gain = var / (var + self.measurement_noise)
+        return TrialEstimate(prior + gain * (error - prior), (1 - gain) * var,
+                             np.zeros_like(error), gain)
 
 
 class LearningLaw(Protocol):
@@ -194,6 +253,9 @@ class NormOptimalLaw:
     model every trial (it follows the trajectory as it converges); otherwise the model of
     the first trial is kept.
 
+    With ``kalman``, the update learns from a cross-trial Kalman estimate of the repeating
+    error (:class:`TrialKalman`) instead of the last trial's raw error.
+
     The first update takes the full step: trial 1's error is almost all repeatable. Later
     updates take ``later_gain`` of it, which averages what does not repeat (gusts, noise)
     over trials instead of learning the last trial's realization of it (a full step doubles
@@ -206,6 +268,7 @@ class NormOptimalLaw:
     later_gain: float = 0.5
     relinearize: bool = True
     qfilter: QFilter | None = None
+    kalman: TrialKalman | None = None
     name: str = "norm-optimal"
 
     def __post_init__(self) -> None:
@@ -219,9 +282,18 @@ class NormOptimalLaw:
         if ctx.model is None or self.relinearize:
             ctx.model = linearize_cascade(ctx.feedback, record.states,
                                           record.controller_states, record.feedforward)
-        delta = norm_optimal_step(ctx.model, record.error, self.regularization, self.smoothness)
+        target = record.error
         step = 1.0 if ctx.previous is None else self.later_gain
-        return _filtered(self.qfilter, ff + ctx.gain_scale * step * delta, record.control_period)
+        if self.kalman is not None:
+            # learn from the filtered repeating error; the filter does the averaging that
+            # the reduced later step does otherwise, so every step is a full one
+            ctx.estimate = self.kalman.correct(ctx.estimate, record.error)
+            target, step = ctx.estimate.error, 1.0
+        delta = ctx.gain_scale * step * norm_optimal_step(
+            ctx.model, target, self.regularization, self.smoothness)
+        if ctx.estimate is not None:
+            ctx.estimate.predicted_change = ctx.model.apply(delta)
+        return _filtered(self.qfilter, ff + delta, record.control_period)
 
 
 @dataclass(frozen=True)

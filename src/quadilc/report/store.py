@@ -49,6 +49,10 @@ def _versions() -> dict[str, str]:
             "matplotlib": matplotlib.__version__}
 
 
+def _json_float(v: float) -> float | None:
+    return None if not np.isfinite(v) else float(v)
+
+
 def summary(result: ExperimentResult, wall_time: float) -> dict[str, Any]:
     cfg = result.config
     return {
@@ -63,7 +67,11 @@ def summary(result: ExperimentResult, wall_time: float) -> dict[str, Any]:
                                "qp_failures": t.diagnostics.qp_failures,
                                "saturated_steps": t.diagnostics.saturated_steps,
                                "rolled_back": t.diagnostics.rolled_back,
-                               "learning_gain": t.diagnostics.learning_gain}
+                               "learning_gain": t.diagnostics.learning_gain,
+                               "horizon_s": float(t.times[-1]),
+                               "repeating_error": _json_float(t.diagnostics.repeating_error),
+                               "constraint_activity":
+                                   _json_float(t.diagnostics.constraint_activity)}
                               for t in run.trials]}
             for name, run in result.runs.items()},
     }
