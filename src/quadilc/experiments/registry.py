@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from quadilc.control.controllers import CascadeController, CascadeSettings, PIDGains, SMCGains
 from quadilc.control.mpc import MPCSettings
+from quadilc.learning.constrained import ConstrainedNormOptimalLaw
 from quadilc.learning.controller import LearningController, SafetySettings
 from quadilc.learning.laws import (
     LearningLaw,
@@ -56,6 +57,12 @@ LEARNING: dict[str, LearningPreset] = {
     "mpc-ilc-kf": LearningPreset(
         "mpc", lambda: NormOptimalLaw(kalman=TrialKalman()), SafetySettings(),
         "mpc-ilc learning from a Kalman estimate of the repeating error across trials"),
+    "mpc-ilc-constrained": LearningPreset(
+        "mpc", ConstrainedNormOptimalLaw, SafetySettings(),
+        "norm-optimal update posed as a QP with learned-input and attitude limits (OSQP)"),
+    "mpc-ilc-clipped": LearningPreset(
+        "mpc", lambda: ConstrainedNormOptimalLaw(enforce="clip"), SafetySettings(),
+        "the constrained law's twin: the same update unconstrained, then clipped"),
     "mpc-ilc-paper": LearningPreset(
         "mpc", lambda: PaperTanhLaw(reading="trial"), SafetySettings(enabled=False),
         "MPC + the paper's tanh law as written (Δ between trials), no safety net"),
