@@ -50,7 +50,7 @@ def test_run_writes_results_atomically_and_plot_redraws(tmp_path):
     assert rows[0] == "controller,iteration,rmse_x,rmse_y,rmse_z" and len(rows) == 5
     summary = json.loads((out / "summary.json").read_text())
     assert summary["controllers"]["mpc-ilc"]["trials"][1]["status"] == "completed"
-    for png in ("path3d.png", "error.png", "convergence.png", "inputs.png"):
+    for png in ("path3d.png", "error.png", "convergence.png", "inputs.png", "learning.png"):
         assert (out / png).stat().st_size > 1000
     (out / "convergence.png").unlink()
     assert main(["plot", str(out)]) == 0

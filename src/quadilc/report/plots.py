@@ -17,7 +17,25 @@ def plot_all(result: ExperimentResult, out: Path) -> list[Path]:
     """Write the four standard figures into ``out``; returns their paths."""
     return [plot_paths(result, out / "path3d.png"), plot_errors(result, out / "error.png"),
             plot_convergence(result, out / "convergence.png"),
-            plot_inputs(result, out / "inputs.png")]
+            plot_inputs(result, out / "inputs.png"), plot_learning(result, out / "learning.png")]
+
+
+def plot_learning(result: ExperimentResult, path: Path) -> Path:
+    """Per trial: horizon flown, constraint activity, filtered repeating-error estimate."""
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    panels = [("horizon flown (s)", lambda t: float(t.times[-1])),
+              ("active constraints (fraction)", lambda t: t.diagnostics.constraint_activity),
+              ("repeating-error estimate (m)", lambda t: t.diagnostics.repeating_error)]
+    for ax, (title, value) in zip(axes, panels, strict=True):
+        for name, run in result.runs.items():
+            v = np.array([value(t) for t in run.trials], dtype=float)
+            if np.any(np.isfinite(v)):
+                ax.plot(np.arange(1, len(v) + 1), v, "o-", ms=3, label=name)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    return _save(fig, path)
 
 
 def plot_paths(result: ExperimentResult, path: Path) -> Path:

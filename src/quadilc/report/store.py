@@ -49,6 +49,10 @@ def _versions() -> dict[str, str]:
             "matplotlib": matplotlib.__version__}
 
 
+def _nan(v: float | None) -> float:
+    return float("nan") if v is None else float(v)
+
+
 def _json_float(v: float) -> float | None:
     return None if not np.isfinite(v) else float(v)
 
@@ -123,6 +127,7 @@ def write_results(result: ExperimentResult, out: str | Path, wall_time: float,
 
 def load_results(directory: str | Path) -> ExperimentResult:
     """Rebuild an experiment's logs from a results directory (for redrawing plots)."""
+    from quadilc.control.base import ControlDiagnostics
     from quadilc.experiments.config import parse_config
     from quadilc.experiments.runner import ControllerRun
     from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
@@ -140,12 +145,18 @@ def load_results(directory: str | Path) -> ExperimentResult:
             for j, t in enumerate(info["trials"]):
                 states = logs[f"trial{j}_states"]
                 status = ExitStatus(ExitKind(t["status"]), t["status_time"], t["reason"])
+                diag = ControlDiagnostics(
+                    qp_failures=t["qp_failures"], saturated_steps=t["saturated_steps"],
+                    rolled_back=t["rolled_back"], learning_gain=t["learning_gain"],
+                    repeating_error=_nan(t.get("repeating_error")),
+                    constraint_activity=_nan(t.get("constraint_activity")))
                 trials.append(TrialResult(
                     times=logs[f"trial{j}_times"], states=states,
                     reference=logs[f"trial{j}_reference"],
                     reference_yaw=np.zeros(len(states)), inputs=logs[f"trial{j}_inputs"],
                     applied_inputs=logs[f"trial{j}_inputs"],
-                    disturbances=logs[f"trial{j}_disturbances"], status=status, trial=j))
+                    disturbances=logs[f"trial{j}_disturbances"], status=status, trial=j,
+                    diagnostics=diag))
             result.runs[name] = ControllerRun(name, trials, info["wall_time_s"])
     except (KeyError, OSError, ValueError) as exc:
         raise ResultsDirError(f"{directory}: corrupt results ({exc})") from None
