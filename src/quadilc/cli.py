@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadilc.experiments.config import ConfigError, ExperimentConfig, load_config
+from quadilc.experiments.config import ConfigError, ExperimentConfig, load_config, read_toml
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.toml"
 
@@ -90,12 +90,10 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _toml_keys(path: Path) -> set[str]:
-    import tomllib
-
     try:
-        return set(tomllib.loads(path.read_text()))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError):
-        return set()
+        return set(read_toml(path))
+    except ConfigError:
+        return set()  # load_config reports the problem
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:

@@ -211,17 +211,22 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
                             controllers=tuple(controllers), trials=trials, seed=seed, raw=raw)
 
 
+def read_toml(path: str | Path, what: str = "") -> dict[str, Any]:
+    """A TOML document; a missing, binary or broken file is a one-line ConfigError."""
+    p = Path(path)
+    where = f"{what}: {p}" if what else str(p)
+    if not p.is_file():
+        raise ConfigError(f"{where}: no such file")
+    try:
+        return tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{where}: not a text file") from None
+
+
 def load_config(path: str | Path) -> ExperimentConfig:
     """Read and validate a TOML scenario file."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"{p}: no such file")
-    try:
-        raw = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a text file") from None
-    return parse_config(raw, p.stem)
+    return parse_config(read_toml(path), Path(path).stem)
 
 

@@ -33,7 +33,6 @@ import json
 import math
 import os
 import tempfile
-import tomllib
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -41,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from quadilc.experiments.config import ConfigError, parse_config
+from quadilc.experiments.config import ConfigError, parse_config, read_toml
 from quadilc.experiments.registry import CONTROLLERS
 from quadilc.experiments.runner import run_experiment
 
@@ -53,7 +52,7 @@ RESULT_COLUMNS = ("task_id", *FACTORS, "rmse_x", "rmse_y", "rmse_z", "rmse_3d_fi
                   "rmse_3d_last", "diverged_trials", "trials_to_threshold")
 
 
-class SweepError(ValueError):
+class SweepError(ConfigError):
     """A sweep problem (bad file, unreachable scheduler, foreign or corrupt store)."""
 
 
@@ -100,25 +99,14 @@ def _levels(factors: dict[str, Any], key: str, default: list[Any], kind: type) -
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file; every task's scenario is validated up front."""
     p = Path(path)
-    if not p.is_file():
-        raise SweepError(f"{p}: no such file")
-    try:
-        raw = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{p}: invalid TOML: {exc}") from None
+    raw = read_toml(p)
     for key in raw:
         if key not in SWEEP_KEYS:
             raise SweepError(f"{key}: unknown key; expected one of {', '.join(sorted(SWEEP_KEYS))}")
     base_name = raw.get("base")
     if not isinstance(base_name, str):
         raise SweepError("base: expected the path of a scenario file")
-    base_path = (p.parent / base_name).resolve()
-    if not base_path.is_file():
-        raise SweepError(f"base: {base_path}: no such file")
-    try:
-        base = tomllib.loads(base_path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"base: {base_path}: invalid TOML: {exc}") from None
+    base = read_toml((p.parent / base_name).resolve(), "base")
     overrides = raw.get("overrides", {})
     if not isinstance(overrides, dict):
         raise SweepError("overrides: expected a table")
