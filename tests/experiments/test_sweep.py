@@ -132,3 +132,15 @@ def test_a_worker_dying_mid_task_is_rescheduled(tmp_path):
         client.close()
         cluster.close()
     assert marker.exists()
+
+
+def test_the_same_sweep_runs_on_an_existing_cluster(tiny, tmp_path):
+    from dask.distributed import LocalCluster
+
+    run_sweep(load_sweep(tiny), tmp_path / "local", executor="sequential")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        assert main(["sweep", str(tiny), "--out", str(tmp_path / "remote"),
+                     "--scheduler", cluster.scheduler_address]) == 0
+    assert ((tmp_path / "remote" / "results.csv").read_text()
+            == (tmp_path / "local" / "results.csv").read_text())

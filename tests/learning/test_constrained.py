@@ -39,7 +39,7 @@ def test_constrained_update_beats_its_clipped_twin_within_the_same_limit():
     assert c_res[-1].rmse_3d() < 0.9 * k_res[-1].rmse_3d()
     activity = c_res[-1].diagnostics.constraint_activity
     assert 0.0 < activity <= 1.0
-    assert np.isnan(k_res[-1].diagnostics.constraint_activity)
+    assert k_res[-1].diagnostics.constraint_activity is None
 
 
 def test_bad_limits_name_the_field():

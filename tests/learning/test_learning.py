@@ -205,4 +205,5 @@ def test_mpc_ilc_kf_reports_its_estimate():
                               controllers=("mpc-ilc-kf",), trials=3)
     trials = run_experiment(cfg).runs["mpc-ilc-kf"].trials
     est = [t.diagnostics.repeating_error for t in trials]
-    assert all(np.isfinite(est)) and est[0] == pytest.approx(trials[0].rmse_3d(), rel=0.05)
+    assert all(e is not None for e in est)
+    assert est[0] == pytest.approx(trials[0].rmse_3d(), rel=0.05)

@@ -9,7 +9,6 @@ reference is given at construction. Learning controllers keep their memory acros
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -30,9 +29,9 @@ class ControlDiagnostics:
             trial after this one (and reduced its gain).
         learning_gain: the gain scale a learning controller will use for its next update.
         repeating_error: a cross-trial filter's estimate of the repeating error after this
-            trial, 3-D RMS in m (nan without a filter).
+            trial, 3-D RMS in m (None without a filter).
         constraint_activity: fraction of the learning update's constraints that are active
-            (nan for unconstrained laws).
+            (None for unconstrained laws).
     """
 
     steps: int = 0
@@ -41,8 +40,8 @@ class ControlDiagnostics:
     saturated_steps: int = 0
     rolled_back: bool = False
     learning_gain: float = 1.0
-    repeating_error: float = math.nan
-    constraint_activity: float = math.nan
+    repeating_error: float | None = None
+    constraint_activity: float | None = None
 
 
 @runtime_checkable

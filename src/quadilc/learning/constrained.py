@@ -103,7 +103,7 @@ class ConstrainedNormOptimalLaw:
         return coeffs
 
     def solve(self, model: LTVModel, record: TrialRecord, ff: np.ndarray,
-              gain: float = 1.0) -> tuple[np.ndarray, float]:
+              gain: float = 1.0) -> tuple[np.ndarray, float | None]:
         """The next feedforward (N, 3) and the fraction of active constraints."""
         import osqp
 
@@ -126,7 +126,7 @@ class ConstrainedNormOptimalLaw:
             coeffs = np.linalg.solve(hess, -lin)
             new = ff + gain * (basis @ coeffs.reshape(m, 3))
             lim = np.asarray(self.feedforward_limit)
-            return np.clip(new, -lim, lim), float("nan")
+            return np.clip(new, -lim, lim), None
         # input limits at the knots: |ff(knot) + c| <= lim
         lim = np.tile(self.feedforward_limit, m)
         f_knots = ff[knots].reshape(-1)
@@ -152,7 +152,7 @@ class ConstrainedNormOptimalLaw:
                      eps_abs=1e-8, eps_rel=1e-8, polishing=True, max_iter=20000)
         res = solver.solve()
         if res.info.status_val not in (1, 2):  # solved, solved inaccurately
-            return ff.copy(), float("nan")
+            return ff.copy(), None
         coeffs = gain * res.x
         ac = a_mat @ coeffs
         active = np.mean((ac <= lo + 1e-6) | (ac >= hi - 1e-6))

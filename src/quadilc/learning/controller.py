@@ -9,7 +9,6 @@ scale, cached model) crosses trials; ``begin_trial()`` clears the feedback's sta
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -133,7 +132,7 @@ class LearningController:
         est = self._ctx.estimate
         self._diag = replace(self.feedback.diagnostics, rolled_back=rolled_back,
                              learning_gain=self._ctx.gain_scale,
-                             repeating_error=est.rms if est is not None else math.nan,
+                             repeating_error=est.rms if est is not None else None,
                              constraint_activity=self._ctx.constraint_activity)
 
     @property

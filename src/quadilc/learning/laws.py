@@ -9,7 +9,6 @@ safety monitor's gain scale and the feedback controller (for the model-based law
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -62,7 +61,7 @@ class LearningContext:
     previous: TrialRecord | None = None
     model: LTVModel | None = None  # a law's cached lifted model
     estimate: TrialEstimate | None = None  # the cross-trial filter's state, if any
-    constraint_activity: float = math.nan  # of the last constrained update
+    constraint_activity: float | None = None  # of the last constrained update
 
 
 @dataclass

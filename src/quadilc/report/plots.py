@@ -28,7 +28,8 @@ def plot_learning(result: ExperimentResult, path: Path) -> Path:
               ("repeating-error estimate (m)", lambda t: t.diagnostics.repeating_error)]
     for ax, (title, value) in zip(axes, panels, strict=True):
         for name, run in result.runs.items():
-            v = np.array([value(t) for t in run.trials], dtype=float)
+            v = np.array([np.nan if (x := value(t)) is None else x for t in run.trials],
+                         dtype=float)
             if np.any(np.isfinite(v)):
                 ax.plot(np.arange(1, len(v) + 1), v, "o-", ms=3, label=name)
         ax.set_title(title, fontsize=10)

@@ -49,14 +49,6 @@ def _versions() -> dict[str, str]:
             "matplotlib": matplotlib.__version__}
 
 
-def _nan(v: float | None) -> float:
-    return float("nan") if v is None else float(v)
-
-
-def _json_float(v: float) -> float | None:
-    return None if not np.isfinite(v) else float(v)
-
-
 def summary(result: ExperimentResult, wall_time: float) -> dict[str, Any]:
     cfg = result.config
     return {
@@ -73,9 +65,8 @@ def summary(result: ExperimentResult, wall_time: float) -> dict[str, Any]:
                                "rolled_back": t.diagnostics.rolled_back,
                                "learning_gain": t.diagnostics.learning_gain,
                                "horizon_s": float(t.times[-1]),
-                               "repeating_error": _json_float(t.diagnostics.repeating_error),
-                               "constraint_activity":
-                                   _json_float(t.diagnostics.constraint_activity)}
+                               "repeating_error": t.diagnostics.repeating_error,
+                               "constraint_activity": t.diagnostics.constraint_activity}
                               for t in run.trials]}
             for name, run in result.runs.items()},
     }
@@ -148,8 +139,8 @@ def load_results(directory: str | Path) -> ExperimentResult:
                 diag = ControlDiagnostics(
                     qp_failures=t["qp_failures"], saturated_steps=t["saturated_steps"],
                     rolled_back=t["rolled_back"], learning_gain=t["learning_gain"],
-                    repeating_error=_nan(t.get("repeating_error")),
-                    constraint_activity=_nan(t.get("constraint_activity")))
+                    repeating_error=t.get("repeating_error"),
+                    constraint_activity=t.get("constraint_activity"))
                 trials.append(TrialResult(
                     times=logs[f"trial{j}_times"], states=states,
                     reference=logs[f"trial{j}_reference"],
