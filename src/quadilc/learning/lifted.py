@@ -49,17 +49,6 @@ class LTVModel:
         """Δy (N + 1, 3) for a feedforward change Δf (N, 3): one forward run, O(N n²)."""
         return _forward(self.a, self.b, np.ascontiguousarray(delta, dtype=float))
 
-    def lifted_matrix(self) -> np.ndarray:
-        """The dense lifted P (3N × 3N) mapping Δf to Δy_{1..N}; for small N only."""
-        n = self.steps
-        out = np.zeros((3 * n, 3 * n))
-        for j in range(n):
-            for c in range(3):
-                d = np.zeros((n, 3))
-                d[j, c] = 1.0
-                out[:, 3 * j + c] = self.apply(d)[1:].reshape(-1)
-        return out
-
 
 @numba.njit(cache=True)
 def _forward(a, b, delta):  # type: ignore[no-untyped-def]
