@@ -1,0 +1,77 @@
+"""Pin the figures of every shipped scenario, so a redesign can prove it changed no result.
+
+``python tests/pins/pin_configs.py`` flies every config in ``configs/`` (not sweeps) and
+writes ``tests/pins/pins.json``: per config, controller and trial, a SHA-256 of the logged
+states and inputs and the RMSE per axis. ``tests/test_pins.py`` flies the first trials of
+each again and compares bit for bit. A deliberate behaviour change re-pins in its own commit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from quadilc.experiments.config import load_config
+from quadilc.experiments.registry import make_controller
+from quadilc.sim.runner import run_trial
+
+CONFIGS = Path(__file__).resolve().parents[2] / "src" / "quadilc" / "configs"
+PINS = Path(__file__).resolve().parent / "pins.json"
+
+
+def digest(*arrays: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    return h.hexdigest()
+
+
+def fly(config: Path, trials: int | None = None) -> dict[str, list[dict[str, object]]]:
+    """Per controller, per trial: digest of states and inputs, RMSE (x, y, z), status."""
+    cfg = load_config(config)
+    sc = cfg.scenario
+    out: dict[str, list[dict[str, object]]] = {}
+    for name in cfg.controllers:
+        ctl = make_controller(name, sc.reference, cfg.model, sc.grid.control_period,
+                              sc.grid.duration)
+        rows = []
+        for j in range(cfg.trials if trials is None else min(trials, cfg.trials)):
+            r = run_trial(sc, ctl, trial=j)
+            rows.append({"digest": digest(r.states, r.inputs),
+                         "rmse": [float(v) for v in r.rmse()],
+                         "status": r.status.kind.value})
+        out[name] = rows
+    return out
+
+
+def machine() -> str:
+    """What digests depend on beyond the code: CPU flags (OpenBLAS picks kernels by them)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+        flags = re.search(r"^flags\s*:(.*)$", info, re.M)
+        cpu = hashlib.sha256((flags.group(1) if flags else "").encode()).hexdigest()[:16]
+    except OSError:
+        cpu = "unknown"
+    return f"{platform.machine()}-{cpu}-numpy{np.__version__}"
+
+
+def shipped() -> list[Path]:
+    return sorted(p for p in CONFIGS.glob("*.toml") if "base" not in p.read_text())
+
+
+def main() -> int:
+    pins: dict[str, object] = {"machine": machine()}
+    pins.update({p.stem: fly(p) for p in shipped()})
+    PINS.write_text(json.dumps(pins, indent=1) + "\n")
+    print(f"pinned {len(pins)} configs in {PINS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
