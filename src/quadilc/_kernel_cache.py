@@ -1,0 +1,55 @@
+"""Where numba keeps quadilc's compiled kernels, keyed by the kernels' own source.
+
+numba's default cache sits beside each source file and is invalidated only when *that* file
+changes; a kernel that inlines a function from another file keeps running the stale callee
+after the callee is edited. quadilc's kernels call across files (the closed-loop period
+calls the plant, the controllers and the QP solver), so the cache directory is named by a
+hash of every source file that defines a kernel: any change to any kernel compiles afresh,
+and nothing stale is ever loaded. Set before any kernel is defined (``quadilc/__init__``).
+
+The directory is ``$NUMBA_CACHE_DIR/quadilc-<hash>`` when the user set ``NUMBA_CACHE_DIR``,
+else ``$XDG_CACHE_HOME/quadilc/numba/<hash>`` (``~/.cache/...``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def _source_hash() -> str:
+    h = hashlib.sha256()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        text = path.read_bytes()
+        if b"numba" in text:
+            h.update(path.relative_to(_PACKAGE).as_posix().encode())
+            h.update(text)
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """The directory holding this source tree's compiled kernels."""
+    digest = _source_hash()
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:
+        return Path(user) / f"quadilc-{digest}"
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "quadilc" / "numba" / digest
+
+
+def configure() -> Path:
+    """Point numba's cache at :func:`cache_dir` (before any kernel is decorated)."""
+    import numba
+
+    path = cache_dir()
+    numba.config.CACHE_DIR = str(path)
+    return path
+
+
+def is_warm(path: Path | None = None) -> bool:
+    """True when compiled kernels for this source tree are already cached."""
+    d = cache_dir() if path is None else path
+    return d.is_dir() and any(d.rglob("*.nbi"))
