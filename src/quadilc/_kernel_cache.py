@@ -45,7 +45,7 @@ def configure() -> Path:
     import numba
 
     path = cache_dir()
-    numba.config.CACHE_DIR = str(path)
+    numba.config.CACHE_DIR = str(path)  # type: ignore[attr-defined]
     return path
 
 
