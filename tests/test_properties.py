@@ -13,7 +13,7 @@ from hypothesis.extra.numpy import arrays
 from quadilc.control.qp import QP_SOLVED, DenseQP
 from quadilc.disturbances import DrydenGust, PaperDisturbance
 from quadilc.experiments.config import ConfigError, parse_config
-from quadilc.learning.laws import LearningContext, PDLeadLaw, SMCILCLaw, TrialRecord
+from quadilc.learning.laws import LearningStep, PDLeadLaw, SMCILCLaw, TrialRecord
 from quadilc.plant.dynamics import Quadrotor
 from quadilc.plant.mixer import allocate, rotor_forces
 from quadilc.plant.params import QuadrotorParams
@@ -109,7 +109,7 @@ def test_model_free_laws_keep_shape_and_finiteness(err, rate):
                       feedforward=np.zeros((20, 3)), error=err, error_rate=rate,
                       control_period=0.01)
     for law in (PDLeadLaw(), SMCILCLaw()):
-        out = law.update(np.zeros((20, 3)), rec, LearningContext(feedback=None))
+        out = law.update(np.zeros((20, 3)), rec, LearningStep.first()).feedforward
         assert out.shape == (20, 3) and np.all(np.isfinite(out))
 
 

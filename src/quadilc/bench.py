@@ -30,22 +30,24 @@ import sys
 import time
 import tracemalloc
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
 
-from quadilc.control.base import ControlDiagnostics
+from quadilc.control.base import ControlDiagnostics, step_controller
 from quadilc.control.cascade import CS_POS
-from quadilc.control.controllers import CascadeController
+from quadilc.control.controllers import FeedbackController
 from quadilc.control.mpc import build_axis_mpc, solve_axis_mpc
 from quadilc.control.qp import QP_SOLVED, DenseQP, QPData, solve_qp_kernel
 from quadilc.disturbances import PaperDisturbance
-from quadilc.experiments.registry import POSITION_MPC, make_controller
-from quadilc.learning.lifted import linearize_cascade, norm_optimal_step
+from quadilc.experiments.registry import POSITION_MPC, ControllerFactory, make_controller
+from quadilc.learning.controller import LearningController
+from quadilc.learning.lifted import linearize_closed_loop, norm_optimal_step
 from quadilc.plant.dynamics import Quadrotor
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Lemniscate
+from quadilc.sim.batch import BatchJob, simulate_batch
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import SafetyBounds, Scenario, run_trial
 
@@ -178,45 +180,26 @@ def bench_sim(repeats: int = 5, scipy_repeats: int = 3) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------------- mpc
-class _Recorder:
-    """Wraps a cascade controller, recording what it saw before each step."""
+class _Recorder(NamedTuple):
+    """What the ``mpc`` controller saw before each step of a flown trial."""
 
-    def __init__(self, inner: CascadeController, steps: int):
-        self.inner = inner
-        self.name = inner.name
-        self.control_period = inner.control_period
-        self.states = np.zeros((steps, 12))
-        self.cstates = np.zeros((steps, inner.new_state().shape[0]))
-
-    def begin_trial(self) -> None:
-        self.inner.begin_trial()
-
-    def compute(self, t: float, state: np.ndarray) -> np.ndarray:
-        k = int(round(float(t) / self.control_period))
-        self.states[k] = state
-        self.cstates[k] = self.inner.state
-        return self.inner.compute(t, state)
-
-    def end_trial(self) -> None:
-        self.inner.end_trial()
-
-    @property
-    def diagnostics(self) -> ControlDiagnostics:
-        return self.inner.diagnostics
+    states: np.ndarray  # (N, 12) measured
+    cstates: np.ndarray  # (N, C) controller state
 
 
-def _fly_mpc(duration: float) -> tuple[CascadeController, _Recorder, Any, Scenario]:
+def _fly_mpc(duration: float) -> tuple[FeedbackController, _Recorder, Any, Scenario]:
     params = QuadrotorParams.paper()
     ref = Lemniscate()
     grid = TimeGrid(duration=duration, control_period=0.01, plant_substeps=10)
-    ctrl = make_controller("mpc", ref, params, grid.control_period, duration)
-    assert isinstance(ctrl, CascadeController)
-    rec = _Recorder(ctrl, grid.steps)
+    # trial 1 of mpc-ilc is the mpc feedback alone, and its record keeps what it saw
+    learner = make_controller("mpc-ilc", ref, params, grid.control_period, duration)
+    assert isinstance(learner, LearningController)
     scenario = Scenario(params, ref, PaperDisturbance(gains=BENCH_DISTURBANCE_GAINS), grid)
-    result = run_trial(scenario, rec)
-    if result.status.kind.name != "COMPLETED":
+    result = run_trial(scenario, learner)
+    if result.status.kind.name != "COMPLETED" or learner.last_record is None:
         raise RuntimeError(f"mpc trial did not complete: {result.status}")
-    return ctrl, rec, result, scenario
+    rec = _Recorder(learner.last_record.states, learner.last_record.controller_states)
+    return learner.feedback, rec, result, scenario
 
 
 @numba.njit(cache=True)
@@ -384,15 +367,16 @@ def bench_mpc(json_path: str | None = None, target_active: float = 0.25) -> dict
     # ---- one full control step (6 axes, inversion, allocation), on the flown measurements
     state = ctrl.new_state()
     n = rec.states.shape[0]
+    ff0, u = np.zeros(3), np.empty(4)
     for k in range(n):  # warm-up
-        ctrl.step(k, rec.states[k], state)
+        step_controller(ctrl.bundle, k, rec.states[k], state, ff0, u)
     step_times = np.empty(n)
     state = ctrl.new_state()
     clock = time.perf_counter_ns
     for k in range(n):
         meas = rec.states[k]
         t0 = clock()
-        ctrl.step(k, meas, state)
+        step_controller(ctrl.bundle, k, meas, state, ff0, u)
         step_times[k] = clock() - t0
     out["control_step_us"] = float(np.median(step_times) / 1e3)
     out["control_step_p99_us"] = float(np.percentile(step_times, 99) / 1e3)
@@ -418,7 +402,7 @@ def bench_mpc(json_path: str | None = None, target_active: float = 0.25) -> dict
               f"{_ratio(out['osqp_internal_us'], kernel_us):.1f}x; max |z - ref| "
               f"{out['osqp_max_abs_diff']:.1e}")
     print(f"  max |z_quadilc - z_ref| = {out['max_abs_diff']:.2e}  (reference: {ref_name})")
-    print(f"  CascadeController.step ('mpc', all channels): median "
+    print(f"  compiled control step ('mpc', all channels): median "
           f"{out['control_step_us']:.2f} us, p99 {out['control_step_p99_us']:.2f} us")
     if json_path:
         with open(json_path, "w", encoding="utf-8") as fh:
@@ -433,7 +417,7 @@ def _maxrss_mb() -> float:
 
 
 def bench_learning(lengths: tuple[int, ...] = (2_000, 20_000, 200_000)) -> dict[str, Any]:
-    """One norm-optimal update (linearize_cascade + norm_optimal_step) per trial length.
+    """One norm-optimal update (linearize_closed_loop + norm_optimal_step) per trial length.
 
     Each length is flown by the ``mpc`` controller (paper lemniscate and disturbance); the
     timed part is the update alone. Memory: tracemalloc peak of the update (numpy
@@ -449,14 +433,14 @@ def bench_learning(lengths: tuple[int, ...] = (2_000, 20_000, 200_000)) -> dict[
         err[n] = err[n - 1]
         ff = np.zeros((n, 3))
         if not warmed:  # compile / load cache on a short piece
-            small = linearize_cascade(ctrl, rec.states[:10], rec.cstates[:10], ff[:10])
+            small = linearize_closed_loop(ctrl, rec.states[:10], rec.cstates[:10], ff[:10])
             norm_optimal_step(small, err[:11])
             warmed = True
         gc.collect()
         rss0 = _maxrss_mb()
         tracemalloc.start()
         t0 = time.perf_counter()
-        model = linearize_cascade(ctrl, rec.states, rec.cstates, ff)
+        model = linearize_closed_loop(ctrl, rec.states, rec.cstates, ff)
         t1 = time.perf_counter()
         delta = norm_optimal_step(model, err)
         t2 = time.perf_counter()
@@ -506,8 +490,6 @@ def bench_batch(rollouts: int = BATCH_ROLLOUTS, workers: int = 2, repeats: int =
     compiled rollout of the batch kernel in this process, each the median of ``repeats``.
     """
     from quadilc.disturbances import DrydenGust, Sum
-    from quadilc.sim import batch
-
     if rollouts < 1:
         raise ValueError(f"rollouts: expected a positive integer, got {rollouts}")
     params = QuadrotorParams.paper()
@@ -520,21 +502,19 @@ def bench_batch(rollouts: int = BATCH_ROLLOUTS, workers: int = 2, repeats: int =
                            grid.duration)
     first = run_trial(scenario, ctrl, 0)  # warm-up (compiles or loads the numba cache)
     t_loop, _ = _median_time(lambda: run_trial(scenario, ctrl, 0), repeats)
-
-    prep = batch._prepare(scenario, "mpc", params)
-    rollout = batch._fly(scenario, prep, 0)  # warm-up
-    identical = all(np.array_equal(getattr(rollout, f), getattr(first, f)) for f in (
-        "states", "inputs", "applied_inputs", "disturbances")) and (
-        rollout.status == first.status and rollout.diagnostics == first.diagnostics)
-    t_kernel, _ = _median_time(lambda: batch._fly(scenario, prep, 0), repeats)
+    t_kernel = t_loop  # run_trial flies a compiled controller in one kernel
     t_realize, _ = _median_time(lambda: disturbance.realize(grid.half_step_times, 0), repeats)
 
+    factory = ControllerFactory("mpc", scenario.reference, params, grid.control_period,
+                                grid.duration)
+    chunks = np.array_split(np.arange(rollouts), 4 * workers)
+    jobs = [BatchJob(scenario, factory, tuple(int(t) for t in c)) for c in chunks if c.size]
     t0 = time.perf_counter()
-    results = batch.simulate_batch(scenario, "mpc", params, range(rollouts), workers=workers)
+    results = [r for rs in simulate_batch(jobs, workers=workers) for r in rs]
     t_batch = time.perf_counter() - t0
     completed = sum(r.status.ok for r in results)
     rmse = np.array([r.rmse_3d() for r in results])
-    identical = identical and bool(np.array_equal(results[0].states, first.states))
+    identical = bool(np.array_equal(results[0].states, first.states))
     del results
 
     rate = rollouts / t_batch

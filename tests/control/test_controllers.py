@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from quadilc.control.base import Controller
-from quadilc.control.controllers import CascadeController, CascadeSettings, PIDGains
+from quadilc.control.controllers import CascadeSettings, FeedbackController
+from quadilc.control.loop_laws import PIDGains
 from quadilc.control.mpc import MPCSettings, build_axis_mpc, solve_axis_mpc
 from quadilc.control.qp import QP_SOLVED
 from quadilc.disturbances import Constant
@@ -52,7 +53,7 @@ def test_mpc_is_offset_free_under_a_constant_disturbance():
     # the disturbance is real: without the correction it leaves an offset
     no_corr = CascadeSettings(position=MPCSettings(period=0.1, correction_gain=0.0),
                               attitude=FEEDBACK["mpc"].attitude)
-    res0 = run_trial(sc, CascadeController(ref, P, no_corr))
+    res0 = run_trial(sc, FeedbackController(ref, P, no_corr))
     assert np.abs(res0.position_error[-100:]).max() > 0.05
 
 
@@ -74,8 +75,8 @@ def test_bad_settings_name_the_field():
     with pytest.raises(ValueError, match="r"):
         MPCSettings(period=0.1, r=0.0)
     with pytest.raises(ValueError, match="position.period"):
-        CascadeController(Hover(), P, CascadeSettings(position=MPCSettings(period=0.015),
-                                                      attitude=PIDGains(kp=1, kd=1)))
+        FeedbackController(Hover(), P, CascadeSettings(position=MPCSettings(period=0.015),
+                                                       attitude=PIDGains(kp=1, kd=1)))
 
 
 def test_nonfinite_measurement_gives_a_safe_command_and_is_counted():

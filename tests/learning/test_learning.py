@@ -9,8 +9,8 @@ from quadilc.experiments.registry import make_controller
 from quadilc.experiments.runner import run_experiment
 from quadilc.learning.analysis import convergence, iterate, norm_optimal_learning_matrix
 from quadilc.learning.controller import LearningController, SafetySettings
-from quadilc.learning.laws import LearningContext, PaperTanhLaw, PDLeadLaw, TrialRecord
-from quadilc.learning.lifted import linearize_cascade, norm_optimal_step
+from quadilc.learning.laws import LawUpdate, LearningStep, PaperTanhLaw, PDLeadLaw, TrialRecord
+from quadilc.learning.lifted import norm_optimal_step
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Circle
 from quadilc.sim.grid import TimeGrid
@@ -65,15 +65,15 @@ def test_lifted_model_predicts_the_nonlinear_closed_loop():
     class Keep:
         name = "keep"
 
-        def update(self, ff, record, ctx):
+        def update(self, ff, record, step):
             self.record = record
-            return ff
+            return LawUpdate(ff, step.memory)
 
     keep = Keep()
     ctl.law = keep
     base = run_trial(sc, ctl)
     rec = keep.record
-    model = linearize_cascade(ctl.feedback, rec.states, rec.controller_states, rec.feedforward)
+    model = ctl.linearize(rec)
     t = np.arange(steps) * 0.01
     delta = np.stack([0.05 * np.sin(2 * t), 0.05 * np.cos(3 * t), 0.03 + 0 * t], axis=1)
     ctl.feedforward = delta.copy()
@@ -127,7 +127,7 @@ def test_pd_law_shape_and_lead():
                       feedforward=np.zeros((10, 3)), error=np.arange(33.0).reshape(11, 3),
                       error_rate=np.zeros((11, 3)), control_period=0.01)
     law = PDLeadLaw(kp=1.0, kd=0.0, lead_time=0.02, qfilter=None)
-    out = law.update(np.zeros((10, 3)), rec, LearningContext(feedback=None))
+    out = law.update(np.zeros((10, 3)), rec, LearningStep.first()).feedforward
     assert out.shape == (10, 3)
     assert np.array_equal(out[0], rec.error[2])
 
@@ -193,7 +193,7 @@ def test_kalman_filter_learns_less_noise_than_the_raw_error():
     state = None
     for _ in range(30):
         state = kf.correct(state, repeating + 0.1 * rng.normal(size=(11, 3)))
-        state.predicted_change = np.zeros((11, 3))  # no learning in this test
+        assert not state.predicted_change.any()  # no learning in this test
     assert abs(state.rms - np.sqrt(3) * 0.1) < 0.02  # the mean survives, the noise averages
     assert state.gain < 0.05
 

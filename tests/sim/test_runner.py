@@ -133,3 +133,50 @@ def test_paper_disturbance_reaches_the_plant():
 def test_bad_grids_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         TimeGrid(**kwargs)
+
+
+class _ThroughTheContract:
+    """Hides a compiled controller's kernel: run_trial must fly it period by period."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.name = inner.name
+        self.control_period = inner.control_period
+
+    def begin_trial(self):
+        self.inner.begin_trial()
+
+    def compute(self, t, state):
+        return self.inner.compute(t, state)
+
+    def end_trial(self):
+        self.inner.end_trial()
+
+    @property
+    def diagnostics(self):
+        return self.inner.diagnostics
+
+
+def test_compiled_and_python_paths_fly_bit_identically():
+    from quadilc.control.base import CompiledController
+    from quadilc.disturbances import DrydenGust, MeasurementNoise
+    from quadilc.experiments.registry import make_controller
+    from quadilc.references import Lemniscate
+    from quadilc.sim.faults import MeasurementDropout, RotorLoss
+
+    p = QuadrotorParams.paper()
+    sc = Scenario(p, Lemniscate(), DrydenGust(intensity=1.0, seed=3), TimeGrid(2.0, 0.01, 10),
+                  noise=MeasurementNoise(std=0.01, seed=7),
+                  faults=(RotorLoss(rotor=0, start=0.5, efficiency=0.8),
+                          MeasurementDropout(start=1.0, end=1.1, mode="hold")))
+    compiled = make_controller("mpc-ilc", sc.reference, p, duration=2.0)
+    python = _ThroughTheContract(make_controller("mpc-ilc", sc.reference, p, duration=2.0))
+    assert isinstance(compiled, CompiledController)
+    assert not isinstance(python, CompiledController)
+    for j in range(3):  # learning in between: the learned feedforward must match too
+        a, b = run_trial(sc, compiled, j), run_trial(sc, python, j)
+        for name in ("states", "inputs", "applied_inputs", "measurements", "rotor_states"):
+            assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+        assert a.diagnostics == b.diagnostics
+    assert np.array_equal(compiled.feedforward, python.inner.feedforward)
+    assert np.abs(compiled.feedforward).max() > 0

@@ -26,7 +26,9 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from quadilc._dispatch import implements
 from quadilc._validate import finite, nonnegative, positive, positive_int
+from quadilc.control.loop_laws import law_command, law_estimate, law_predict, periods_in
 from quadilc.control.qp import QP_SOLVED, QPData, setup_qp, solve_qp_kernel
 
 #: Stand-in for an absent bound: finite so the QP data stay finite, never active.
@@ -80,6 +82,15 @@ class MPCSettings:
         g = finite("correction_gain", self.correction_gain)
         if not 0.0 <= g <= 1.0:
             raise ValueError(f"correction_gain: must be in [0, 1], got {g}")
+
+    def bundle(self, control_period: float, period: float) -> MPCLaw:
+        """The axis MPC as the cascade's kernels read it (a loop law, see loop_laws)."""
+        return MPCLaw(build_axis_mpc(self, control_period), periods_in("period", period,
+                                                                       control_period),
+                      periods_in("period", self.period, control_period))
+
+    def lookahead(self, control_period: float) -> int:
+        return periods_in("period", self.period, control_period) * self.horizon
 
 
 class AxisMPCData(NamedTuple):
@@ -198,3 +209,50 @@ def predict_one_step(data, pos, vel, accel):  # type: ignore[no-untyped-def]
     bb = data.est_b
     return (a[0, 0] * pos + a[0, 1] * vel + bb[0] * accel,
             a[1, 0] * pos + a[1, 1] * vel + bb[1] * accel)
+
+
+class MPCLaw(NamedTuple):
+    """The MPC as a loop law of the cascade.
+
+    Attributes:
+        mpc: the condensed QP and its models.
+        every: control periods between re-solves (the move is held in between).
+        prediction_steps: control periods per step of the prediction model.
+    """
+
+    mpc: AxisMPCData
+    every: int
+    prediction_steps: int
+
+
+@numba.njit(cache=True, inline="always")
+def _bounded(dhat, lim):  # type: ignore[no-untyped-def]
+    # anti-windup: a disturbance estimate beyond the command range cannot be compensated,
+    # and when the rotors saturate unseen (a fault) the estimate would otherwise run away
+    span = 0.5 * max(abs(lim[0]), abs(lim[1]))
+    return min(span, max(-span, dhat))
+
+
+@implements(law_estimate, MPCLaw)
+def _mpc_estimate(law, cs, base, pos, rate, lim):  # type: ignore[no-untyped-def]
+    cs[base] = _bounded(update_disturbance_estimate(law.mpc, cs[base], cs[base + 1],
+                                                    cs[base + 2], pos, rate), lim)
+
+
+@implements(law_command, MPCLaw)
+def _mpc_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ignore[no-untyped-def]
+    failed = False
+    if k % law.every == 0:
+        fa = law.mpc.ff_acc
+        h = law.prediction_steps
+        for i in range(fa.shape[0]):
+            fa[i] = table[k + i * h, col]
+        move, status = solve_axis_mpc(law.mpc, err, err_rate, fa, cs[base], lim[0], lim[1])
+        failed = status != QP_SOLVED
+        cs[base + 3] = move
+    return table[k, col] - cs[base] + cs[base + 3], failed
+
+
+@implements(law_predict, MPCLaw)
+def _mpc_predict(law, cs, base, pos, rate, applied):  # type: ignore[no-untyped-def]
+    cs[base + 1], cs[base + 2] = predict_one_step(law.mpc, pos, rate, applied + cs[base])

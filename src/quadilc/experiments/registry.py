@@ -10,7 +10,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from quadilc.control.controllers import CascadeController, CascadeSettings, PIDGains, SMCGains
+from quadilc.control.controllers import CascadeSettings, FeedbackController, FeedbackLaw
+from quadilc.control.loop_laws import PIDGains, SMCGains
 from quadilc.control.mpc import MPCSettings
 from quadilc.learning.constrained import ConstrainedNormOptimalLaw
 from quadilc.learning.controller import LearningController, SafetySettings
@@ -29,13 +30,13 @@ from quadilc.references import Reference
 
 #: The paper's MPC (p = 10, M = 5, q = 1, r = 0.1) on the position loop, predicting at 0.1 s.
 POSITION_MPC = MPCSettings(period=0.1, horizon=10, control_horizon=5, q=1.0, r=0.1)
-#: Attitude MPC, same horizons, sized to the attitude authority (NOTES §2).
+#: Attitude MPC, same horizons, sized to the attitude authority (docs/control.md).
 ATTITUDE_MPC = MPCSettings(period=0.01, horizon=10, control_horizon=5, q=1.0, q_rate=0.01,
                            r=1e-4, error_bound=1.0, correction_gain=0.05)
 #: Attitude PD with the same closed-loop poles as the attitude MPC (ωn ≈ 6 rad/s, ζ ≈ 0.7).
 ATTITUDE_PD = PIDGains(kp=36.0, kd=8.3)
 
-FEEDBACK: dict[str, CascadeSettings] = {
+FEEDBACK: dict[str, FeedbackLaw] = {
     "mpc": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC),
     "pid": CascadeSettings(position=PIDGains(kp=2.5, kd=1.6, ki=0.5), attitude=ATTITUDE_PD),
     "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=0.2, linear=1.5),
@@ -84,18 +85,33 @@ CONTROLLERS = tuple(FEEDBACK) + tuple(LEARNING)
 
 def make_controller(name: str, reference: Reference, model: QuadrotorParams,
                     control_period: float = 0.01, duration: float = 20.0
-                    ) -> CascadeController | LearningController:
+                    ) -> FeedbackController | LearningController:
     """Build a registered controller for ``reference`` with the vehicle ``model``.
 
-    ``duration`` (s) is the trial length a learning controller learns over.
+    ``duration`` (s) is the trial length: ``compute`` accepts times in [0, duration), and a
+    learning controller learns over it.
     """
     if name in FEEDBACK:
-        return CascadeController(reference, model, FEEDBACK[name], control_period, name,
-                                 duration)
+        return FeedbackController(reference, model, FEEDBACK[name], control_period, name,
+                                  duration)
     if name in LEARNING:
         preset = LEARNING[name]
-        fb = CascadeController(reference, model, FEEDBACK[preset.feedback], control_period,
-                               preset.feedback, duration)
-        steps = int(round(duration / control_period))
-        return LearningController(fb, preset.law(), steps, name, preset.safety)
+        fb = FeedbackController(reference, model, FEEDBACK[preset.feedback], control_period,
+                                preset.feedback, duration)
+        return LearningController(fb, preset.law(), fb.steps, name, preset.safety)
     raise ValueError(f"controller: unknown name {name!r}; choose from {', '.join(CONTROLLERS)}")
+
+
+@dataclass(frozen=True)
+class ControllerFactory:
+    """A picklable recipe for a registered controller (batch jobs build one per process)."""
+
+    name: str
+    reference: Reference
+    model: QuadrotorParams
+    control_period: float = 0.01
+    duration: float = 20.0
+
+    def __call__(self) -> FeedbackController | LearningController:
+        return make_controller(self.name, self.reference, self.model, self.control_period,
+                               self.duration)

@@ -14,17 +14,8 @@ import numba
 import numpy as np
 
 from quadilc.learning.controller import LearningController
-from quadilc.learning.filters import QFilter
-from quadilc.learning.laws import (
-    NormOptimalLaw,
-    PaperTanhLaw,
-    PDLeadLaw,
-    RobustInverseLaw,
-    SignSafeTanhLaw,
-    SMCILCLaw,
-    TrialRecord,
-)
-from quadilc.learning.lifted import LTVModel, linearize_cascade
+from quadilc.learning.laws import TrialRecord
+from quadilc.learning.lifted import LTVModel
 
 
 @dataclass(frozen=True)
@@ -110,81 +101,12 @@ def _impulse_responses(a, b):  # type: ignore[no-untyped-def]
     return pos, vel
 
 
-def _shift(w: int, lead_samples: int) -> np.ndarray:
-    """Maps errors at instants 1..w to inputs 0..w−1 reading instant k + lead (clipped)."""
-    s = np.zeros((w, w))
-    for k in range(w):
-        s[k, min(max(k + lead_samples - 1, 0), w - 1)] = 1.0
-    return np.kron(s, np.eye(3))
-
-
-def _qfilter_matrix(q: QFilter | None, w: int, dt: float) -> np.ndarray:
-    if q is None:
-        return np.eye(3 * w)
-    return np.kron(q.apply(np.eye(w), dt), np.eye(3))
-
-
-def _norm_optimal_matrix(p: np.ndarray, regularization: float, smoothness: float) -> np.ndarray:
-    m = p.shape[1]
-    d1 = np.eye(m // 3) - np.eye(m // 3, k=-1)
-    d = np.kron(d1, np.eye(3))
-    return np.linalg.solve(p.T @ p + regularization * np.eye(m) + smoothness * d.T @ d, p.T)
-
-
-def law_update_map(law: object, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
-                   later: bool = False) -> tuple[np.ndarray, str]:
-    """``Q (I − L_e P − L_v P_v)``, the map of the feedforward from one trial to the next.
-
-    Linear laws exactly; the paper's tanh law and the sign-safe one at their first update
-    (Δe = e of trial 1), where their gains are frozen. ``later`` uses the gain of updates
-    after the first (norm-optimal's ``later_gain``).
-    """
-    m = pos.shape[1]
-    w = m // 3
-    dt = record.control_period
-    ident = np.eye(m)
-    note = ""
-    if isinstance(law, (NormOptimalLaw, RobustInverseLaw)):
-        lmat = _norm_optimal_matrix(pos, law.regularization, law.smoothness)
-        gain = law.beta if isinstance(law, RobustInverseLaw) else (
-            law.later_gain if later else 1.0)
-        return _qfilter_matrix(law.qfilter, w, dt) @ (ident - gain * lmat @ pos), note
-    if isinstance(law, (PDLeadLaw, SMCILCLaw, SignSafeTanhLaw)):
-        n = int(round(law.lead_time / dt))
-        s = _shift(w, n)
-        if isinstance(law, SMCILCLaw):
-            le, lv = law.gamma * law.lam * s, law.gamma * s
-        elif isinstance(law, PDLeadLaw):
-            le, lv = law.kp * s, law.kd * s
-        else:
-            e = record.error[1:w + 1].reshape(-1)
-            ed = record.error_rate[1:w + 1].reshape(-1)
-            le = s @ np.diag(law.kp * (1 + law.mu * np.tanh(np.abs(e))))
-            lv = s @ np.diag(law.kd * (1 + law.mu * np.tanh(np.abs(ed))))
-            note = "gains frozen at the first update"
-        return _qfilter_matrix(law.qfilter, w, dt) @ (ident - le @ pos - lv @ vel), note
-    if isinstance(law, PaperTanhLaw):
-        e = record.error[1:w + 1]
-        ed = record.error_rate[1:w + 1]
-        if law.reading == "trial":
-            de, ded = e, ed
-        else:
-            de = np.diff(record.error[:w + 1], axis=0)
-            ded = np.diff(record.error_rate[:w + 1], axis=0)
-        s = _shift(w, 1)
-        le = s @ np.diag(law.kp * law.mu * np.tanh(de).reshape(-1))
-        lv = s @ np.diag(law.kd * law.mu * np.tanh(ded).reshape(-1))
-        return ident - le @ pos - lv @ vel, "gains frozen at the first update; they change sign"
-    raise ValueError(f"law: no lifted form for {type(law).__name__}")
-
-
 def analyze_learning(controller: LearningController, record: TrialRecord, window: int
                      ) -> LawAnalysis:
     """Convergence figures of ``controller``'s law on the closed loop of ``record``."""
-    model = linearize_cascade(controller.feedback, record.states, record.controller_states,
-                              record.feedforward)
+    model = controller.linearize(record)
     pos, vel = lifted_responses(model, window)
-    t, note = law_update_map(controller.law, pos, vel, record)
+    t, note = controller.law.update_map(pos, vel, record)
     eig = np.linalg.eigvals(t)
     figs = Convergence(float(np.max(np.abs(eig))), float(np.linalg.norm(t, 2)))
     error_norm = float("nan")

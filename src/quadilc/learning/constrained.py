@@ -25,8 +25,8 @@ import numpy as np
 from scipy import sparse
 
 from quadilc._validate import positive, vector
-from quadilc.learning.laws import LearningContext, TrialRecord
-from quadilc.learning.lifted import LTVModel, linearize_cascade
+from quadilc.learning.laws import LawMemory, LawUpdate, LearningStep, TrialRecord
+from quadilc.learning.lifted import LTVModel
 
 
 @numba.njit(cache=True)
@@ -94,13 +94,24 @@ class ConstrainedNormOptimalLaw:
         if self.enforce not in ("constrain", "clip"):
             raise ValueError(f"enforce: expected 'constrain' or 'clip', got {self.enforce!r}")
 
-    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
-        model = linearize_cascade(ctx.feedback, record.states, record.controller_states,
-                                  record.feedforward)
-        ctx.model = model
-        coeffs, activity = self.solve(model, record, ff, ctx.gain_scale)
-        ctx.constraint_activity = activity
-        return coeffs
+    def update(self, ff: np.ndarray, record: TrialRecord, step: LearningStep) -> LawUpdate:
+        model = step.linearize(record)
+        new, activity = self.solve(model, record, ff, step.gain_scale)
+        return LawUpdate(new, LawMemory(model, step.memory.estimate), activity)
+
+    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+                   later: bool = False) -> tuple[np.ndarray, str]:
+        """The unconstrained update in the hat-function basis: exact while no limit is
+        active (``constraint_activity`` 0), the linear part of the map otherwise."""
+        w = pos.shape[1] // 3
+        width = max(1, int(round(self.knot_spacing / record.control_period)))
+        _, basis = hat_basis(w, width)
+        bmat = np.kron(basis, np.eye(3))
+        g = pos @ bmat
+        d = np.kron(np.eye(w) - np.eye(w, k=-1), np.eye(3)) @ bmat
+        hess = (g.T @ g + self.regularization * bmat.T @ bmat + self.smoothness * d.T @ d)
+        lmat = bmat @ np.linalg.solve(hess, g.T)
+        return np.eye(pos.shape[1]) - lmat @ pos, "unconstrained part (limits inactive)"
 
     def solve(self, model: LTVModel, record: TrialRecord, ff: np.ndarray,
               gain: float = 1.0) -> tuple[np.ndarray, float | None]:

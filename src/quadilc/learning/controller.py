@@ -1,10 +1,11 @@
 """A feedback controller plus a learning law: the composite ``u = u_fb + u_ILC``.
 
-Composition, not inheritance: the learning controller owns a feedback controller (any
-:class:`~quadilc.control.controllers.CascadeController`) and a law. Within a trial it adds the
-learned feedforward acceleration to the feedback's position command and records what it
-sees; in ``end_trial()`` it learns. Only the learning memory (feedforward, best trial, gain
-scale, cached model) crosses trials; ``begin_trial()`` clears the feedback's state only.
+Composition, not inheritance: the learning controller owns a compiled feedback controller
+(any :class:`~quadilc.control.controllers.FeedbackController`) and a law. Within a trial it
+adds the learned feedforward to the feedback's input (for the cascade, the position loop's
+acceleration command) and records what it sees; in ``end_trial()`` it learns. Only the
+learning memory (feedforward, best trial, gain scale, the law's memory) crosses trials;
+``begin_trial()`` clears the feedback's state only.
 """
 
 from __future__ import annotations
@@ -14,9 +15,16 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from quadilc._validate import positive, positive_int
-from quadilc.control.base import ControlDiagnostics
-from quadilc.control.controllers import CascadeController
-from quadilc.learning.laws import LearningContext, LearningLaw, TrialRecord
+from quadilc.control.base import (
+    CompiledFlight,
+    ControlDiagnostics,
+    KernelSpec,
+    TrialClock,
+    measured_state,
+)
+from quadilc.control.controllers import FeedbackController
+from quadilc.learning.laws import LawMemory, LearningLaw, LearningStep, TrialRecord
+from quadilc.learning.lifted import LTVModel, linearize_closed_loop
 
 
 @dataclass(frozen=True)
@@ -60,27 +68,38 @@ class LearningController:
     """Iterative learning on top of a feedback controller, through the Controller contract.
 
     Args:
-        feedback: the feedback controller (its reference is the one learned).
+        feedback: the compiled feedback controller (its reference is the one learned).
         law: the learning law.
-        steps: trial length N in control periods (learning acts on this fixed grid).
+        steps: trial length N in control periods (learning acts on this fixed grid; the
+            feedback controller's own length).
         name: registry name.
         safety: the safety monitor's settings.
     """
 
-    def __init__(self, feedback: CascadeController, law: LearningLaw, steps: int,
+    def __init__(self, feedback: FeedbackController, law: LearningLaw, steps: int,
                  name: str = "ilc", safety: SafetySettings | None = None):
         self.feedback = feedback
         self.law = law
         self.name = name
         self.steps = positive_int("steps", steps)
+        if self.steps != feedback.steps:
+            raise ValueError(f"steps: {steps} periods, but the feedback controller was built "
+                             f"for {feedback.steps}")
+        self.reference = feedback.reference
         self.control_period = feedback.control_period
+        self.feedforward_size = feedback.feedforward_size
         self.safety = safety if safety is not None else SafetySettings()
-        self.feedforward = np.zeros((steps, 3))
+        self.feedforward = np.zeros((steps, self.feedforward_size))
         self.events: list[LearningEvent] = []
         self.last_record: TrialRecord | None = None  # what the last trial looked like
-        self._ctx = LearningContext(feedback=feedback)
+        self.memory = LawMemory()
+        self._trial = 0
+        self._gain_scale = 1.0
+        self._previous: TrialRecord | None = None
+        self._constraint_activity: float | None = None
         self._best: tuple[float, np.ndarray] | None = None
         self._diag = ControlDiagnostics()
+        self._clock = TrialClock(self.control_period, self.steps)
         self._allocate()
 
     def _allocate(self) -> None:
@@ -92,23 +111,23 @@ class LearningController:
     # ---- the Controller contract
     def begin_trial(self) -> None:
         self.feedback.begin_trial()
+        self._clock.begin()
         self._allocate()
 
     def compute(self, t: float, state: np.ndarray) -> np.ndarray:
-        k = int(round(float(t) / self.control_period))
-        if 0 <= k < self.steps:
-            self._states[k] = state
-            self._cstates[k] = self.feedback.state
-            self._seen[k] = True
-            ff = self.feedforward[k]
-        else:
-            ff = None
-        return self.feedback.compute_with_feedforward(t, state, ff)
+        k = self._clock.period(t)
+        meas = measured_state(state)
+        self._states[k] = meas
+        self._cstates[k] = self.feedback.state
+        self._seen[k] = True
+        return self.feedback.compute_with_feedforward(t, meas, self.feedforward[k])
 
     def end_trial(self) -> None:
+        self._clock.end()
+        self.feedback.end_trial()
         record = self._record()
         self.last_record = record
-        trial = self._ctx.trial
+        trial = self._trial
         rolled_back = False
         if record is None:
             rolled_back = self._roll_back()
@@ -123,29 +142,51 @@ class LearningController:
                 flown = record.steps
                 if flown == self.steps and (best is None or rmse < best[0]):
                     self._best = (rmse, self.feedforward.copy())
-                new = self.law.update(self.feedforward[:flown], record, self._ctx)
+                step = LearningStep(trial, self._gain_scale, self._previous, self.memory,
+                                    self.linearize)
+                update = self.law.update(self.feedforward[:flown], record, step)
                 lim = self.safety.max_feedforward
-                self.feedforward[:flown] = np.clip(new, -lim, lim)
-                self._ctx.previous = record
-        self._ctx.trial = trial + 1
-        self.events.append(LearningEvent(trial, rmse, rolled_back, self._ctx.gain_scale))
-        est = self._ctx.estimate
+                self.feedforward[:flown] = np.clip(update.feedforward, -lim, lim)
+                self.memory = update.memory
+                if update.constraint_activity is not None:
+                    self._constraint_activity = update.constraint_activity
+                self._previous = record
+        self._trial = trial + 1
+        self.events.append(LearningEvent(trial, rmse, rolled_back, self._gain_scale))
+        est = self.memory.estimate
         self._diag = replace(self.feedback.diagnostics, rolled_back=rolled_back,
-                             learning_gain=self._ctx.gain_scale,
+                             learning_gain=self._gain_scale,
                              repeating_error=est.rms if est is not None else None,
-                             constraint_activity=self._ctx.constraint_activity)
+                             constraint_activity=self._constraint_activity)
 
     @property
     def diagnostics(self) -> ControlDiagnostics:
         return self._diag if self._diag.steps else self.feedback.diagnostics
 
+    # ---- the compiled loop
+    def kernel_spec(self) -> KernelSpec:
+        spec = self.feedback.kernel_spec()
+        return spec._replace(feedforward=self.feedforward)
+
+    def absorb(self, flight: CompiledFlight) -> None:
+        k = flight.flags.shape[0]
+        self._states[:k] = flight.measurements
+        self._cstates[:k] = flight.controller_states
+        self._seen[:k] = True
+        self.feedback.absorb(flight)
+
     # ---- learning internals
+    def linearize(self, record: TrialRecord) -> LTVModel:
+        """The lifted model of the feedback's closed loop along ``record``."""
+        return linearize_closed_loop(self.feedback, record.states, record.controller_states,
+                                     record.feedforward)
+
     def _roll_back(self) -> bool:
         if not self.safety.enabled or self._best is None:
             return False
         self.feedforward = self._best[1].copy()
-        self._ctx.gain_scale *= self.safety.gain_reduction
-        self._ctx.model = None
+        self._gain_scale *= self.safety.gain_reduction
+        self.memory = replace(self.memory, model=None)
         return True
 
     def _record(self) -> TrialRecord | None:
@@ -166,11 +207,11 @@ class LearningController:
             good = np.flatnonzero(~bad)
             for j in range(12):
                 states[bad, j] = np.interp(np.flatnonzero(bad), good, states[good, j])
-        ref_p, ref_v = self.feedback.kernel_arguments(n)[:2]
+        tables = self.feedback.tables
         err = np.empty((n + 1, 3))
         rate = np.empty((n + 1, 3))
-        err[:n] = ref_p[:n] - states[:, :3]
-        rate[:n] = ref_v[:n] - states[:, 6:9]
+        err[:n] = tables.position[:n] - states[:, :3]
+        rate[:n] = tables.velocity[:n] - states[:, 6:9]
         err[n], rate[n] = err[n - 1], rate[n - 1]
         return TrialRecord(states=states.copy(), controller_states=self._cstates[:n].copy(),
                            feedforward=self.feedforward[:n].copy(), error=err, error_rate=rate,

@@ -1,22 +1,27 @@
 """Learning laws: how the feedforward of the next trial is made from the last one.
 
-Every law maps ``(f_j, trial record, context) → f_{j+1}``, with ``f`` the feedforward
-acceleration (N, 3) in m/s² (world x, y, z) added to the position loop's command, and the
-tracking error ``e = reference − measured`` (m) and its rate (m/s) read from the record.
-The context carries what crosses trials besides the feedforward: the previous record, the
-safety monitor's gain scale and the feedback controller (for the model-based laws).
+Every law maps ``(f_j, trial record, step) → update``, with ``f`` the feedforward (N, 3),
+for the cascade an acceleration in m/s² (world x, y, z) added to the position loop's
+command, and the tracking error ``e = reference − measured`` (m) and its rate (m/s) read
+from the record. The :class:`LearningStep` carries what crosses trials besides the
+feedforward (the previous record, the safety monitor's gain scale, the law's own memory) and
+how to linearize the flown closed loop; the law returns its next memory and its figures in a
+:class:`LawUpdate` instead of mutating anything. Each law also gives its lifted update map
+(:meth:`update_map`) for the convergence analysis (:mod:`quadilc.learning.analysis`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from typing import Literal, Protocol
 
 import numpy as np
 
 from quadilc._validate import finite, nonnegative, positive
+from quadilc.learning import maps
 from quadilc.learning.filters import QFilter, lead
-from quadilc.learning.lifted import LTVModel, linearize_cascade, norm_optimal_step
+from quadilc.learning.lifted import LTVModel, norm_optimal_step
 
 
 @dataclass(frozen=True)
@@ -51,20 +56,7 @@ class TrialRecord:
         return float(np.sqrt(np.mean(np.sum(self.error ** 2, axis=1))))
 
 
-@dataclass
-class LearningContext:
-    """State of the learning loop that laws may read or keep between trials."""
-
-    feedback: object
-    trial: int = 0
-    gain_scale: float = 1.0
-    previous: TrialRecord | None = None
-    model: LTVModel | None = None  # a law's cached lifted model
-    estimate: TrialEstimate | None = None  # the cross-trial filter's state, if any
-    constraint_activity: float | None = None  # of the last constrained update
-
-
-@dataclass
+@dataclass(frozen=True)
 class TrialEstimate:
     """A Kalman filter's estimate of the repeating error, carried from trial to trial.
 
@@ -120,12 +112,69 @@ class TrialKalman:
                              np.zeros_like(error), gain)
 
 
+@dataclass(frozen=True)
+class LawMemory:
+    """What a law carries from one update to the next (besides the feedforward).
+
+    Attributes:
+        model: the lifted model a law identified and keeps (None: none yet, or dropped after
+            a rollback).
+        estimate: a cross-trial filter's estimate of the repeating error.
+    """
+
+    model: LTVModel | None = None
+    estimate: TrialEstimate | None = None
+
+
+@dataclass(frozen=True)
+class LearningStep:
+    """What a law may read at one update besides the feedforward and the trial record.
+
+    Attributes:
+        trial: index of the trial just flown (0-based).
+        gain_scale: the safety monitor's scale on the learning step (1 until a rollback).
+        previous: the record of the last trial learned from (None at the first update).
+        memory: the law's memory from its previous update.
+        linearize: the lifted model of the closed loop along a record (the flown loop
+            linearized, :func:`quadilc.learning.lifted.linearize_closed_loop`).
+    """
+
+    trial: int
+    gain_scale: float
+    previous: TrialRecord | None
+    memory: LawMemory
+    linearize: Callable[[TrialRecord], LTVModel]
+
+    @classmethod
+    def first(cls, linearize: Callable[[TrialRecord], LTVModel] | None = None) -> LearningStep:
+        """The step of a first update (no memory), e.g. to try a law on a record alone."""
+        return cls(0, 1.0, None, LawMemory(), linearize or _no_model)
+
+
+def _no_model(record: TrialRecord) -> LTVModel:
+    raise ValueError("linearize: no closed loop was given to linearize")
+
+
+@dataclass(frozen=True)
+class LawUpdate:
+    """A law's result: the next feedforward (N, F), its memory and per-update figures."""
+
+    feedforward: np.ndarray
+    memory: LawMemory
+    constraint_activity: float | None = None
+
+
 class LearningLaw(Protocol):
     @property
     def name(self) -> str: ...
 
-    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
-        """The next trial's feedforward (N, 3)."""
+    def update(self, ff: np.ndarray, record: TrialRecord, step: LearningStep) -> LawUpdate:
+        """The next trial's feedforward from this one's."""
+        ...
+
+    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+                   later: bool = False) -> tuple[np.ndarray, str]:
+        """``Q (I − L_e P − L_v P_v)`` on a window (:mod:`quadilc.learning.analysis`)."""
         ...
 
 
@@ -171,17 +220,34 @@ class PaperTanhLaw:
         if self.reading not in ("trial", "time"):
             raise ValueError(f"reading: expected 'trial' or 'time', got {self.reading!r}")
 
-    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+    def update(self, ff: np.ndarray, record: TrialRecord, step: LearningStep) -> LawUpdate:
         e, ed = record.error[:-1], record.error_rate[:-1]
         if self.reading == "trial":
-            prev = _same_length(ctx.previous, record)
+            prev = _same_length(step.previous, record)
             de = e - prev.error[:-1] if prev is not None else e
             ded = ed - prev.error_rate[:-1] if prev is not None else ed
         else:
             de = np.diff(e, axis=0, prepend=e[:1])
             ded = np.diff(ed, axis=0, prepend=ed[:1])
-        step = self.kp * _mu_tanh(self.mu, de) * e + self.kd * _mu_tanh(self.mu, ded) * ed
-        return ff + ctx.gain_scale * step
+        change = self.kp * _mu_tanh(self.mu, de) * e + self.kd * _mu_tanh(self.mu, ded) * ed
+        return LawUpdate(ff + step.gain_scale * change, step.memory)
+
+    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+                   later: bool = False) -> tuple[np.ndarray, str]:
+        """At the first update (Δe = e of the recorded trial), where the gains are frozen."""
+        w = pos.shape[1] // 3
+        e = record.error[1:w + 1]
+        ed = record.error_rate[1:w + 1]
+        if self.reading == "trial":
+            de, ded = e, ed
+        else:
+            de = np.diff(record.error[:w + 1], axis=0)
+            ded = np.diff(record.error_rate[:w + 1], axis=0)
+        s = maps.shift(w, 1)
+        le = s @ np.diag(self.kp * self.mu * np.tanh(de).reshape(-1))
+        lv = s @ np.diag(self.kd * self.mu * np.tanh(ded).reshape(-1))
+        return (maps.pd_map(pos, vel, le, lv, None, record.control_period),
+                "gains frozen at the first update; they change sign")
 
 
 @dataclass(frozen=True)
@@ -206,16 +272,29 @@ class SignSafeTanhLaw:
         nonnegative("mu", self.mu)
         nonnegative("lead_time", self.lead_time)
 
-    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+    def update(self, ff: np.ndarray, record: TrialRecord, step: LearningStep) -> LawUpdate:
         e, ed = _led_errors(record, self.lead_time)
         de, ded = e, ed
-        prev = _same_length(ctx.previous, record)
+        prev = _same_length(step.previous, record)
         if prev is not None:
             pe, ped = _led_errors(prev, self.lead_time)
             de, ded = e - pe, ed - ped
-        step = (self.kp * (1 + _mu_tanh(self.mu, np.abs(de))) * e
-                + self.kd * (1 + _mu_tanh(self.mu, np.abs(ded))) * ed)
-        return _filtered(self.qfilter, ff + ctx.gain_scale * step, record.control_period)
+        change = (self.kp * (1 + _mu_tanh(self.mu, np.abs(de))) * e
+                  + self.kd * (1 + _mu_tanh(self.mu, np.abs(ded))) * ed)
+        return LawUpdate(_filtered(self.qfilter, ff + step.gain_scale * change,
+                                   record.control_period), step.memory)
+
+    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+                   later: bool = False) -> tuple[np.ndarray, str]:
+        """At the first update (Δe = e of the recorded trial), where the gains are frozen."""
+        w = pos.shape[1] // 3
+        dt = record.control_period
+        s = maps.shift(w, int(round(self.lead_time / dt)))
+        e = record.error[1:w + 1].reshape(-1)
+        ed = record.error_rate[1:w + 1].reshape(-1)
+        le = s @ np.diag(self.kp * (1 + self.mu * np.tanh(np.abs(e))))
+        lv = s @ np.diag(self.kd * (1 + self.mu * np.tanh(np.abs(ed))))
+        return maps.pd_map(pos, vel, le, lv, self.qfilter, dt), "gains frozen at the first update"
 
 
 @dataclass(frozen=True)
@@ -236,10 +315,18 @@ class PDLeadLaw:
         nonnegative("kd", self.kd)
         nonnegative("lead_time", self.lead_time)
 
-    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+    def update(self, ff: np.ndarray, record: TrialRecord, step: LearningStep) -> LawUpdate:
         e, ed = _led_errors(record, self.lead_time)
-        return _filtered(self.qfilter, ff + ctx.gain_scale * (self.kp * e + self.kd * ed),
-                         record.control_period)
+        return LawUpdate(_filtered(self.qfilter, ff + step.gain_scale * (self.kp * e
+                                                                         + self.kd * ed),
+                                   record.control_period), step.memory)
+
+    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+                   later: bool = False) -> tuple[np.ndarray, str]:
+        w = pos.shape[1] // 3
+        dt = record.control_period
+        s = maps.shift(w, int(round(self.lead_time / dt)))
+        return maps.pd_map(pos, vel, self.kp * s, self.kd * s, self.qfilter, dt), ""
 
 
 @dataclass(frozen=True)
@@ -277,22 +364,33 @@ class NormOptimalLaw:
         if g > 1.0:
             raise ValueError(f"later_gain: must be in (0, 1], got {g}")
 
-    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
-        if ctx.model is None or self.relinearize:
-            ctx.model = linearize_cascade(ctx.feedback, record.states,
-                                          record.controller_states, record.feedforward)
+    def update(self, ff: np.ndarray, record: TrialRecord, step: LearningStep) -> LawUpdate:
+        model = step.memory.model
+        if model is None or self.relinearize:
+            model = step.linearize(record)
         target = record.error
-        step = 1.0 if ctx.previous is None else self.later_gain
+        gain = 1.0 if step.previous is None else self.later_gain
+        estimate = step.memory.estimate
         if self.kalman is not None:
             # learn from the filtered repeating error; the filter does the averaging that
             # the reduced later step does otherwise, so every step is a full one
-            ctx.estimate = self.kalman.correct(ctx.estimate, record.error)
-            target, step = ctx.estimate.error, 1.0
-        delta = ctx.gain_scale * step * norm_optimal_step(
-            ctx.model, target, self.regularization, self.smoothness)
-        if ctx.estimate is not None:
-            ctx.estimate.predicted_change = ctx.model.apply(delta)
-        return _filtered(self.qfilter, ff + delta, record.control_period)
+            estimate = self.kalman.correct(estimate, record.error)
+            target, gain = estimate.error, 1.0
+        delta = step.gain_scale * gain * norm_optimal_step(
+            model, target, self.regularization, self.smoothness)
+        if estimate is not None:
+            estimate = replace(estimate, predicted_change=model.apply(delta))
+        return LawUpdate(_filtered(self.qfilter, ff + delta, record.control_period),
+                         LawMemory(model, estimate))
+
+    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+                   later: bool = False) -> tuple[np.ndarray, str]:
+        """Exactly; ``later`` uses the step of updates after the first (``later_gain``)."""
+        lmat = maps.norm_optimal_matrix(pos, self.regularization, self.smoothness)
+        gain = self.later_gain if later else 1.0
+        w = pos.shape[1] // 3
+        q = maps.qfilter_matrix(self.qfilter, w, record.control_period)
+        return q @ (np.eye(pos.shape[1]) - gain * lmat @ pos), ""
 
 
 @dataclass(frozen=True)
@@ -316,10 +414,19 @@ class SMCILCLaw:
         positive("lam", self.lam)
         nonnegative("lead_time", self.lead_time)
 
-    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
+    def update(self, ff: np.ndarray, record: TrialRecord, step: LearningStep) -> LawUpdate:
         e, ed = _led_errors(record, self.lead_time)
-        step = self.gamma * (ed + self.lam * e)
-        return _filtered(self.qfilter, ff + ctx.gain_scale * step, record.control_period)
+        change = self.gamma * (ed + self.lam * e)
+        return LawUpdate(_filtered(self.qfilter, ff + step.gain_scale * change,
+                                   record.control_period), step.memory)
+
+    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+                   later: bool = False) -> tuple[np.ndarray, str]:
+        w = pos.shape[1] // 3
+        dt = record.control_period
+        s = maps.shift(w, int(round(self.lead_time / dt)))
+        return maps.pd_map(pos, vel, self.gamma * self.lam * s, self.gamma * s, self.qfilter,
+                           dt), ""
 
 
 @dataclass(frozen=True)
@@ -345,10 +452,17 @@ class RobustInverseLaw:
         positive("regularization", self.regularization)
         positive("smoothness", self.smoothness)
 
-    def update(self, ff: np.ndarray, record: TrialRecord, ctx: LearningContext) -> np.ndarray:
-        if ctx.model is None or ctx.model.steps != record.steps:
-            ctx.model = linearize_cascade(ctx.feedback, record.states,
-                                          record.controller_states, record.feedforward)
-        delta = norm_optimal_step(ctx.model, record.error, self.regularization, self.smoothness)
-        return _filtered(self.qfilter, ff + ctx.gain_scale * self.beta * delta,
-                         record.control_period)
+    def update(self, ff: np.ndarray, record: TrialRecord, step: LearningStep) -> LawUpdate:
+        model = step.memory.model
+        if model is None or model.steps != record.steps:
+            model = step.linearize(record)
+        delta = norm_optimal_step(model, record.error, self.regularization, self.smoothness)
+        return LawUpdate(_filtered(self.qfilter, ff + step.gain_scale * self.beta * delta,
+                                   record.control_period), replace(step.memory, model=model))
+
+    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+                   later: bool = False) -> tuple[np.ndarray, str]:
+        lmat = maps.norm_optimal_matrix(pos, self.regularization, self.smoothness)
+        w = pos.shape[1] // 3
+        q = maps.qfilter_matrix(self.qfilter, w, record.control_period)
+        return q @ (np.eye(pos.shape[1]) - self.beta * lmat @ pos), ""

@@ -1,12 +1,15 @@
 """The closed loop actually flown, linearized along a trial: a time-varying lifted model.
 
-The closed loop of a cascade controller and the controller's own plant model is one map per
-control period, ``(x_k, c_k, f_k) → (x_{k+1}, c_{k+1})`` (plant state, controller state,
-learned feedforward acceleration). Finite-difference Jacobians of that map along the last
-trial give ``z_{k+1} = A_k z_k + B_k Δf_k`` and the position change ``Δy_k = C z_k``: the
-lifted matrix ``P`` (Δy = P Δf) without ever forming it. Attitude loop, cross-axis coupling
-and the time variation along the path are all in it (NOTES §2: an axis-by-axis double
-integrator or one impulse response is not enough).
+The closed loop of a compiled feedback controller and the controller's own plant model is
+one map per control period, ``(x_k, c_k, f_k) → (x_{k+1}, c_{k+1})`` (plant state,
+controller state, learned feedforward). Finite-difference Jacobians of that map along the
+last trial give ``z_{k+1} = A_k z_k + B_k Δf_k`` and the position change ``Δy_k = C z_k``:
+the lifted matrix ``P`` (Δy = P Δf) without ever forming it. The map is the same compiled
+period every simulation flies (the controller's :func:`~quadilc.control.base.controller_step`
+and :func:`~quadilc.plant.integrators.plant_period`), so any compiled controller can be
+learned; attitude loop, cross-axis coupling and the time variation along the path are all
+in it (docs/learning.md: an axis-by-axis double integrator or one impulse response is not
+enough).
 
 The norm-optimal update ``min ‖e − P Δ‖²_Q + ‖Δ‖²_R`` is then an LQ tracking problem on that
 model, solved exactly by a backward Riccati recursion and a forward pass (Amann, Owens &
@@ -15,19 +18,15 @@ Rogers 1996): O(N n³) time, O(N n²) memory, no N×N matrix.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
 
 from quadilc._validate import positive
-from quadilc.control.cascade import CS_ATT, CS_POS, cascade_step
-from quadilc.plant.integrators import advance_period
-
-# the controller-state entries that carry over from one step to the next (estimates and
-# one-step predictions; held moves are recomputed before use when a loop runs every period)
-_CARRIED = np.array([CS_POS + 4 * a + i for a in range(3) for i in range(3)]
-                    + [CS_ATT + 4 * a + i for a in range(3) for i in range(3)], dtype=np.int64)
+from quadilc.control.base import controller_step
+from quadilc.plant.dynamics import paper_plant
+from quadilc.plant.integrators import plant_period
 
 
 @dataclass(frozen=True)
@@ -35,7 +34,8 @@ class LTVModel:
     """``z_{k+1} = A_k z_k + B_k Δf_k``, ``Δy_k = z_k[:3]`` for k = 0..N−1.
 
     Attributes:
-        a: (N, n, n); b: (N, n, 3). z = [plant state (12), carried controller state].
+        a: (N, n, n); b: (N, n, F). z = [plant state (12), carried controller state]; F
+            feedforward channels.
     """
 
     a: np.ndarray
@@ -46,7 +46,7 @@ class LTVModel:
         return self.a.shape[0]
 
     def apply(self, delta: np.ndarray) -> np.ndarray:
-        """Δy (N + 1, 3) for a feedforward change Δf (N, 3): one forward run, O(N n²)."""
+        """Δy (N + 1, 3) for a feedforward change Δf (N, F): one forward run, O(N n²)."""
         return _forward(self.a, self.b, np.ascontiguousarray(delta, dtype=float))
 
 
@@ -62,19 +62,19 @@ def _forward(a, b, delta):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True)
-def _linearize(states, cstates, ffs, carried, ref_p, ref_v, ref_a, ref_att, kinds, model,
-               pos_lim, att_lim, gains, pos_mpc, att_mpc, plant, f_min, f_max, dt, n_sub,
-               a_out, b_out):  # type: ignore[no-untyped-def]
+def _linearize(states, cstates, ffs, carried, ctrl, plant, ceiling, dt, n_sub, a_out, b_out):  # type: ignore[no-untyped-def]
     n_steps = states.shape[0]
     nc = carried.shape[0]
     n = 12 + nc
+    m = ffs.shape[1]
     d_zero = np.zeros((2 * n_sub + 1, 6))
+    healthy = np.ones(4)
     u = np.empty(4)
     rotor = np.empty(4)
     base_next = np.empty(n)
     pert_next = np.empty(n)
     for k in range(n_steps):
-        for j in range(n + 4):  # the unperturbed step, then n states and 3 inputs
+        for j in range(n + m + 1):  # the unperturbed step, then n states and m inputs
             x = states[k].copy()
             cs = cstates[k].copy()
             ff = ffs[k].copy()
@@ -89,11 +89,10 @@ def _linearize(states, cstates, ffs, carried, ref_p, ref_v, ref_a, ref_att, kind
                 else:
                     h = 1e-6
                     ff[jj - n] += h
-            cascade_step(k, x, cs, ff, ref_p, ref_v, ref_a, ref_att, kinds, model, pos_lim,
-                         att_lim, gains, pos_mpc, att_mpc, u)
+            controller_step(ctrl, k, x, cs, ff, u)
             # rotors follow the command within the period (the model has no lag)
             rotor[:] = 0.0
-            advance_period(x, rotor, u, d_zero, dt, n_sub, plant, f_min, f_max, 0.0)
+            plant_period(plant, x, rotor, u, d_zero, dt, n_sub, ceiling, healthy)
             target = base_next if j == 0 else pert_next
             for i in range(12):
                 target[i] = x[i]
@@ -109,27 +108,29 @@ def _linearize(states, cstates, ffs, carried, ref_p, ref_v, ref_a, ref_att, kind
                         b_out[k, i, jj - n] = col
 
 
-def linearize_cascade(controller, states: np.ndarray, cstates: np.ndarray,  # type: ignore[no-untyped-def]
-                      feedforward: np.ndarray, plant_substeps: int = 10) -> LTVModel:
+def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  # type: ignore[no-untyped-def]
+                          feedforward: np.ndarray, plant_substeps: int = 10) -> LTVModel:
     """Jacobians of one closed-loop period of ``controller`` and its model along a trial.
 
-    ``states`` (N, 12) and ``cstates`` (N, C) are the measured plant state and the controller
-    state before each step, ``feedforward`` (N, 3) the learned input that was applied.
-    Held moves of loops that run less often than every period are held at their recorded
-    values (a time-varying model of a multi-rate loop is exact in that sense).
+    ``controller`` is a compiled feedback controller (``bundle``, ``model``,
+    ``carried_state``, ``control_period``; :class:`~quadilc.control.controllers.
+    FeedbackController`). ``states`` (N, 12) and ``cstates`` (N, C) are the measured plant
+    state and the controller state before each step, ``feedforward`` (N, F) the learned
+    input that was applied. Held moves of loops that run less often than every period are
+    held at their recorded values (a time-varying model of a multi-rate loop is exact in
+    that sense).
     """
-    core = controller.kernel_arguments()
-    params = controller.model
+    model = replace(controller.model, motor_time_constant=0.0)
+    carried = controller.carried_state
     n_steps = states.shape[0]
-    n = 12 + len(_CARRIED)
+    n = 12 + len(carried)
+    m = feedforward.shape[1]
     a = np.zeros((n_steps, n, n))
-    b = np.zeros((n_steps, n, 3))
+    b = np.zeros((n_steps, n, m))
     dt = controller.control_period / plant_substeps
-    args = (np.ascontiguousarray(states), np.ascontiguousarray(cstates),
-            np.ascontiguousarray(feedforward), _CARRIED, *core, params.as_array(),
-            float(params.min_rotor_thrust), float(params.max_rotor_thrust), dt, plant_substeps,
-            a, b)
-    _linearize(*args)
+    _linearize(np.ascontiguousarray(states), np.ascontiguousarray(cstates),
+               np.ascontiguousarray(feedforward), carried, controller.bundle,
+               paper_plant(model), float(model.max_rotor_thrust), dt, plant_substeps, a, b)
     return LTVModel(a, b)
 
 
@@ -142,20 +143,21 @@ def _riccati(a, b, err, q, r, r_rate):  # type: ignore[no-untyped-def]
     the learned signal smooth, where a per-sample penalty alone lets it spike to reach the
     errors of the first and last samples (which the relative degree makes almost unreachable).
     """
-    n_steps, n = a.shape[0], a.shape[1]
-    m = n + 3
+    n_steps, n, mi = a.shape[0], a.shape[1], b.shape[2]
+    m = n + mi
     s_mat = np.zeros((m, m))
     s_vec = np.zeros(m)
     for i in range(3):
         s_mat[i, i] = q
         s_vec[i] = q * err[n_steps, i]
+    for i in range(mi):
         s_mat[n + i, n + i] = r
-    gains = np.empty((n_steps, 3, m))
-    offsets = np.empty((n_steps, 3))
-    r_eye = r_rate * np.eye(3)
+    gains = np.empty((n_steps, mi, m))
+    offsets = np.empty((n_steps, mi))
+    r_eye = r_rate * np.eye(mi)
     aa = np.zeros((m, m))
-    bb = np.zeros((m, 3))
-    for i in range(3):
+    bb = np.zeros((m, mi))
+    for i in range(mi):
         aa[n + i, n + i] = 1.0
         bb[n + i, i] = 1.0
     for k in range(n_steps - 1, -1, -1):
@@ -177,9 +179,10 @@ def _riccati(a, b, err, q, r, r_rate):  # type: ignore[no-untyped-def]
             for i in range(3):
                 s_mat[i, i] += q
                 s_vec[i] += q * err[k, i]
+            for i in range(mi):
                 s_mat[n + i, n + i] += r
     z = np.zeros(m)
-    delta = np.empty((n_steps, 3))
+    delta = np.empty((n_steps, mi))
     for k in range(n_steps):
         w = offsets[k] - gains[k] @ z
         aa[:n, :n] = a[k]
@@ -192,7 +195,7 @@ def _riccati(a, b, err, q, r, r_rate):  # type: ignore[no-untyped-def]
 
 def norm_optimal_step(model: LTVModel, error: np.ndarray, regularization: float = 1e-6,
                       smoothness: float = 1e-2) -> np.ndarray:
-    """The norm-optimal change of the feedforward, (N, 3) m/s², for ``error`` (N + 1, 3) m.
+    """The norm-optimal change of the feedforward, (N, F), for ``error`` (N + 1, 3) m.
 
     Minimizes ``Σ_k ‖e_k − Δy_k‖² + regularization ‖Δf_k‖² + smoothness ‖Δf_k − Δf_{k−1}‖²``
     on ``model`` (Δy = P Δf); ``error`` is the last trial's reference − measured position at

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -23,10 +24,34 @@ STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi",
                "vx", "vy", "vz", "phi_dot", "theta_dot", "psi_dot")
 
 
+class PaperPlant(NamedTuple):
+    """The paper model's parameters as the compiled kernels read them (SI units).
+
+    Built by :func:`paper_plant` from :class:`~quadilc.plant.params.QuadrotorParams`; the
+    field meanings are that class's.
+    """
+
+    mass: float
+    arm_length: float
+    Ix: float
+    Iy: float
+    Iz: float
+    gravity: float
+    yaw_moment_coefficient: float
+    min_rotor_thrust: float
+    max_rotor_thrust: float
+    motor_time_constant: float
+
+
+def paper_plant(params: QuadrotorParams) -> PaperPlant:
+    """The kernel bundle of ``params``."""
+    return PaperPlant(*(float(getattr(params, f)) for f in PaperPlant._fields))
+
+
 @numba.njit(cache=True, inline="always")
 def state_derivative(x, u1, u2, u3, u4, d, p, out):  # type: ignore[no-untyped-def]
-    """Write dX/dt into ``out`` (shape (12,)). ``p`` is ``QuadrotorParams.as_array()``."""
-    m, arm, ix, iy, iz, g = p[0], p[1], p[2], p[3], p[4], p[5]
+    """Write dX/dt into ``out`` (shape (12,)); ``p`` is a :class:`PaperPlant`."""
+    m, arm, ix, iy, iz, g = p.mass, p.arm_length, p.Ix, p.Iy, p.Iz, p.gravity
     phi, theta, psi = x[3], x[4], x[5]
     p_dot, q_dot, r_dot = x[9], x[10], x[11]
     cphi, sphi = math.cos(phi), math.sin(phi)
@@ -73,7 +98,7 @@ class Quadrotor:
         db = np.ascontiguousarray(
             np.broadcast_to(dd, lead + (DISTURBANCE_DIM,))).reshape(-1, DISTURBANCE_DIM)
         out = np.empty_like(xb)
-        _batch_derivatives(xb, ub, db, self.params.as_array(), out)
+        _batch_derivatives(xb, ub, db, paper_plant(self.params), out)
         return out.reshape(lead + (STATE_DIM,))
 
     def hover_input(self) -> np.ndarray:

@@ -1,31 +1,57 @@
-"""Fixed-step RK4 of the plant over one control period, zero-order hold on the command.
+"""One control period of a plant: the generic kernel interface and the paper model's RK4.
 
-The command is held over the period; each rotor force follows it through an optional
-first-order lag, solved exactly (so RK4 sees the rotor forces at its stage times), and each
-rotor is clipped to its physical range. The disturbance is given on the grid of half plant
-steps, so every RK4 stage reads its exact value.
+Every plant the closed loop can fly implements three compiled functions for its kernel
+bundle (:func:`quadilc._dispatch.implements`):
+
+- :func:`plant_period` advances the plant state and its actuator state in place over one
+  control period under a held command, and returns the input the rotors applied at its start;
+- :func:`plant_observe` writes the paper's 12-state of the plant state (what a perfect sensor
+  reads, :mod:`quadilc.plant.dynamics` conventions);
+- :func:`plant_reset` sets the plant and actuator state from a 12-state and rotor forces.
+
+For the paper model (:class:`~quadilc.plant.dynamics.PaperPlant`) the plant state is the
+12-state itself and the actuator state the four rotor forces. The command is held over the
+period; each rotor force follows it through an optional first-order lag, solved exactly (so
+RK4 sees the rotor forces at its stage times), and each rotor is clipped to its physical
+range. The disturbance is given on the grid of half plant steps, so every RK4 stage reads its
+exact value.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numba
 import numpy as np
 
-from quadilc.plant.dynamics import state_derivative
+from quadilc._dispatch import implements
+from quadilc.plant.dynamics import PaperPlant, paper_plant, state_derivative
 from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
 from quadilc.plant.params import QuadrotorParams
 
 
-class ActuatorModel:
-    """Rotor limits and lag of a :class:`QuadrotorParams` as the kernels read them."""
+def plant_period(plant, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency):  # type: ignore[no-untyped-def]
+    """Advance ``x`` and ``actuator`` in place over ``n_sub`` plant steps of ``dt`` s.
 
-    def __init__(self, params: QuadrotorParams):
-        self.params_array = params.as_array()
-        self.f_min = float(params.min_rotor_thrust)
-        self.f_max = float(params.max_rotor_thrust)
-        self.tau = float(params.motor_time_constant)
+    ``u_cmd`` (4,) is the commanded paper input, held; ``d_half`` (2 n_sub + 1, 6) the
+    disturbance at half-step times (N, N·m); ``ceiling`` the rotors' current maximum force
+    (N; a fault may lower it) and ``efficiency`` (4,) the fraction of its force each rotor
+    delivers. Returns the input (4,) the rotors applied at the start of the period.
+    (Dispatched on ``plant``'s type; compiled code only.)
+    """
+    raise NotImplementedError
+
+
+def plant_observe(plant, x, out):  # type: ignore[no-untyped-def]
+    """Write the 12-state ``[x y z φ θ ψ ẋ ẏ ż φ̇ θ̇ ψ̇]`` of plant state ``x`` into ``out``."""
+    raise NotImplementedError
+
+
+def plant_reset(plant, x, actuator, state12, forces):  # type: ignore[no-untyped-def]
+    """Set plant state ``x`` and ``actuator`` from a 12-state and rotor forces (4,), N."""
+    raise NotImplementedError
 
 
 @numba.njit(cache=True, inline="always")
@@ -36,32 +62,14 @@ def _mix(f, k, out):  # type: ignore[no-untyped-def]
     out[3] = k * (f[3] + f[1] - f[0] - f[2])
 
 
-_HEALTHY = np.ones(4)
-
-
-@numba.njit(cache=True)
-def advance_period(x, rotor, u_cmd, d_half, dt, n_sub, p, f_min, f_max, tau):  # type: ignore[no-untyped-def]
-    """Advance state ``x`` (12,) and rotor forces ``rotor`` (4,) in place over ``n_sub`` steps.
-
-    ``u_cmd`` (4,) is the commanded input, ``d_half`` (2 n_sub + 1, 6) the disturbance at
-    half-step times, ``dt`` the plant step (s). Returns the input the rotors actually applied
-    at the start of the period (4,), after clipping.
-    """
-    return advance_period_with(x, rotor, u_cmd, d_half, dt, n_sub, p, f_min, f_max, tau,
-                               _HEALTHY)
-
-
-@numba.njit(cache=True)
-def advance_period_with(x, rotor, u_cmd, d_half, dt, n_sub, p, f_min, f_max, tau,  # type: ignore[no-untyped-def]
-                        efficiency):
-    """:func:`advance_period` with each rotor producing ``efficiency[i]`` (4,) of its force.
-
-    A damaged rotor (efficiency < 1) is a fault the controller does not know about.
-    """
-    k = p[6]
+@implements(plant_period, PaperPlant)
+def _paper_period(plant, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency):  # type: ignore[no-untyped-def]
+    rotor = actuator
+    k = plant.yaw_moment_coefficient
+    tau = plant.motor_time_constant
     target = np.empty(4)
     forces_from_input(u_cmd[0], u_cmd[1], u_cmd[2], u_cmd[3], k, target)
-    clip_rotor_forces(target, f_min, f_max)
+    clip_rotor_forces(target, plant.min_rotor_thrust, ceiling)
     for i in range(4):
         target[i] *= efficiency[i]
     if tau <= 0.0:
@@ -90,16 +98,16 @@ def advance_period_with(x, rotor, u_cmd, d_half, dt, n_sub, p, f_min, f_max, tau
         d0 = d_half[2 * s]
         dm = d_half[2 * s + 1]
         de = d_half[2 * s + 2]
-        state_derivative(x, u0[0], u0[1], u0[2], u0[3], d0, p, k1)
+        state_derivative(x, u0[0], u0[1], u0[2], u0[3], d0, plant, k1)
         for i in range(12):
             xs[i] = x[i] + 0.5 * dt * k1[i]
-        state_derivative(xs, um[0], um[1], um[2], um[3], dm, p, k2)
+        state_derivative(xs, um[0], um[1], um[2], um[3], dm, plant, k2)
         for i in range(12):
             xs[i] = x[i] + 0.5 * dt * k2[i]
-        state_derivative(xs, um[0], um[1], um[2], um[3], dm, p, k3)
+        state_derivative(xs, um[0], um[1], um[2], um[3], dm, plant, k3)
         for i in range(12):
             xs[i] = x[i] + dt * k3[i]
-        state_derivative(xs, ue[0], ue[1], ue[2], ue[3], de, p, k4)
+        state_derivative(xs, ue[0], ue[1], ue[2], ue[3], de, plant, k4)
         for i in range(12):
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         for i in range(4):
@@ -107,14 +115,68 @@ def advance_period_with(x, rotor, u_cmd, d_half, dt, n_sub, p, f_min, f_max, tau
     return applied
 
 
+@implements(plant_observe, PaperPlant)
+def _paper_observe(plant, x, out):  # type: ignore[no-untyped-def]
+    for i in range(12):
+        out[i] = x[i]
+
+
+@implements(plant_reset, PaperPlant)
+def _paper_reset(plant, x, actuator, state12, forces):  # type: ignore[no-untyped-def]
+    for i in range(12):
+        x[i] = state12[i]
+    for i in range(4):
+        actuator[i] = forces[i]
+
+
+#: Sizes of the plant and actuator state of each kernel bundle type (Python side).
+STATE_SIZES: dict[type, tuple[int, int]] = {PaperPlant: (12, 4)}
+
+#: How each plant parameter class becomes its kernel bundle (a plant module adds its own).
+PLANT_KERNELS: dict[type, Callable[[Any], Any]] = {QuadrotorParams: paper_plant}
+
+
+def plant_kernel(params: object) -> Any:
+    """The kernel bundle of a plant's parameters."""
+    try:
+        return PLANT_KERNELS[type(params)](params)
+    except KeyError:
+        raise ValueError(f"plant: no compiled model for {type(params).__name__}") from None
+
+
+@numba.njit(cache=True)
+def advance(plant, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency):  # type: ignore[no-untyped-def]
+    """:func:`plant_period` callable from Python."""
+    return plant_period(plant, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency)
+
+
+@numba.njit(cache=True)
+def observe(plant, x, out):  # type: ignore[no-untyped-def]
+    """:func:`plant_observe` callable from Python."""
+    plant_observe(plant, x, out)
+
+
+@numba.njit(cache=True)
+def reset(plant, x, actuator, state12, forces):  # type: ignore[no-untyped-def]
+    """:func:`plant_reset` callable from Python."""
+    plant_reset(plant, x, actuator, state12, forces)
+
+
+_HEALTHY = np.ones(4)
+
+
 def rk4_period(params: QuadrotorParams, state: np.ndarray, rotor: np.ndarray, u: np.ndarray,
                d_half: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pure-function form of :func:`advance_period`: returns new (state, rotor forces)."""
-    act = ActuatorModel(params)
+    """One control period of the paper model as a pure function: new (state, rotor forces).
+
+    ``state`` (12,), ``rotor`` (4,) N, ``u`` (4,) the commanded input, ``d_half``
+    (2 S + 1, 6) the disturbance at half plant steps (S = plant steps in the period), ``dt``
+    the plant step, s.
+    """
     x = np.array(state, dtype=float)
     r = np.array(rotor, dtype=float)
     d = np.ascontiguousarray(d_half, dtype=float)
     n_sub = (d.shape[0] - 1) // 2
-    advance_period(x, r, np.asarray(u, dtype=float), d, dt, n_sub, act.params_array,
-                   act.f_min, act.f_max, act.tau)
+    advance(paper_plant(params), x, r, np.asarray(u, dtype=float), d, dt, n_sub,
+            float(params.max_rotor_thrust), _HEALTHY)
     return x, r

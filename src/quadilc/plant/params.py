@@ -3,14 +3,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
-
-import numpy as np
+from dataclasses import dataclass, replace
 
 from quadilc._validate import finite, nonnegative, positive
-
-#: Layout of :meth:`QuadrotorParams.as_array`, read by the compiled kernels.
-PARAM_ARRAY_FIELDS = ("mass", "arm_length", "Ix", "Iy", "Iz", "gravity", "yaw_moment_coefficient")
 
 
 @dataclass(frozen=True)
@@ -98,11 +93,3 @@ class QuadrotorParams:
         return replace(self, mass=self.mass * positive("mass_scale", mass),
                        Ix=self.Ix * positive("inertia_scale", inertia),
                        Iy=self.Iy * inertia, Iz=self.Iz * inertia)
-
-    def as_array(self) -> np.ndarray:
-        """The fields the compiled kernels need, in :data:`PARAM_ARRAY_FIELDS` order."""
-        return np.array([getattr(self, f) for f in PARAM_ARRAY_FIELDS], dtype=float)
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))

@@ -48,6 +48,11 @@ class TrialResult:
         trial: index of the trial in its experiment (0-based).
         diagnostics: the controller's counts for the trial.
         events: the faults that acted during the trial, described.
+        measurements: what the controller received at each period, (K, 12).
+        rotor_states: the actuator state (rotor forces, N, for the paper model) at the
+            control instants, (K + 1, 4).
+        plant_states: the plant's own state at the control instants, (K + 1, P) (the
+            12-state for the paper model).
     """
 
     times: np.ndarray
@@ -61,6 +66,9 @@ class TrialResult:
     trial: int = 0
     diagnostics: ControlDiagnostics = field(default_factory=ControlDiagnostics)
     events: tuple[str, ...] = ()
+    measurements: np.ndarray = field(default_factory=lambda: np.zeros((0, 12)))
+    rotor_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    plant_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 12)))
 
     @property
     def position_error(self) -> np.ndarray:

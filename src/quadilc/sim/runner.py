@@ -1,4 +1,10 @@
-"""Fly one trial of a controller on the plant over a fixed time grid."""
+"""Fly one trial of a controller on the plant over a fixed time grid.
+
+:func:`run_trial` builds the trial's bundles once (:func:`prepare`) and flies the closed-loop
+period of :mod:`quadilc.sim.loop`: the whole trial in compiled code when the controller is
+compiled (:class:`~quadilc.control.base.CompiledController`), or period by period around a
+Python controller's ``compute``. Both give the same result bit for bit.
+"""
 
 from __future__ import annotations
 
@@ -8,14 +14,15 @@ from typing import Literal
 
 import numpy as np
 
-from quadilc.control.base import Controller
+from quadilc.control.base import CompiledController, CompiledFlight, Controller
 from quadilc.disturbances import Disturbance, MeasurementNoise, Zero
 from quadilc.plant.flatness import thrust_and_attitude
-from quadilc.plant.integrators import ActuatorModel, advance_period_with
+from quadilc.plant.integrators import STATE_SIZES, plant_kernel, reset
 from quadilc.plant.mixer import rotor_forces
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference
-from quadilc.sim.faults import MEAS_HOLD, MEAS_NAN, Fault, schedule
+from quadilc.sim import loop
+from quadilc.sim.faults import Fault, schedule
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
 
@@ -41,12 +48,26 @@ class SafetyBounds:
     floor: float | None = None
     stop_distance: float | None = None
 
+    def __post_init__(self) -> None:
+        for name in ("max_position_error", "max_tilt", "stop_distance"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, int | float) and v > 0 and math.isfinite(v)):
+                raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+        if self.floor is not None and not math.isfinite(self.floor):
+            raise ValueError(f"floor: must be finite, got {self.floor!r}")
+
     @property
     def position_limit(self) -> float:
         """The smallest distance from the reference that ends a trial, m."""
         if self.stop_distance is None:
             return self.max_position_error
         return min(self.max_position_error, self.stop_distance)
+
+    def kernel(self) -> loop.Bounds:
+        """The bounds as the compiled loop reads them."""
+        return loop.Bounds(math.inf if self.stop_distance is None else float(self.stop_distance),
+                           float(self.max_position_error), float(self.max_tilt),
+                           -math.inf if self.floor is None else float(self.floor))
 
 
 @dataclass(frozen=True)
@@ -109,97 +130,189 @@ def initial_rotor_forces(params: QuadrotorParams, reference: Reference, state: n
     return rotor_forces(np.array([float(thrust), 0.0, 0.0, 0.0]), params)
 
 
-def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> TrialResult:
-    """Fly one trial: reference → controller → plant ← disturbance, step by step.
+@dataclass(frozen=True)
+class PreparedTrial:
+    """One trial's compiled-loop inputs, built once (:func:`prepare`).
 
-    Calls ``controller.begin_trial()``, ``compute`` once per control period and
-    ``end_trial()``. Stops early, with the status saying why, when the state stops being
-    finite, a safety bound is crossed, or the controller returns a non-finite command.
+    Attributes:
+        data: what the loop reads (plant, disturbance, sensor, faults, reference, bounds).
+        state0: initial 12-state.
+        plant0, actuator0: initial plant and actuator state.
+        reference_yaw: desired yaw at the control instants, (N + 1,), rad.
     """
+
+    data: loop.LoopData
+    state0: np.ndarray
+    plant0: np.ndarray
+    actuator0: np.ndarray
+    reference_yaw: np.ndarray
+
+    @property
+    def steps(self) -> int:
+        return int(self.data.sensor.mode.shape[0])
+
+    def new_state(self) -> loop.LoopState:
+        """The loop state at the start of the trial (fresh arrays)."""
+        return loop.LoopState(self.plant0.copy(), self.actuator0.copy(), np.full(12, np.nan))
+
+    def new_log(self, controller_state_size: int) -> loop.TrialLog:
+        """Empty logs for the trial, with the initial instant written."""
+        n = self.steps
+        log = loop.TrialLog(
+            states=np.empty((n + 1, 12)), plant_states=np.empty((n + 1, self.plant0.size)),
+            actuator=np.empty((n + 1, 4)), measurements=np.empty((n, 12)),
+            controller_states=np.empty((n, controller_state_size)),
+            inputs=np.empty((n, 4)), applied=np.empty((n, 4)),
+            flags=np.zeros(n, dtype=np.int64))
+        log.states[0] = self.state0
+        log.plant_states[0] = self.plant0
+        log.actuator[0] = self.actuator0
+        return log
+
+
+def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
+    """Realize trial ``trial`` of ``scenario`` (disturbance, noise, faults) for the loop."""
     params, grid = scenario.params, scenario.grid
-    n, n_sub, dt = grid.steps, grid.plant_substeps, grid.plant_dt
-    times = grid.times
-    ref = scenario.reference.evaluate(times)
+    n, n_sub = grid.steps, grid.plant_substeps
     d_half = np.ascontiguousarray(
         scenario.disturbance.realize(grid.half_step_times, trial), dtype=float)
     if d_half.shape != (2 * n * n_sub + 1, 6):
         raise ValueError(f"disturbance: realize() returned shape {d_half.shape}, "
                          f"expected {(2 * n * n_sub + 1, 6)}")
-    noise = (scenario.noise.sample(n, trial) if scenario.noise is not None
-             else np.zeros((n, 12)))
-    act = ActuatorModel(params)
-    bounds = scenario.bounds
-    faults = schedule(scenario.faults, grid, act.f_max)
+    noise = (np.ascontiguousarray(scenario.noise.sample(n, trial), dtype=float)
+             if scenario.noise is not None else np.zeros((n, 12)))
+    faults = schedule(scenario.faults, grid, float(params.max_rotor_thrust))
     if scenario.faults:
         d_half = d_half.copy()
         d_half[:, :3] += faults.extra_force
-    delivered = np.full(12, np.nan)  # what the sensor last delivered
+    plant = plant_kernel(params)
+    size, act_size = STATE_SIZES[type(plant)]
+    x12 = initial_state(params, scenario.reference, scenario.initial)
+    forces = initial_rotor_forces(params, scenario.reference, x12, scenario.initial)
+    plant0, actuator0 = np.empty(size), np.empty(act_size)
+    reset(plant, plant0, actuator0, x12, forces)
+    ref = scenario.reference.evaluate(grid.times)
+    data = loop.LoopData(
+        plant=plant, disturbance=d_half, plant_dt=grid.plant_dt, substeps=n_sub,
+        sensor=loop.Sensor(noise, faults.measurement),
+        actuation=loop.Actuation(faults.efficiency, faults.max_rotor_thrust),
+        reference=np.ascontiguousarray(ref.position, dtype=float),
+        bounds=scenario.bounds.kernel())
+    return PreparedTrial(data, x12, plant0, actuator0, np.asarray(ref.yaw, dtype=float))
 
-    states = np.empty((n + 1, 12))
-    inputs = np.empty((n, 4))
-    applied = np.empty((n, 4))
-    x = initial_state(params, scenario.reference, scenario.initial)
-    rotor = initial_rotor_forces(params, scenario.reference, x, scenario.initial)
-    states[0] = x
+
+def check_controller(scenario: Scenario, controller: Controller) -> None:
+    """A clear error when ``controller`` was built for another reference, period or length."""
+    grid = scenario.grid
+    period = getattr(controller, "control_period", None)
+    if period is None or abs(float(period) - grid.control_period) > 1e-12 * grid.control_period:
+        raise ValueError(f"controller: {getattr(controller, 'name', controller)!r} runs at "
+                         f"{period} s, the scenario's control period is {grid.control_period} s")
+    ref = getattr(controller, "reference", None)
+    if ref is not None and ref != scenario.reference:
+        raise ValueError(f"controller: {controller.name!r} was built for {ref!r}, the "
+                         f"scenario flies {scenario.reference!r}")
+    steps = getattr(controller, "steps", None)
+    if steps is not None and steps != grid.steps:
+        raise ValueError(f"controller: {controller.name!r} was built for "
+                         f"{steps * grid.control_period:g} s trials, the scenario's last "
+                         f"{grid.duration:g} s")
+
+
+def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> TrialResult:
+    """Fly one trial: reference → controller → plant ← disturbance, period by period.
+
+    Calls ``controller.begin_trial()``, ``compute`` once per control period (or the compiled
+    equivalent) and ``end_trial()``. Stops early, with the status saying why, when the state
+    stops being finite, a safety bound is crossed, or the controller returns a non-finite
+    command.
+    """
+    check_controller(scenario, controller)
+    prep = prepare(scenario, trial)
+    controller.begin_trial()
+    if isinstance(controller, CompiledController):
+        spec = controller.kernel_spec()
+        log = prep.new_log(spec.state.shape[0])
+        code, k = loop.fly(0, prep.data, spec.bundle, spec.state,
+                           np.ascontiguousarray(spec.feedforward, dtype=float),
+                           prep.new_state(), log)
+        flown = k + 1 if code != loop.GO else k
+        controller.absorb(CompiledFlight(log.measurements[:flown],
+                                         log.controller_states[:flown], log.flags[:flown]))
+    else:
+        log = prep.new_log(0)
+        code, k = _fly_python(prep, controller, log)
+    controller.end_trial()
+    return trial_result(scenario, prep, log, code, k, trial, controller)
+
+
+def _fly_python(prep: PreparedTrial, controller: Controller, log: loop.TrialLog
+                ) -> tuple[int, int]:
+    data, st = prep.data, prep.new_state()
+    times = np.arange(prep.steps + 1) * (data.plant_dt * data.substeps)
+    meas = np.empty(12)
+    for k in range(prep.steps):
+        loop.sense_period(k, data, st, meas)
+        log.measurements[k] = meas
+        u = np.asarray(controller.compute(float(times[k]), meas.copy()), dtype=float)
+        if u.shape != (4,) or not np.all(np.isfinite(u)):
+            log.inputs[k] = u if u.shape == (4,) else np.nan
+            return loop.BAD_COMMAND, k
+        code = loop.actuate_period(k, data, st, np.ascontiguousarray(u), log)
+        if code != loop.GO:
+            return code, k
+    return loop.GO, prep.steps
+
+
+def _reason(code: int, x: np.ndarray, ref: np.ndarray, bounds: loop.Bounds) -> str:
+    err = float(np.linalg.norm(x[:3] - ref))
+    if code == loop.NONFINITE:
+        return "non-finite state"
+    if code == loop.SAFETY_STOP:
+        return f"safety stop: deviation {err:.3f} m > {bounds.stop_distance} m"
+    if code == loop.POSITION:
+        return f"position error {err:.2f} m > {bounds.max_position_error} m"
+    if code == loop.TILT:
+        return f"tilt beyond {bounds.max_tilt:.2f} rad"
+    return f"below the floor z={bounds.floor} m"
+
+
+_KINDS = {loop.SAFETY_STOP: ExitKind.STOPPED, loop.FLOOR: ExitKind.CRASHED}
+
+
+def trial_result(scenario: Scenario, prep: PreparedTrial, log: loop.TrialLog, code: int,
+                 k: int, trial: int, controller: Controller) -> TrialResult:
+    """The :class:`TrialResult` of a flown trial from its logs and stop ``(code, k)``."""
+    grid = scenario.grid
+    n, n_sub = grid.steps, grid.plant_substeps
+    times = grid.times
     status = ExitStatus(ExitKind.COMPLETED)
     kept = n + 1  # state samples kept in the log: never a non-finite one
-    controller.begin_trial()
-    for k in range(n):
-        t = float(times[k])
-        mode = faults.measurement[k]
-        if mode == MEAS_NAN:
-            measured = np.full(12, np.nan)
-        elif mode == MEAS_HOLD and np.all(np.isfinite(delivered)):
-            measured = delivered.copy()
-        else:
-            measured = x + noise[k]
-            delivered = measured
-        u = np.asarray(controller.compute(t, measured), dtype=float)
-        if u.shape != (4,) or not np.all(np.isfinite(u)):
-            status = ExitStatus(ExitKind.CRASHED, t, f"controller returned {u!r}")
-            kept = k + 1
-            break
-        inputs[k] = u
-        applied[k] = advance_period_with(
-            x, rotor, u, d_half[2 * k * n_sub: 2 * (k + 1) * n_sub + 1], dt, n_sub,
-            act.params_array, act.f_min, faults.max_rotor_thrust[k], act.tau,
-            faults.efficiency[k])
-        states[k + 1] = x
-        reason = bound_violation(x, ref.position[k + 1], bounds)
-        if reason:
-            kind = exit_kind(reason)
-            status = ExitStatus(kind, float(times[k + 1]), reason)
-            kept = k + 2 if np.all(np.isfinite(x)) else k + 1
-            break
-    controller.end_trial()
+    if code == loop.BAD_COMMAND:
+        status = ExitStatus(ExitKind.CRASHED, float(times[k]),
+                            f"controller returned {log.inputs[k].copy()!r}")
+        kept = k + 1
+    elif code != loop.GO:
+        x = log.states[k + 1]
+        reason = _reason(code, x, prep.data.reference[k + 1], prep.data.bounds)
+        status = ExitStatus(_KINDS.get(code, ExitKind.DIVERGED), float(times[k + 1]), reason)
+        kept = k + 2 if code != loop.NONFINITE else k + 1
     m = kept
     return TrialResult(
-        times=times[:m].copy(), states=states[:m].copy(), reference=ref.position[:m].copy(),
-        reference_yaw=ref.yaw[:m].copy(), inputs=inputs[:m - 1].copy(),
-        applied_inputs=applied[:m - 1].copy(),
-        disturbances=d_half[0:2 * n * n_sub:2 * n_sub][:m - 1].copy(),
+        times=times[:m].copy(), states=log.states[:m].copy(),
+        reference=prep.data.reference[:m].copy(), reference_yaw=prep.reference_yaw[:m].copy(),
+        inputs=log.inputs[:m - 1].copy(), applied_inputs=log.applied[:m - 1].copy(),
+        disturbances=prep.data.disturbance[0:2 * n * n_sub:2 * n_sub][:m - 1].copy(),
         status=status, trial=trial, diagnostics=controller.diagnostics,
-        events=tuple(f.describe() for f in scenario.faults))
+        events=tuple(f.describe() for f in scenario.faults),
+        measurements=log.measurements[:m - 1].copy(),
+        rotor_states=log.actuator[:m].copy(), plant_states=log.plant_states[:m].copy())
 
 
 def bound_violation(x: np.ndarray, ref_pos: np.ndarray, bounds: SafetyBounds) -> str:
-    """Why state ``x`` (12,) ends the trial against ``ref_pos`` (3,), or "" if it does not."""
-    if not np.all(np.isfinite(x)):
-        return "non-finite state"
-    err = float(np.linalg.norm(x[:3] - ref_pos))
-    if bounds.stop_distance is not None and err > bounds.stop_distance:
-        return f"safety stop: deviation {err:.3f} m > {bounds.stop_distance} m"
-    if err > bounds.max_position_error:
-        return f"position error {err:.2f} m > {bounds.max_position_error} m"
-    if abs(x[3]) > bounds.max_tilt or abs(x[4]) > bounds.max_tilt:
-        return f"tilt beyond {bounds.max_tilt:.2f} rad"
-    if bounds.floor is not None and x[2] < bounds.floor:
-        return f"below the floor z={bounds.floor} m"
-    return ""
-
-
-def exit_kind(reason: str) -> ExitKind:
-    """How a trial ended, from :func:`bound_violation`'s reason."""
-    if reason.startswith("safety stop"):
-        return ExitKind.STOPPED
-    return ExitKind.CRASHED if reason.startswith("below") else ExitKind.DIVERGED
+    """Why the 12-state ``x`` ends the trial against ``ref_pos`` (3,), or "" if it does not."""
+    b = bounds.kernel()
+    state = np.ascontiguousarray(x, dtype=float)
+    ref = np.ascontiguousarray(ref_pos, dtype=float)
+    code = loop.violation(state, ref, b)
+    return "" if code == loop.GO else _reason(code, state, ref, b)

@@ -1,0 +1,43 @@
+"""Compile-time dispatch on a kernel bundle's type: how the compiled core stays open.
+
+The closed-loop period (:mod:`quadilc.sim.loop`) calls a few generic kernel functions,
+``plant_period(plant, ...)``, ``controller_step(controller, ...)`` and so on, whose first
+argument is a *bundle*: a ``NamedTuple`` of named parameters and arrays. Each plant, loop law
+or controller registers its own implementation for its own bundle class with
+:func:`implements`, in its own module; numba picks the implementation while compiling, from
+the bundle's type. So adding a plant or a controller touches its own module and the
+registry, never the loop, and the compiled result is cached like any other kernel (passing
+functions as arguments, the alternative, defeats numba's cache).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+from numba import types
+from numba.extending import overload
+
+
+def implements(stub: Callable[..., Any], bundle: type) -> Callable[[Callable[..., Any]], Any]:
+    """Register the decorated function as ``stub``'s implementation for ``bundle`` arguments.
+
+    ``stub`` is a plain function that documents the generic signature; its first argument
+    selects the implementation. The decorated function keeps the same signature and is
+    compiled by numba when a kernel calls ``stub`` with a ``bundle`` instance first.
+    """
+
+    def register(impl: Callable[..., Any]) -> Callable[..., Any]:
+        def typer(*args: Any) -> Callable[..., Any] | None:
+            first = args[0]
+            if (isinstance(first, types.BaseNamedTuple)
+                    and getattr(first, "instance_class", None) is bundle):
+                return impl
+            return None
+
+        typer.__signature__ = inspect.signature(impl)  # type: ignore[attr-defined]
+        overload(stub, jit_options={"cache": True}, strict=False)(typer)  # type: ignore[typeddict-unknown-key]
+        return impl
+
+    return register

@@ -1,0 +1,218 @@
+"""The closed-loop period, compiled once: measurement, controller, actuation, plant, bounds.
+
+Everything that happens in one control period of a trial is here, once, and every way of
+flying uses it: :func:`quadilc.sim.runner.run_trial` (a whole trial in :func:`fly` when the
+controller is compiled, or :func:`sense` / :func:`actuate` around a Python controller's
+``compute``), the batch rollouts, the Gymnasium environment and the learning layer's
+linearization. Per period ``k``:
+
+1. :func:`sense_period` — the plant's 12-state plus measurement noise, or the sensor fault of
+   the period (a frozen or NaN measurement);
+2. the controller (:func:`~quadilc.control.base.controller_step`, dispatched on its bundle);
+3. :func:`actuate_period` — the plant over the period (:func:`~quadilc.plant.integrators.
+   plant_period`: rotor limits, lag, faults, RK4 with the disturbance at every stage), the
+   logs, and the bounds that end a trial.
+
+The bundles are built once per trial in Python (:func:`quadilc.sim.runner.prepare`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from quadilc.control.base import controller_step
+from quadilc.plant.integrators import plant_observe, plant_period
+from quadilc.sim.faults import MEAS_HOLD, MEAS_NAN
+
+#: Why :func:`fly` or :func:`actuate_period` stopped: nothing, a non-finite command, a
+#: non-finite state, the safety stop distance, the position-error bound, the tilt bound,
+#: the floor.
+GO, BAD_COMMAND, NONFINITE, SAFETY_STOP, POSITION, TILT, FLOOR = range(7)
+
+
+class Sensor(NamedTuple):
+    """What the controller is given instead of the true state.
+
+    Attributes:
+        noise: (N, 12) added to the 12-state at each period.
+        mode: (N,) int64 per period (sensor faults, :mod:`quadilc.sim.faults`): MEAS_OK,
+            MEAS_HOLD (the last delivered measurement again) or MEAS_NAN (a NaN vector).
+    """
+
+    noise: np.ndarray
+    mode: np.ndarray
+
+
+class Actuation(NamedTuple):
+    """Per period: rotor efficiency (N, 4) and rotor force ceiling (N,), N (faults)."""
+
+    efficiency: np.ndarray
+    ceiling: np.ndarray
+
+
+class Bounds(NamedTuple):
+    """When a trial ends (:class:`~quadilc.sim.runner.SafetyBounds`; inf/−inf: never)."""
+
+    stop_distance: float
+    max_position_error: float
+    max_tilt: float
+    floor: float
+
+
+class LoopData(NamedTuple):
+    """Everything constant over one trial.
+
+    Attributes:
+        plant: the plant's kernel bundle.
+        disturbance: (2 N S + 1, 6) at half plant steps, N and N·m.
+        plant_dt: plant step, s; substeps: S plant steps per control period.
+        sensor, actuation: see those classes.
+        reference: desired position at the control instants, (N + 1, 3), m.
+        bounds: see :class:`Bounds`.
+    """
+
+    plant: object
+    disturbance: np.ndarray
+    plant_dt: float
+    substeps: int
+    sensor: Sensor
+    actuation: Actuation
+    reference: np.ndarray
+    bounds: Bounds
+
+
+class LoopState(NamedTuple):
+    """What changes over a trial besides the controller: updated in place.
+
+    Attributes:
+        plant: the plant state (its own layout, e.g. the 12-state for the paper model).
+        actuator: the actuator state (4,), e.g. rotor forces, N.
+        delivered: the last measurement delivered to the controller (12,), NaN before any.
+    """
+
+    plant: np.ndarray
+    actuator: np.ndarray
+    delivered: np.ndarray
+
+
+class TrialLog(NamedTuple):
+    """Per period of one trial, written by the kernels (N periods; rows past the end of an
+    early-stopped trial are left as allocated).
+
+    Attributes:
+        states: true 12-state at the control instants, (N + 1, 12).
+        plant_states: the plant's own state at the control instants, (N + 1, P).
+        actuator: actuator state at the control instants, (N + 1, 4).
+        measurements: what the controller received, (N, 12).
+        controller_states: controller state before each step, (N, C).
+        inputs: commanded input, (N, 4); applied: input the rotors produced at the start of
+            each period, (N, 4).
+        flags: the controller's FLAG_* bits, (N,) int64.
+    """
+
+    states: np.ndarray
+    plant_states: np.ndarray
+    actuator: np.ndarray
+    measurements: np.ndarray
+    controller_states: np.ndarray
+    inputs: np.ndarray
+    applied: np.ndarray
+    flags: np.ndarray
+
+
+@numba.njit(cache=True)
+def sense_period(k, data, st, out):  # type: ignore[no-untyped-def]
+    """The measurement of period ``k`` into ``out`` (12,)."""
+    mode = data.sensor.mode[k]
+    if mode == MEAS_NAN:
+        for i in range(12):
+            out[i] = math.nan
+        return
+    if mode == MEAS_HOLD:
+        held = True
+        for i in range(12):
+            if not math.isfinite(st.delivered[i]):
+                held = False
+        if held:
+            for i in range(12):
+                out[i] = st.delivered[i]
+            return
+    plant_observe(data.plant, st.plant, out)
+    for i in range(12):
+        out[i] = out[i] + data.sensor.noise[k, i]
+        st.delivered[i] = out[i]
+
+
+@numba.njit(cache=True)
+def violation(x, ref, b):  # type: ignore[no-untyped-def]
+    """Why the 12-state ``x`` ends the trial against the desired position ``ref`` (3,) and
+    the :class:`Bounds` ``b`` (a stop code; GO if it does not)."""
+    for i in range(12):
+        if not math.isfinite(x[i]):
+            return NONFINITE
+    e0 = x[0] - ref[0]
+    e1 = x[1] - ref[1]
+    e2 = x[2] - ref[2]
+    err = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    if err > b.stop_distance:
+        return SAFETY_STOP
+    if err > b.max_position_error:
+        return POSITION
+    if abs(x[3]) > b.max_tilt or abs(x[4]) > b.max_tilt:
+        return TILT
+    if x[2] < b.floor:
+        return FLOOR
+    return GO
+
+
+@numba.njit(cache=True)
+def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
+    """Fly period ``k`` under the command ``u`` (4,); log it; the stop code of instant k + 1."""
+    s = data.substeps
+    for i in range(4):
+        log.inputs[k, i] = u[i]
+    applied = plant_period(data.plant, st.plant, st.actuator, u,
+                           data.disturbance[2 * k * s: 2 * (k + 1) * s + 1], data.plant_dt, s,
+                           data.actuation.ceiling[k], data.actuation.efficiency[k])
+    for i in range(4):
+        log.applied[k, i] = applied[i]
+        log.actuator[k + 1, i] = st.actuator[i]
+    for i in range(st.plant.shape[0]):
+        log.plant_states[k + 1, i] = st.plant[i]
+    x = log.states[k + 1]
+    plant_observe(data.plant, st.plant, x)
+    return violation(x, data.reference[k + 1], data.bounds)
+
+
+@numba.njit(cache=True)
+def fly(k0, data, ctrl, cs, ffs, st, log):  # type: ignore[no-untyped-def]
+    """Fly control periods ``k0 .. N−1`` with a compiled controller.
+
+    ``ctrl`` is the controller's kernel bundle, ``cs`` its state (updated in place), ``ffs``
+    (N, F) the feedforward of each period. Returns ``(code, k)``: ``(GO, N)`` after the last
+    period, else the stop code and the period after which the trial stopped (for
+    BAD_COMMAND, the period whose command was not finite).
+    """
+    n = data.sensor.mode.shape[0]
+    meas = np.empty(12)
+    u = np.empty(4)
+    for k in range(k0, n):
+        sense_period(k, data, st, meas)
+        for i in range(12):
+            log.measurements[k, i] = meas[i]
+        for i in range(cs.shape[0]):
+            log.controller_states[k, i] = cs[i]
+        log.flags[k] = controller_step(ctrl, k, meas, cs, ffs[k], u)
+        for i in range(4):
+            if not math.isfinite(u[i]):
+                for j in range(4):
+                    log.inputs[k, j] = u[j]
+                return BAD_COMMAND, k
+        code = actuate_period(k, data, st, u, log)
+        if code != GO:
+            return code, k
+    return GO, n
