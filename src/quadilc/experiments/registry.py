@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from quadilc.control.controllers import CascadeSettings, FeedbackController, FeedbackLaw
 from quadilc.control.loop_laws import PIDGains, SMCGains
 from quadilc.control.mpc import MPCSettings
+from quadilc.control.se3 import SE3Settings
 from quadilc.learning.constrained import ConstrainedNormOptimalLaw
 from quadilc.learning.controller import LearningController, SafetySettings
 from quadilc.learning.laws import (
@@ -41,6 +42,8 @@ FEEDBACK: dict[str, FeedbackLaw] = {
     "pid": CascadeSettings(position=PIDGains(kp=2.5, kd=1.6, ki=0.5), attitude=ATTITUDE_PD),
     "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=0.2, linear=1.5),
                            attitude=ATTITUDE_PD),
+    # geometric SE(3) tracking with the PID's position and attitude-PD's gains
+    "se3": SE3Settings(kx=2.5, kv=1.6, kr=36.0, kw=8.3),
 }
 
 
@@ -78,6 +81,8 @@ LEARNING: dict[str, LearningPreset] = {
                               "sliding-mode control + sliding-mode ILC"),
     "robust-ilc": LearningPreset("pid", RobustInverseLaw, SafetySettings(),
                                  "PID + robust inverse-model ILC (fixed nominal model, β, Q)"),
+    "se3-ilc": LearningPreset("se3", NormOptimalLaw, SafetySettings(),
+                              "geometric SE(3) tracking + norm-optimal ILC (as mpc-ilc)"),
 }
 
 CONTROLLERS = tuple(FEEDBACK) + tuple(LEARNING)
