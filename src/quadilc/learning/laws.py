@@ -395,12 +395,12 @@ class NormOptimalLaw:
 
 @dataclass(frozen=True)
 class SMCILCLaw:
-    """Sliding-mode ILC (NOTES §2): ``u_ff⁺(k) = Q[u_ff(k) + Γ s(k + λ_t)]``, ``s = ė + λ e``.
+    """Sliding-mode ILC: ``u_ff⁺(k) = Q[u_ff(k) + Γ s(k + λ_t)]``, ``s = ė + λ e``.
 
-    Γ in 1/s (s is a velocity), λ in 1/s, lead λ_t in s. NOTES writes the lead as one sample;
+    Γ in 1/s (s is a velocity), λ in 1/s, lead λ_t in s. The textbook lead is one sample;
     with the attitude loop's lag between the feedforward and the position that diverges on
     x for every Γ tried, so the lead and the Q-filter are tuned like the PD-type laws'
-    (same budget: a grid over Γ, λ, lead and cutoff on two references).
+    (same budget: a grid over Γ, λ, lead and cutoff on two references; docs/paper-fidelity.md).
     """
 
     gamma: float = 2.0
