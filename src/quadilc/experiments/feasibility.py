@@ -3,9 +3,10 @@
 The paper's D(t) = 10 + 20 sin(2πt) on every channel needs negative thrust on the paper's
 0.8 kg vehicle (docs/paper-fidelity.md). This module finds, by bisection, the largest gain
 on the force channels (one gain for x, y, z) and then on the roll/pitch and yaw torque
-channels, such that the exact inverse dynamics of the flight — thrust and attitude that cancel the disturbance
-while following the reference, and the moments to rotate that fast — keep every rotor force
-inside ``[margin, 1 − margin] · F_max``: the rest is left to the controller.
+channels, such that the exact inverse dynamics of the flight (the thrust and attitude that
+cancel the disturbance while following the reference, and the moments to rotate that fast)
+keep every rotor force inside ``[margin, 1 − margin] · F_max``: the rest is left to the
+controller.
 """
 
 from __future__ import annotations
