@@ -6,12 +6,14 @@ controller is compiled, or :func:`sense` / :func:`actuate` around a Python contr
 ``compute``), the batch rollouts, the Gymnasium environment and the learning layer's
 linearization. Per period ``k``:
 
-1. :func:`sense_period` — the plant's 12-state plus measurement noise, or the sensor fault of
-   the period (a frozen or NaN measurement);
+1. :func:`sense_period` — the measurement chain (the plant's 12-state plus noise, or noisy
+   sensors and a state estimator, :mod:`quadilc.sim.sensing`), or the sensor fault of the
+   period (a frozen or NaN measurement);
 2. the controller (:func:`~quadilc.control.base.controller_step`, dispatched on its bundle);
 3. :func:`actuate_period` — the plant over the period (:func:`~quadilc.plant.integrators.
-   plant_period`: rotor limits, lag, faults, RK4 with the disturbance at every stage), the
-   logs, and the bounds that end a trial.
+   plant_period`: rotor limits, lag, faults, RK4 with the disturbance at every stage), each
+   command acting from its effective time (latency), the logs, and the bounds that end a
+   trial.
 
 The bundles are built once per trial in Python (:func:`quadilc.sim.runner.prepare`).
 """
@@ -27,6 +29,7 @@ import numpy as np
 from quadilc.control.base import controller_step
 from quadilc.plant.integrators import plant_observe, plant_period
 from quadilc.sim.faults import MEAS_HOLD, MEAS_NAN
+from quadilc.sim.sensing import Commands, measure, next_switch, push_command
 
 #: Why :func:`fly` or :func:`actuate_period` stopped: nothing, a non-finite command, a
 #: non-finite state, the safety stop distance, the position-error bound, the tilt bound,
@@ -38,20 +41,24 @@ class Sensor(NamedTuple):
     """What the controller is given instead of the true state.
 
     Attributes:
-        noise: (N, 12) added to the 12-state at each period.
+        chain: the measurement chain's bundle (:mod:`quadilc.sim.sensing`: the true state
+            plus noise, or noisy sensors and a state estimator).
         mode: (N,) int64 per period (sensor faults, :mod:`quadilc.sim.faults`): MEAS_OK,
             MEAS_HOLD (the last delivered measurement again) or MEAS_NAN (a NaN vector).
     """
 
-    noise: np.ndarray
+    chain: object
     mode: np.ndarray
 
 
 class Actuation(NamedTuple):
-    """Per period: rotor efficiency (N, 4) and rotor force ceiling (N,), N (faults)."""
+    """Per period: rotor efficiency (N, 4), rotor force ceiling (N,), N (faults), and the
+    plant step from which the period's command acts (N,) int64 (latency,
+    :class:`~quadilc.sim.sensing.Latency`; ``k × substeps`` without one)."""
 
     efficiency: np.ndarray
     ceiling: np.ndarray
+    effective: np.ndarray
 
 
 class Bounds(NamedTuple):
@@ -92,11 +99,17 @@ class LoopState(NamedTuple):
         plant: the plant state (its own layout, e.g. the 12-state for the paper model).
         actuator: the actuator state (4,), e.g. rotor forces, N.
         delivered: the last measurement delivered to the controller (12,), NaN before any.
+        sensing: the measurement chain's own state (an estimator's estimate).
+        commands: the commands issued and not yet acting (latency).
+        scratch: (12,) work array for the true 12-state.
     """
 
     plant: np.ndarray
     actuator: np.ndarray
     delivered: np.ndarray
+    sensing: np.ndarray
+    commands: Commands
+    scratch: np.ndarray
 
 
 class TrialLog(NamedTuple):
@@ -141,9 +154,9 @@ def sense_period(k, data, st, out):  # type: ignore[no-untyped-def]
             for i in range(12):
                 out[i] = st.delivered[i]
             return
-    plant_observe(data.plant, st.plant, out)
+    plant_observe(data.plant, st.plant, st.scratch)
+    measure(data.sensor.chain, k, st.scratch, st.sensing, out)
     for i in range(12):
-        out[i] = out[i] + data.sensor.noise[k, i]
         st.delivered[i] = out[i]
 
 
@@ -175,11 +188,20 @@ def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
     s = data.substeps
     for i in range(4):
         log.inputs[k, i] = u[i]
-    applied = plant_period(data.plant, st.plant, st.actuator, u,
-                           data.disturbance[2 * k * s: 2 * (k + 1) * s + 1], data.plant_dt, s,
-                           data.actuation.ceiling[k], data.actuation.efficiency[k])
+    cmd = st.commands
+    push_command(cmd, u, data.actuation.effective[k])
+    step, end = k * s, (k + 1) * s
+    while step < end:  # one segment per command acting within the period
+        stop = min(end, next_switch(cmd, step))
+        applied = plant_period(data.plant, st.plant, st.actuator, cmd.active,
+                               data.disturbance[2 * step: 2 * stop + 1], data.plant_dt,
+                               stop - step, data.actuation.ceiling[k],
+                               data.actuation.efficiency[k])
+        if step == k * s:
+            for i in range(4):
+                log.applied[k, i] = applied[i]
+        step = stop
     for i in range(4):
-        log.applied[k, i] = applied[i]
         log.actuator[k + 1, i] = st.actuator[i]
     for i in range(st.plant.shape[0]):
         log.plant_states[k + 1, i] = st.plant[i]

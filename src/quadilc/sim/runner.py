@@ -18,13 +18,20 @@ from quadilc.control.base import CompiledController, CompiledFlight, Controller
 from quadilc.disturbances import Disturbance, MeasurementNoise, Zero
 from quadilc.plant.flatness import thrust_and_attitude
 from quadilc.plant.integrators import STATE_SIZES, plant_kernel, reset
-from quadilc.plant.mixer import rotor_forces
+from quadilc.plant.mixer import input_from_forces, rotor_forces
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference
 from quadilc.sim import loop
 from quadilc.sim.faults import Fault, schedule
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
+from quadilc.sim.sensing import (
+    ESTIMATOR_STATE,
+    DirectSensor,
+    Latency,
+    StateEstimator,
+    new_commands,
+)
 
 InitialCondition = Literal["reference", "rest"]
 
@@ -85,6 +92,9 @@ class Scenario:
         noise: measurement noise added to the state the controller sees.
         bounds: divergence and crash bounds.
         faults: events within the trial (:mod:`quadilc.sim.faults`).
+        latency: sensor-to-actuator delay and jitter (None: none).
+        estimator: noisy sensors and a state estimator give the controller its state
+            instead of the true state plus ``noise`` (None: the true state).
     """
 
     params: QuadrotorParams
@@ -95,10 +105,15 @@ class Scenario:
     noise: MeasurementNoise | None = None
     bounds: SafetyBounds = field(default_factory=SafetyBounds)
     faults: tuple[Fault, ...] = ()
+    latency: Latency | None = None
+    estimator: StateEstimator | None = None
 
     def __post_init__(self) -> None:
         if self.initial not in ("reference", "rest"):
             raise ValueError(f"initial: expected 'reference' or 'rest', got {self.initial!r}")
+        if self.estimator is not None and self.noise is not None:
+            raise ValueError("noise: with a state estimator the sensors' noise is the "
+                             "estimator's; leave noise out")
 
 
 def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCondition,
@@ -139,6 +154,9 @@ class PreparedTrial:
         state0: initial 12-state.
         plant0, actuator0: initial plant and actuator state.
         reference_yaw: desired yaw at the control instants, (N + 1,), rad.
+        sensing_size: length of the measurement chain's state.
+        command0: the input acting before the first command does (latency), (4,).
+        pending: how many commands can be in flight at once (latency).
     """
 
     data: loop.LoopData
@@ -146,6 +164,9 @@ class PreparedTrial:
     plant0: np.ndarray
     actuator0: np.ndarray
     reference_yaw: np.ndarray
+    sensing_size: int = 0
+    command0: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    pending: int = 2
 
     @property
     def steps(self) -> int:
@@ -153,7 +174,9 @@ class PreparedTrial:
 
     def new_state(self) -> loop.LoopState:
         """The loop state at the start of the trial (fresh arrays)."""
-        return loop.LoopState(self.plant0.copy(), self.actuator0.copy(), np.full(12, np.nan))
+        return loop.LoopState(self.plant0.copy(), self.actuator0.copy(), np.full(12, np.nan),
+                              np.zeros(self.sensing_size),
+                              new_commands(self.pending, self.command0), np.empty(12))
 
     def new_log(self, controller_state_size: int) -> loop.TrialLog:
         """Empty logs for the trial, with the initial instant written."""
@@ -179,8 +202,15 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
     if d_half.shape != (2 * n * n_sub + 1, 6):
         raise ValueError(f"disturbance: realize() returned shape {d_half.shape}, "
                          f"expected {(2 * n * n_sub + 1, 6)}")
-    noise = (np.ascontiguousarray(scenario.noise.sample(n, trial), dtype=float)
-             if scenario.noise is not None else np.zeros((n, 12)))
+    chain: object
+    if scenario.estimator is not None:
+        chain = scenario.estimator.realize(n, grid.control_period, trial)
+    else:
+        chain = DirectSensor(np.ascontiguousarray(scenario.noise.sample(n, trial), dtype=float)
+                             if scenario.noise is not None else np.zeros((n, 12)))
+    latency = scenario.latency if scenario.latency is not None else Latency()
+    effective = latency.effective_steps(n, n_sub, grid.control_period, trial)
+    pending = int(math.ceil((latency.delay + latency.jitter) / grid.control_period)) + 2
     faults = schedule(scenario.faults, grid, float(params.max_rotor_thrust))
     if scenario.faults:
         d_half = d_half.copy()
@@ -194,11 +224,13 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
     ref = scenario.reference.evaluate(grid.times)
     data = loop.LoopData(
         plant=plant, disturbance=d_half, plant_dt=grid.plant_dt, substeps=n_sub,
-        sensor=loop.Sensor(noise, faults.measurement),
-        actuation=loop.Actuation(faults.efficiency, faults.max_rotor_thrust),
+        sensor=loop.Sensor(chain, faults.measurement),
+        actuation=loop.Actuation(faults.efficiency, faults.max_rotor_thrust, effective),
         reference=np.ascontiguousarray(ref.position, dtype=float),
         bounds=scenario.bounds.kernel())
-    return PreparedTrial(data, x12, plant0, actuator0, np.asarray(ref.yaw, dtype=float))
+    return PreparedTrial(data, x12, plant0, actuator0, np.asarray(ref.yaw, dtype=float),
+                         ESTIMATOR_STATE if scenario.estimator is not None else 0,
+                         input_from_forces(forces, params), pending)
 
 
 def check_controller(scenario: Scenario, controller: Controller) -> None:
