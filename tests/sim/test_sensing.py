@@ -104,3 +104,32 @@ def test_the_attitude_gain_is_the_steady_state_kalman_gain():
     for _ in range(10_000):  # the Riccati recursion of a random walk seen with noise
         p = p * r / (p + r) + q
     assert gain == pytest.approx(p / (p + r), rel=1e-9)
+
+
+def test_trials_vary_in_start_clock_and_thrust_as_configured():
+    from quadilc.disturbances import PaperDisturbance
+    from quadilc.sim.sensing import TrialVariation
+
+    ref = Lemniscate()
+    GAINS = (0.02, 0.02, 0.02, 0.001, 0.001, 0.0001)  # noqa: N806
+    var = TrialVariation(initial_scatter=0.01, start_offset=0.05, thrust_drift=-0.01, seed=2)
+    sc = Scenario(P, ref, PaperDisturbance(gains=GAINS), GRID, variation=var)
+    plain = Scenario(P, ref, PaperDisturbance(gains=GAINS), GRID)
+    ctl = make_controller("pid", ref, P, duration=2.0)
+    r0, r3 = run_trial(sc, ctl, 0), run_trial(sc, ctl, 3)
+    base = run_trial(plain, ctl, 0)
+    assert r0.status.ok and r3.status.ok
+    dev0, off0, _ = var.realize(0)
+    assert np.allclose(r0.states[0], base.states[0] + dev0)
+    assert not np.allclose(r0.states[0], r3.states[0])
+    # the disturbance runs on its own clock: the logged samples are shifted in time
+    shifted = PaperDisturbance(gains=GAINS).realize(GRID.times[:-1] + off0)
+    assert np.allclose(r0.disturbances, shifted) and abs(off0) > 0
+    # a hover thrust of 4 rotors at (0.99)^3 of their force
+    assert var.realize(3)[2] == pytest.approx(0.99 ** 3)
+    from quadilc.plant.mixer import rotor_forces
+
+    commanded = np.clip(rotor_forces(r3.inputs, P), 0.0, P.max_rotor_thrust).sum(axis=1)
+    np.testing.assert_allclose(r3.applied_inputs[:, 0], 0.99 ** 3 * commanded, rtol=1e-12)
+    with pytest.raises(ValueError, match="^thrust_drift"):
+        TrialVariation(thrust_drift=-1.0)

@@ -9,7 +9,7 @@ Python controller's ``compute``. Both give the same result bit for bit.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -30,6 +30,7 @@ from quadilc.sim.sensing import (
     DirectSensor,
     Latency,
     StateEstimator,
+    TrialVariation,
     new_commands,
 )
 
@@ -95,6 +96,8 @@ class Scenario:
         latency: sensor-to-actuator delay and jitter (None: none).
         estimator: noisy sensors and a state estimator give the controller its state
             instead of the true state plus ``noise`` (None: the true state).
+        variation: how trials differ from one another (initial state, the disturbance's
+            clock, thrust drift); None: every trial starts alike.
     """
 
     params: QuadrotorParams
@@ -107,6 +110,7 @@ class Scenario:
     faults: tuple[Fault, ...] = ()
     latency: Latency | None = None
     estimator: StateEstimator | None = None
+    variation: TrialVariation | None = None
 
     def __post_init__(self) -> None:
         if self.initial not in ("reference", "rest"):
@@ -197,8 +201,11 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
     """Realize trial ``trial`` of ``scenario`` (disturbance, noise, faults) for the loop."""
     params, grid = scenario.params, scenario.grid
     n, n_sub = grid.steps, grid.plant_substeps
+    deviation, offset, thrust_scale = np.zeros(12), 0.0, 1.0
+    if scenario.variation is not None:
+        deviation, offset, thrust_scale = scenario.variation.realize(trial)
     d_half = np.ascontiguousarray(
-        scenario.disturbance.realize(grid.half_step_times, trial), dtype=float)
+        scenario.disturbance.realize(grid.half_step_times + offset, trial), dtype=float)
     if d_half.shape != (2 * n * n_sub + 1, 6):
         raise ValueError(f"disturbance: realize() returned shape {d_half.shape}, "
                          f"expected {(2 * n * n_sub + 1, 6)}")
@@ -219,6 +226,9 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
     size, act_size = STATE_SIZES[type(plant)]
     x12 = initial_state(params, scenario.reference, scenario.initial)
     forces = initial_rotor_forces(params, scenario.reference, x12, scenario.initial)
+    if scenario.variation is not None:
+        x12 = x12 + deviation
+        faults = replace(faults, efficiency=faults.efficiency * thrust_scale)
     plant0, actuator0 = np.empty(size), np.empty(act_size)
     reset(plant, plant0, actuator0, x12, forces)
     ref = scenario.reference.evaluate(grid.times)

@@ -280,3 +280,44 @@ def _estimated(sensor, k, true12, state, out):  # type: ignore[no-untyped-def]
         est[9 + i] = rates[i]
     for i in range(12):
         out[i] = est[i]
+
+
+# ---- trials that do not repeat exactly
+
+
+@dataclass(frozen=True)
+class TrialVariation:
+    """How one trial differs from the next on a real vehicle.
+
+    Attributes:
+        initial_scatter: σ of the initial 12-state's deviation from its nominal value, a
+            scalar or 12 values in the state's units (m, rad, m/s, rad/s).
+        start_offset: the disturbance's clock runs ``U(−start_offset, start_offset)`` s
+            ahead of the trial's (a repeating disturbance not synchronized with the trial), s.
+        thrust_drift: relative change of every rotor's thrust per trial (−0.01: 1 % less
+            each trial, a sagging battery); trial j delivers ``(1 + thrust_drift)^j``.
+        seed: of the generator (``default_rng([seed, trial])``).
+    """
+
+    initial_scatter: float | tuple[float, ...] = 0.0
+    start_offset: float = 0.0
+    thrust_drift: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        scatter = vector("initial_scatter", self.initial_scatter, 12)
+        if np.any(scatter < 0):
+            raise ValueError(f"initial_scatter: must be >= 0, got {scatter.tolist()}")
+        object.__setattr__(self, "initial_scatter", tuple(scatter.tolist()))
+        nonnegative("start_offset", self.start_offset)
+        d = float(self.thrust_drift)
+        if not math.isfinite(d) or d <= -1.0 or d >= 1.0:
+            raise ValueError(f"thrust_drift: must be in (-1, 1), got {self.thrust_drift!r}")
+        object.__setattr__(self, "seed", as_seed("seed", self.seed))
+
+    def realize(self, trial: int) -> tuple[np.ndarray, float, float]:
+        """Trial ``trial``'s initial-state deviation (12,), clock offset (s), thrust scale."""
+        rng = make_rng(self.seed, trial, False)
+        deviation = rng.standard_normal(12) * np.asarray(self.initial_scatter)
+        offset = float(rng.uniform(-self.start_offset, self.start_offset))
+        return deviation, offset, (1.0 + self.thrust_drift) ** trial
