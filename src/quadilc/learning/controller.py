@@ -11,6 +11,8 @@ learning memory (feedforward, best trial, gain scale, the law's memory) crosses 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -174,6 +176,23 @@ class LearningController:
         self._cstates[:k] = flight.controller_states
         self._seen[:k] = True
         self.feedback.absorb(flight)
+
+    # ---- persistence (quadilc.learning.memory)
+    def save(self, path: str | Path, overwrite: bool = False) -> Path:
+        """Write the learning memory with its provenance to ``path`` (``.npz``)."""
+        from quadilc.learning import memory
+
+        return memory.save(self, path, overwrite)
+
+    def load(self, path: str | Path) -> dict[str, Any]:
+        """Continue from a memory saved by :meth:`save` on the same flight; its provenance.
+
+        A memory learned with another reference, law, model, period or trial length is
+        refused with a ValueError naming what differs.
+        """
+        from quadilc.learning import memory
+
+        return memory.load(self, path)
 
     # ---- learning internals
     def linearize(self, record: TrialRecord) -> LTVModel:

@@ -1,0 +1,136 @@
+"""Learning that persists: a learning controller's memory saved to a file and loaded back.
+
+The file (NumPy ``.npz``) holds everything that crosses trials (the learned feedforward,
+the best trial and its feedforward, the safety monitor's gain scale, the trial count, the
+last record a law compares with, and the law's own memory: its lifted model and a
+cross-trial filter's estimate) and its provenance: the quadilc version, the controller and
+law, the reference, control period and trial length, the controller's model of the vehicle,
+and a fingerprint of the reference tables and model. Loading into a controller whose
+fingerprint differs is refused with one line saying what differs, so learning is never
+continued on another flight. A file is written whole or not at all, and an existing file
+that is not a quadilc memory is never overwritten.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from quadilc.learning.laws import LawMemory, TrialEstimate, TrialRecord
+from quadilc.learning.lifted import LTVModel
+
+if TYPE_CHECKING:
+    from quadilc.learning.controller import LearningController
+
+FORMAT = "quadilc-learning-memory/1"
+
+
+def provenance(ctl: LearningController) -> dict[str, Any]:
+    """What a memory was learned on (JSON-serializable)."""
+    from quadilc import __version__
+
+    fb = ctl.feedback
+    h = hashlib.sha256()
+    for table in fb.tables:
+        h.update(np.ascontiguousarray(table[:ctl.steps]).tobytes())
+    h.update(repr(fb.model).encode())
+    h.update(repr(ctl.law).encode())
+    return {"format": FORMAT, "quadilc": __version__, "controller": ctl.name,
+            "feedback": fb.name, "law": repr(ctl.law), "reference": repr(fb.reference),
+            "control_period": fb.control_period, "steps": ctl.steps,
+            "model": repr(fb.model), "fingerprint": h.hexdigest()}
+
+
+def _is_memory(path: Path) -> bool:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return json.loads(str(data["provenance"]))["format"] == FORMAT
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> Path:
+    """Write ``ctl``'s memory to ``path`` atomically; refuses to replace a foreign file."""
+    dest = Path(path)
+    if dest.exists():
+        if not overwrite:
+            raise FileExistsError(f"memory: {dest} exists; pass overwrite=True to replace it")
+        if not dest.is_file() or not _is_memory(dest):
+            raise FileExistsError(f"memory: {dest} is not a quadilc learning memory; "
+                                  "refusing to overwrite it")
+    arrays: dict[str, Any] = {"provenance": np.array(json.dumps(provenance(ctl))),
+                              "feedforward": ctl.feedforward,
+                              "scalars": np.array([ctl._gain_scale, ctl._trial])}
+    if ctl._best is not None:
+        arrays["best_rmse"] = np.array(ctl._best[0])
+        arrays["best_feedforward"] = ctl._best[1]
+    prev = ctl._previous
+    if prev is not None:
+        for name in ("states", "controller_states", "feedforward", "error", "error_rate"):
+            arrays[f"previous_{name}"] = getattr(prev, name)
+    mem = ctl.memory
+    if mem.model is not None:
+        arrays["model_a"], arrays["model_b"] = mem.model.a, mem.model.b
+    if mem.estimate is not None:
+        est = mem.estimate
+        arrays["estimate_error"] = est.error
+        arrays["estimate_change"] = est.predicted_change
+        arrays["estimate_scalars"] = np.array([est.variance, est.gain])
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+        os.replace(tmp, dest)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return dest
+
+
+def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
+    """Load a memory saved by :func:`save` into ``ctl``; its provenance is returned.
+
+    Raises:
+        ValueError: the file is not a quadilc memory, or was learned on another flight (the
+            message names the first field that differs).
+    """
+    src = Path(path)
+    try:
+        data = dict(np.load(src, allow_pickle=False))
+        prov = json.loads(str(data["provenance"]))
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"memory: {src} is not a quadilc learning memory ({exc})") from None
+    if prov.get("format") != FORMAT:
+        raise ValueError(f"memory: {src} has format {prov.get('format')!r}, expected {FORMAT}")
+    here = provenance(ctl)
+    for key in ("controller", "law", "reference", "control_period", "steps", "model",
+                "fingerprint"):
+        if prov.get(key) != here[key]:
+            raise ValueError(f"memory: {src} was learned with {key} = {prov.get(key)!r}; this "
+                             f"controller has {here[key]!r}")
+    ctl.feedforward = np.array(data["feedforward"], dtype=float)
+    ctl._gain_scale = float(data["scalars"][0])
+    ctl._trial = int(data["scalars"][1])
+    ctl._best = ((float(data["best_rmse"]), np.array(data["best_feedforward"]))
+                 if "best_rmse" in data else None)
+    ctl._previous = None
+    if "previous_states" in data:
+        ctl._previous = TrialRecord(
+            states=data["previous_states"], controller_states=data["previous_controller_states"],
+            feedforward=data["previous_feedforward"], error=data["previous_error"],
+            error_rate=data["previous_error_rate"], control_period=ctl.control_period)
+    model = LTVModel(data["model_a"], data["model_b"]) if "model_a" in data else None
+    estimate = None
+    if "estimate_error" in data:
+        var, gain = data["estimate_scalars"]
+        estimate = TrialEstimate(data["estimate_error"], float(var), data["estimate_change"],
+                                 float(gain))
+    ctl.memory = LawMemory(model, estimate)
+    return prov

@@ -1,0 +1,67 @@
+import numpy as np
+import pytest
+
+from quadilc.disturbances import PaperDisturbance
+from quadilc.experiments.registry import make_controller
+from quadilc.plant.params import QuadrotorParams
+from quadilc.references import Circle, Lemniscate
+from quadilc.sim.grid import TimeGrid
+from quadilc.sim.runner import Scenario, run_trial
+
+P = QuadrotorParams.paper()
+SC = Scenario(P, Lemniscate(), PaperDisturbance(gains=(0.027,) * 3 + (0.0019,) * 3),
+              TimeGrid(2.0, 0.01, 10))
+
+
+def learner(name="mpc-ilc", ref=None, model=P):
+    return make_controller(name, ref or SC.reference, model, duration=2.0)
+
+
+@pytest.mark.parametrize("name", ["mpc-ilc", "mpc-ilc-kf", "robust-ilc", "mpc-ilc-paper"])
+def test_a_saved_memory_continues_learning_exactly(tmp_path, name):
+    straight = learner(name)
+    for j in range(4):
+        last = run_trial(SC, straight, j)
+    first = learner(name)
+    for j in range(2):
+        run_trial(SC, first, j)
+    first.save(tmp_path / "m.npz")
+    later = learner(name)  # a new process, as it were
+    prov = later.load(tmp_path / "m.npz")
+    assert prov["controller"] == name and prov["steps"] == 200
+    for j in range(2, 4):
+        resumed = run_trial(SC, later, j)
+    assert np.array_equal(resumed.states, last.states)
+    assert np.array_equal(later.feedforward, straight.feedforward)
+
+
+@pytest.mark.parametrize("other,field", [
+    (lambda: learner(ref=Circle()), "reference"),
+    (lambda: learner("smc-ilc"), "controller"),
+    (lambda: learner(model=P.scaled(mass=1.1)), "model"),
+    (lambda: make_controller("mpc-ilc", SC.reference, P, duration=3.0), "steps"),
+])
+def test_loading_into_another_flight_is_refused_in_one_line(tmp_path, other, field):
+    ctl = learner()
+    run_trial(SC, ctl, 0)
+    ctl.save(tmp_path / "m.npz")
+    with pytest.raises(ValueError, match=f"learned with {field} = ") as exc:
+        other().load(tmp_path / "m.npz")
+    assert "\n" not in str(exc.value)
+
+
+def test_a_users_file_is_never_overwritten(tmp_path):
+    ctl = learner()
+    run_trial(SC, ctl, 0)
+    theirs = tmp_path / "thesis.npz"
+    theirs.write_bytes(b"not ours")
+    with pytest.raises(FileExistsError):
+        ctl.save(theirs)
+    with pytest.raises(FileExistsError, match="not a quadilc"):
+        ctl.save(theirs, overwrite=True)
+    assert theirs.read_bytes() == b"not ours"
+    ours = ctl.save(tmp_path / "m.npz")
+    ctl.save(ours, overwrite=True)  # its own file may be replaced
+    with pytest.raises(ValueError, match="not a quadilc"):
+        learner().load(theirs)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
