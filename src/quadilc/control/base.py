@@ -107,11 +107,13 @@ class CompiledFlight(NamedTuple):
         measurements: the measured 12-state the controller received, (K, 12).
         controller_states: the controller state before each step, (K, C).
         flags: the FLAG_* bits of each step, (K,) int64.
+        commands: what the controller commanded at each step, (K, 4).
     """
 
     measurements: np.ndarray
     controller_states: np.ndarray
     flags: np.ndarray
+    commands: np.ndarray
 
 
 @runtime_checkable

@@ -36,6 +36,12 @@ from quadilc.control.loop_laws import (
 )
 from quadilc.control.tables import ReferenceTables
 from quadilc.plant.mixer import allocate_with_priority
+from quadilc.plant.rotations import body_rates
+
+#: What the cascade emits: the paper's input, thrust + body-rate setpoints, or thrust +
+#: attitude setpoints (for an autopilot's inner loop, :mod:`quadilc.sim.autopilot`).
+OUTPUT_MOMENTS, OUTPUT_RATES, OUTPUT_ATTITUDE = 0, 1, 2
+OUTPUTS = {"moments": OUTPUT_MOMENTS, "rates": OUTPUT_RATES, "attitude": OUTPUT_ATTITUDE}
 
 # controller state layout
 CS_STARTED = 0
@@ -62,6 +68,9 @@ class CascadeData(NamedTuple):
         position_limits: (3, 2) bounds on the thrust acceleration, m/s².
         attitude_limits: (3, 2) bounds on the angular acceleration, rad/s².
         tables: the reference on the control grid.
+        output: OUTPUT_MOMENTS, OUTPUT_RATES or OUTPUT_ATTITUDE.
+        rate_gain: the proportional attitude gain that makes body-rate setpoints, 1/s.
+        max_rate: bound on the body-rate setpoints, rad/s.
     """
 
     position: object
@@ -79,6 +88,9 @@ class CascadeData(NamedTuple):
     position_limits: np.ndarray
     attitude_limits: np.ndarray
     tables: ReferenceTables
+    output: int
+    rate_gain: float
+    max_rate: float
 
 
 @numba.njit(cache=True, inline="always")
@@ -149,6 +161,12 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     angle_cmd[0] = min(tilt, max(-tilt, math.asin(min(1.0, max(-1.0, nx * sp - ny * cp)))))
     angle_cmd[1] = min(tilt, max(-tilt, math.atan2(nx * cp + ny * sp, nz)))
     angle_cmd[2] = psi_d
+    if c.output != OUTPUT_MOMENTS:
+        _setpoints(c, k, x, angle_cmd, thrust, u_out)
+        _predict_position(c, cs, x, a_cmd, u_out[0] / thrust)
+        cs[CS_STARTED] = 1.0
+        cs[CS_SATURATED] = 0.0
+        return flags
 
     # ---- attitude loop -> angular accelerations; the reference's own attitude motion is
     # feedforward, the commanded angles (which carry the position feedback) the set point
@@ -179,10 +197,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         flags |= FLAG_SATURATED
 
     # ---- one-step predictions for the next correction, with what was actually commanded
-    scale = u_out[0] / thrust
-    for ax in range(3):
-        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0)
-        law_predict(c.position, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
+    _predict_position(c, cs, x, a_cmd, u_out[0] / thrust)
     applied = np.empty(3)
     applied[0] = (u_out[1] * arm + (iy - iz) * q_r * r_r) / ix
     applied[1] = (u_out[2] * arm + (iz - ix) * p_r * r_r) / iy
@@ -193,3 +208,30 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     cs[CS_STARTED] = 1.0
     cs[CS_SATURATED] = 1.0 if flags & FLAG_SATURATED else 0.0
     return flags
+
+
+@numba.njit(cache=True, inline="always")
+def _predict_position(c, cs, x, a_cmd, scale):  # type: ignore[no-untyped-def]
+    # the thrust actually commanded, after the limits, scales the whole force
+    for ax in range(3):
+        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * c.gravity if ax == 2 else 0.0)
+        law_predict(c.position, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
+
+
+@numba.njit(cache=True)
+def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-def]
+    """Thrust and attitude (or body-rate) setpoints for an autopilot's inner loop."""
+    u_out[0] = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
+    if c.output == OUTPUT_ATTITUDE:
+        for i in range(3):
+            u_out[1 + i] = angle_cmd[i]
+        return
+    # Euler-rate command: the reference's own attitude motion plus a proportional
+    # correction towards the commanded angles, then in body axes
+    rates = np.empty(3)
+    for i in range(3):
+        rates[i] = c.tables.attitude[k, 3 + i] - c.rate_gain * _wrap(x[3 + i] - angle_cmd[i])
+    body = np.empty(3)
+    body_rates(x[3], x[4], rates, body)
+    for i in range(3):
+        u_out[1 + i] = min(c.max_rate, max(-c.max_rate, body[i]))

@@ -24,7 +24,12 @@ from quadilc.control.base import (
     measured_state,
     step_controller,
 )
-from quadilc.control.cascade import CARRIED_STATE, CONTROLLER_STATE_SIZE, CascadeData
+from quadilc.control.cascade import (
+    CARRIED_STATE,
+    CONTROLLER_STATE_SIZE,
+    OUTPUTS,
+    CascadeData,
+)
 from quadilc.control.loop_laws import LoopLaw, periods_in
 from quadilc.control.mpc import UNBOUNDED
 from quadilc.control.tables import ReferenceTables, tabulate
@@ -77,6 +82,10 @@ class CascadeSettings:
         attitude_authority: fraction of the roll/pitch angular acceleration the rotors can
             give at hover that the attitude loop may ask for (the rest is margin).
         yaw_authority: the same for yaw, whose authority (rotor drag) is far smaller.
+        output: "moments" (the paper's input), or setpoints for an autopilot's inner loop:
+            "rates" (thrust, body rates) or "attitude" (thrust, Z-Y-X angles).
+        rate_gain: proportional attitude gain making the body-rate setpoints, 1/s.
+        max_rate: bound on the body-rate setpoints, rad/s.
     """
 
     position: LoopLaw
@@ -86,8 +95,16 @@ class CascadeSettings:
     max_tilt: float = 0.6
     attitude_authority: float = 0.8
     yaw_authority: float = 0.5
+    output: str = "moments"
+    rate_gain: float = 5.0
+    max_rate: float = 3.0
 
     def __post_init__(self) -> None:
+        if self.output not in OUTPUTS:
+            raise ValueError(f"output: expected one of {', '.join(OUTPUTS)}, "
+                             f"got {self.output!r}")
+        positive("rate_gain", self.rate_gain)
+        positive("max_rate", self.max_rate)
         for name in ("position", "attitude"):
             law = getattr(self, name)
             if not (callable(getattr(law, "bundle", None))
@@ -118,7 +135,8 @@ class CascadeSettings:
             float(model.mass), float(model.gravity), float(model.Ix), float(model.Iy),
             float(model.Iz), float(model.arm_length), float(model.yaw_moment_coefficient),
             float(model.min_rotor_thrust), float(model.max_rotor_thrust),
-            float(self.max_tilt), pos_lim, att_lim, tables)
+            float(self.max_tilt), pos_lim, att_lim, tables, OUTPUTS[self.output],
+            float(self.rate_gain), float(self.max_rate))
         return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE, 3)
 
 

@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from quadilc._dispatch import implements
@@ -32,6 +31,7 @@ from quadilc.control.loop_laws import PIDGains
 from quadilc.control.tables import ReferenceTables
 from quadilc.plant.mixer import allocate_with_priority
 from quadilc.plant.params import QuadrotorParams
+from quadilc.plant.rotations import body_rates, rotation_zyx
 
 S_STARTED = 0
 S_LAST = 1  # last finite measurement (12)
@@ -96,33 +96,6 @@ class SE3Data(NamedTuple):
     tables: ReferenceTables
 
 
-@numba.njit(cache=True, inline="always")
-def _rotation(phi, theta, psi, r):  # type: ignore[no-untyped-def]
-    """Body-to-world rotation of Z-Y-X Euler angles into ``r`` (3, 3)."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    r[0, 0] = ct * cp
-    r[0, 1] = sf * st * cp - cf * sp
-    r[0, 2] = cf * st * cp + sf * sp
-    r[1, 0] = ct * sp
-    r[1, 1] = sf * st * sp + cf * cp
-    r[1, 2] = cf * st * sp - sf * cp
-    r[2, 0] = -st
-    r[2, 1] = sf * ct
-    r[2, 2] = cf * ct
-
-
-@numba.njit(cache=True, inline="always")
-def _body_rates(phi, theta, rates, out):  # type: ignore[no-untyped-def]
-    """Body rates [p q r] from Z-Y-X Euler angles and their rates [φ̇ θ̇ ψ̇]."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    out[0] = rates[0] - st * rates[2]
-    out[1] = cf * rates[1] + sf * ct * rates[2]
-    out[2] = -sf * rates[1] + cf * ct * rates[2]
-
-
 @implements(controller_step, SE3Data)
 def se3_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     """One period of the geometric controller (``controller_step`` for :class:`SE3Data`)."""
@@ -153,7 +126,7 @@ def se3_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         acc[i] = min(pl[i, 1], max(pl[i, 0], a))
     acc[2] += c.gravity
     r = np.empty((3, 3))
-    _rotation(x[3], x[4], x[5], r)
+    rotation_zyx(x[3], x[4], x[5], r)
     norm = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2])
     thrust = c.mass * (acc[0] * r[0, 2] + acc[1] * r[1, 2] + acc[2] * r[2, 2])
     b3 = acc / norm
@@ -168,10 +141,10 @@ def se3_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     e = rd.T @ r - r.T @ rd
     e_r = 0.5 * np.array([e[2, 1], e[0, 2], e[1, 0]])
     omega = np.empty(3)
-    _body_rates(x[3], x[4], x[9:12], omega)
+    body_rates(x[3], x[4], x[9:12], omega)
     # desired body rates: the reference's nominal attitude motion in the desired frame
     omega_d = np.empty(3)
-    _body_rates(tb.attitude[k, 0], tb.attitude[k, 1], tb.attitude[k, 3:6], omega_d)
+    body_rates(tb.attitude[k, 0], tb.attitude[k, 1], tb.attitude[k, 3:6], omega_d)
     rel = r.T @ rd
     inertia = np.array([c.Ix, c.Iy, c.Iz])
     moment = np.empty(3)

@@ -8,7 +8,7 @@ and are the same for every reference, disturbance and vehicle (nothing is tuned 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from quadilc.control.controllers import CascadeSettings, FeedbackController, FeedbackLaw
 from quadilc.control.loop_laws import PIDGains, SMCGains
@@ -88,21 +88,36 @@ LEARNING: dict[str, LearningPreset] = {
 CONTROLLERS = tuple(FEEDBACK) + tuple(LEARNING)
 
 
+def feedback_settings(name: str, output: str = "moments") -> FeedbackLaw:
+    """The registered feedback law ``name`` emitting ``output`` ("moments", or "rates" /
+    "attitude" setpoints for an autopilot)."""
+    law = FEEDBACK[name]
+    if output == "moments":
+        return law
+    if not isinstance(law, CascadeSettings):
+        cascades = ", ".join(n for n, s in FEEDBACK.items() if isinstance(s, CascadeSettings))
+        raise ValueError(f"output: {name!r} emits moments only; the cascades ({cascades}) "
+                         "also emit 'rates' and 'attitude'")
+    return replace(law, output=output)
+
+
 def make_controller(name: str, reference: Reference, model: QuadrotorParams,
-                    control_period: float = 0.01, duration: float = 20.0
-                    ) -> FeedbackController | LearningController:
+                    control_period: float = 0.01, duration: float = 20.0,
+                    output: str = "moments") -> FeedbackController | LearningController:
     """Build a registered controller for ``reference`` with the vehicle ``model``.
 
     ``duration`` (s) is the trial length: ``compute`` accepts times in [0, duration), and a
-    learning controller learns over it.
+    learning controller learns over it. ``output`` is what ``compute`` returns: the paper's
+    input ("moments"), or thrust and body-rate ("rates") or attitude ("attitude") setpoints
+    for an autopilot's inner loop (the learner then identifies that loop from its flights).
     """
     if name in FEEDBACK:
-        return FeedbackController(reference, model, FEEDBACK[name], control_period, name,
-                                  duration)
+        return FeedbackController(reference, model, feedback_settings(name, output),
+                                  control_period, name, duration)
     if name in LEARNING:
         preset = LEARNING[name]
-        fb = FeedbackController(reference, model, FEEDBACK[preset.feedback], control_period,
-                                preset.feedback, duration)
+        fb = FeedbackController(reference, model, feedback_settings(preset.feedback, output),
+                                control_period, preset.feedback, duration)
         return LearningController(fb, preset.law(), fb.steps, name, preset.safety)
     raise ValueError(f"controller: unknown name {name!r}; choose from {', '.join(CONTROLLERS)}")
 
@@ -116,7 +131,8 @@ class ControllerFactory:
     model: QuadrotorParams
     control_period: float = 0.01
     duration: float = 20.0
+    output: str = "moments"
 
     def __call__(self) -> FeedbackController | LearningController:
         return make_controller(self.name, self.reference, self.model, self.control_period,
-                               self.duration)
+                               self.duration, self.output)

@@ -25,8 +25,10 @@ from quadilc.control.base import (
     measured_state,
 )
 from quadilc.control.controllers import FeedbackController
+from quadilc.learning import inner_loop
 from quadilc.learning.laws import LawMemory, LearningLaw, LearningStep, TrialRecord
 from quadilc.learning.lifted import LTVModel, linearize_closed_loop
+from quadilc.plant.dynamics import paper_plant
 
 
 @dataclass(frozen=True)
@@ -108,6 +110,7 @@ class LearningController:
         n = self.steps
         self._states = np.full((n, 12), np.nan)
         self._cstates = np.zeros((n, self.feedback.new_state().shape[0]))
+        self._commands = np.zeros((n, 4))
         self._seen = np.zeros(n, dtype=bool)
 
     # ---- the Controller contract
@@ -122,7 +125,9 @@ class LearningController:
         self._states[k] = meas
         self._cstates[k] = self.feedback.state
         self._seen[k] = True
-        return self.feedback.compute_with_feedforward(t, meas, self.feedforward[k])
+        u = self.feedback.compute_with_feedforward(t, meas, self.feedforward[k])
+        self._commands[k] = u
+        return u
 
     def end_trial(self) -> None:
         self._clock.end()
@@ -174,6 +179,7 @@ class LearningController:
         k = flight.flags.shape[0]
         self._states[:k] = flight.measurements
         self._cstates[:k] = flight.controller_states
+        self._commands[:k] = flight.commands
         self._seen[:k] = True
         self.feedback.absorb(flight)
 
@@ -196,9 +202,20 @@ class LearningController:
 
     # ---- learning internals
     def linearize(self, record: TrialRecord) -> LTVModel:
-        """The lifted model of the feedback's closed loop along ``record``."""
+        """The lifted model of the feedback's closed loop along ``record``.
+
+        A feedback controller commanding an autopilot's setpoints is linearized with the
+        inner loop identified from ``record`` (:mod:`quadilc.learning.inner_loop`).
+        """
+        plant = None
+        mode = getattr(self.feedback.bundle, "output", 0)
+        if mode:
+            a, c = inner_loop.identify(record.states, record.commands, mode,
+                                       self.control_period)
+            model = replace(self.feedback.model, motor_time_constant=0.0)
+            plant = inner_loop.InnerLoopModel(paper_plant(model), mode, a, c)
         return linearize_closed_loop(self.feedback, record.states, record.controller_states,
-                                     record.feedforward)
+                                     record.feedforward, plant=plant)
 
     def _roll_back(self) -> bool:
         if not self.safety.enabled or self._best is None:
@@ -234,4 +251,5 @@ class LearningController:
         err[n], rate[n] = err[n - 1], rate[n - 1]
         return TrialRecord(states=states.copy(), controller_states=self._cstates[:n].copy(),
                            feedforward=self.feedforward[:n].copy(), error=err, error_rate=rate,
-                           control_period=self.control_period)
+                           control_period=self.control_period,
+                           commands=self._commands[:n].copy())

@@ -36,6 +36,7 @@ class TrialRecord:
             instant is not measured by the controller and repeats instant N − 1).
         error_rate: reference − measured velocity, (N + 1, 3), m/s.
         control_period: s.
+        commands: what the feedback controller commanded at each step, (N, 4).
     """
 
     states: np.ndarray
@@ -44,6 +45,7 @@ class TrialRecord:
     error: np.ndarray
     error_rate: np.ndarray
     control_period: float
+    commands: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     @property
     def steps(self) -> int:

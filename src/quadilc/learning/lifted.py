@@ -109,7 +109,8 @@ def _linearize(states, cstates, ffs, carried, ctrl, plant, ceiling, dt, n_sub, a
 
 
 def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  # type: ignore[no-untyped-def]
-                          feedforward: np.ndarray, plant_substeps: int = 10) -> LTVModel:
+                          feedforward: np.ndarray, plant_substeps: int = 10,
+                          plant: object = None) -> LTVModel:
     """Jacobians of one closed-loop period of ``controller`` and its model along a trial.
 
     ``controller`` is a compiled feedback controller (``bundle``, ``model``,
@@ -118,7 +119,8 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     state and the controller state before each step, ``feedforward`` (N, F) the learned
     input that was applied. Held moves of loops that run less often than every period are
     held at their recorded values (a time-varying model of a multi-rate loop is exact in
-    that sense).
+    that sense). ``plant`` is the model plant's kernel bundle (default: the paper model of
+    ``controller.model`` without motor lag).
     """
     model = replace(controller.model, motor_time_constant=0.0)
     carried = controller.carried_state
@@ -130,7 +132,8 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     dt = controller.control_period / plant_substeps
     _linearize(np.ascontiguousarray(states), np.ascontiguousarray(cstates),
                np.ascontiguousarray(feedforward), carried, controller.bundle,
-               paper_plant(model), float(model.max_rotor_thrust), dt, plant_substeps, a, b)
+               paper_plant(model) if plant is None else plant, float(model.max_rotor_thrust),
+               dt, plant_substeps, a, b)
     return LTVModel(a, b)
 
 

@@ -72,7 +72,8 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
         arrays["best_feedforward"] = ctl._best[1]
     prev = ctl._previous
     if prev is not None:
-        for name in ("states", "controller_states", "feedforward", "error", "error_rate"):
+        for name in ("states", "controller_states", "feedforward", "error", "error_rate",
+                     "commands"):
             arrays[f"previous_{name}"] = getattr(prev, name)
     mem = ctl.memory
     if mem.model is not None:
@@ -125,7 +126,8 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
         ctl._previous = TrialRecord(
             states=data["previous_states"], controller_states=data["previous_controller_states"],
             feedforward=data["previous_feedforward"], error=data["previous_error"],
-            error_rate=data["previous_error_rate"], control_period=ctl.control_period)
+            error_rate=data["previous_error_rate"], control_period=ctl.control_period,
+            commands=data["previous_commands"])
     model = LTVModel(data["model_a"], data["model_b"]) if "model_a" in data else None
     estimate = None
     if "estimate_error" in data:

@@ -27,7 +27,8 @@ import numba
 import numpy as np
 
 from quadilc.control.base import controller_step
-from quadilc.plant.integrators import plant_observe, plant_period
+from quadilc.plant.integrators import plant_observe
+from quadilc.sim.autopilot import drive
 from quadilc.sim.faults import MEAS_HOLD, MEAS_NAN
 from quadilc.sim.sensing import Commands, measure, next_switch, push_command
 
@@ -80,6 +81,8 @@ class LoopData(NamedTuple):
         sensor, actuation: see those classes.
         reference: desired position at the control instants, (N + 1, 3), m.
         bounds: see :class:`Bounds`.
+        autopilot: what a command means (:mod:`quadilc.sim.autopilot`): the plant's input,
+            or setpoints for a simulated flight controller's inner loop.
     """
 
     plant: object
@@ -90,6 +93,7 @@ class LoopData(NamedTuple):
     actuation: Actuation
     reference: np.ndarray
     bounds: Bounds
+    autopilot: object
 
 
 class LoopState(NamedTuple):
@@ -102,6 +106,7 @@ class LoopState(NamedTuple):
         sensing: the measurement chain's own state (an estimator's estimate).
         commands: the commands issued and not yet acting (latency).
         scratch: (12,) work array for the true 12-state.
+        autopilot: a simulated autopilot's own state (integrators).
     """
 
     plant: np.ndarray
@@ -110,6 +115,7 @@ class LoopState(NamedTuple):
     sensing: np.ndarray
     commands: Commands
     scratch: np.ndarray
+    autopilot: np.ndarray
 
 
 class TrialLog(NamedTuple):
@@ -193,10 +199,9 @@ def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
     step, end = k * s, (k + 1) * s
     while step < end:  # one segment per command acting within the period
         stop = min(end, next_switch(cmd, step))
-        applied = plant_period(data.plant, st.plant, st.actuator, cmd.active,
-                               data.disturbance[2 * step: 2 * stop + 1], data.plant_dt,
-                               stop - step, data.actuation.ceiling[k],
-                               data.actuation.efficiency[k])
+        applied = drive(data.autopilot, data.plant, st, cmd.active,
+                        data.disturbance[2 * step: 2 * stop + 1], data.plant_dt, stop - step,
+                        data.actuation.ceiling[k], data.actuation.efficiency[k])
         if step == k * s:
             for i in range(4):
                 log.applied[k, i] = applied[i]

@@ -22,6 +22,7 @@ from quadilc.plant.mixer import input_from_forces, rotor_forces
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference
 from quadilc.sim import loop
+from quadilc.sim.autopilot import AUTOPILOT_STATE, AutopilotSettings, DirectInput
 from quadilc.sim.faults import Fault, schedule
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
@@ -98,6 +99,8 @@ class Scenario:
             instead of the true state plus ``noise`` (None: the true state).
         variation: how trials differ from one another (initial state, the disturbance's
             clock, thrust drift); None: every trial starts alike.
+        autopilot: a simulated flight controller between controller and plant: commands
+            are then thrust and body-rate or attitude setpoints (None: the paper's input).
     """
 
     params: QuadrotorParams
@@ -111,6 +114,7 @@ class Scenario:
     latency: Latency | None = None
     estimator: StateEstimator | None = None
     variation: TrialVariation | None = None
+    autopilot: AutopilotSettings | None = None
 
     def __post_init__(self) -> None:
         if self.initial not in ("reference", "rest"):
@@ -180,7 +184,8 @@ class PreparedTrial:
         """The loop state at the start of the trial (fresh arrays)."""
         return loop.LoopState(self.plant0.copy(), self.actuator0.copy(), np.full(12, np.nan),
                               np.zeros(self.sensing_size),
-                              new_commands(self.pending, self.command0), np.empty(12))
+                              new_commands(self.pending, self.command0), np.empty(12),
+                              np.zeros(AUTOPILOT_STATE))
 
     def new_log(self, controller_state_size: int) -> loop.TrialLog:
         """Empty logs for the trial, with the initial instant written."""
@@ -237,10 +242,15 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
         sensor=loop.Sensor(chain, faults.measurement),
         actuation=loop.Actuation(faults.efficiency, faults.max_rotor_thrust, effective),
         reference=np.ascontiguousarray(ref.position, dtype=float),
-        bounds=scenario.bounds.kernel())
+        bounds=scenario.bounds.kernel(),
+        autopilot=(DirectInput() if scenario.autopilot is None
+                   else scenario.autopilot.bundle(params, grid.plant_dt)))
+    command0 = input_from_forces(forces, params)
+    if scenario.autopilot is not None:  # the setpoint that holds the initial state
+        command0[1:] = x12[3:6] if scenario.autopilot.mode == "attitude" else 0.0
     return PreparedTrial(data, x12, plant0, actuator0, np.asarray(ref.yaw, dtype=float),
                          ESTIMATOR_STATE if scenario.estimator is not None else 0,
-                         input_from_forces(forces, params), pending)
+                         command0, pending)
 
 
 def check_controller(scenario: Scenario, controller: Controller) -> None:
@@ -280,7 +290,8 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
                            prep.new_state(), log)
         flown = k + 1 if code != loop.GO else k
         controller.absorb(CompiledFlight(log.measurements[:flown],
-                                         log.controller_states[:flown], log.flags[:flown]))
+                                         log.controller_states[:flown], log.flags[:flown],
+                                         log.inputs[:flown]))
     else:
         log = prep.new_log(0)
         code, k = _fly_python(prep, controller, log)

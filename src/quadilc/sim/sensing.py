@@ -34,6 +34,7 @@ from scipy.linalg import solve_discrete_are
 from quadilc._dispatch import implements
 from quadilc._validate import nonnegative, positive, vector
 from quadilc.disturbances.base import as_seed, make_rng
+from quadilc.plant.rotations import body_rates, euler_rates
 
 # ---- latency
 
@@ -222,32 +223,13 @@ class EstimatorData(NamedTuple):
 ESTIMATOR_STATE = 16
 
 
-@numba.njit(cache=True, inline="always")
-def _euler_rates(phi, theta, p, q, r, out):  # type: ignore[no-untyped-def]
-    sf, cf = math.sin(phi), math.cos(phi)
-    ct = math.cos(theta)
-    tt = math.tan(theta)
-    out[0] = p + sf * tt * q + cf * tt * r
-    out[1] = cf * q - sf * r
-    out[2] = (sf * q + cf * r) / ct
-
-
-@numba.njit(cache=True, inline="always")
-def _body_rates(phi, theta, rates, out):  # type: ignore[no-untyped-def]
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    out[0] = rates[0] - st * rates[2]
-    out[1] = cf * rates[1] + sf * ct * rates[2]
-    out[2] = -sf * rates[1] + cf * ct * rates[2]
-
-
 @implements(measure, EstimatorData)
 def _estimated(sensor, k, true12, state, out):  # type: ignore[no-untyped-def]
     est = state[0:12]
     n = sensor.noise[k]
     t = sensor.period
     body = np.empty(3)
-    _body_rates(true12[3], true12[4], true12[9:12], body)
+    body_rates(true12[3], true12[4], true12[9:12], body)
     gyro = np.empty(3)
     for i in range(3):
         gyro[i] = body[i] + n[9 + i]
@@ -268,14 +250,14 @@ def _estimated(sensor, k, true12, state, out):  # type: ignore[no-untyped-def]
             est[i] = p_pred + sensor.position_gain * innovation
             est[6 + i] = v_pred + sensor.velocity_gain * innovation
         rates = np.empty(3)
-        _euler_rates(est[3], est[4], gyro[0], gyro[1], gyro[2], rates)
+        euler_rates(est[3], est[4], gyro[0], gyro[1], gyro[2], rates)
         for i in range(3):
             pred = est[3 + i] + t * rates[i]
             err = true12[3 + i] + n[3 + i] - pred
             err = (err + math.pi) % (2.0 * math.pi) - math.pi
             est[3 + i] = pred + sensor.attitude_gain * err
     rates = np.empty(3)
-    _euler_rates(est[3], est[4], gyro[0], gyro[1], gyro[2], rates)
+    euler_rates(est[3], est[4], gyro[0], gyro[1], gyro[2], rates)
     for i in range(3):
         est[9 + i] = rates[i]
     for i in range(12):

@@ -1,0 +1,149 @@
+"""Learning around an inner loop the learner does not own: the loop identified from data.
+
+When a controller commands setpoints (thrust and body rates, or thrust and attitude) to an
+autopilot whose gains it does not know (:mod:`quadilc.sim.autopilot`), the lifted model of
+the flown loop needs a model of that inner loop. Each angle axis is identified from the
+flown trial by least squares as
+
+    η̈ = a (η_sp − η) + c (η̇_sp − η̇)
+
+with η the measured Euler angle, η_sp the commanded one (attitude setpoints; c = 0 is then
+the rate damping −c η̇ with η̇_sp = 0) or η̇_sp the commanded Euler rate (body-rate setpoints,
+converted; a = 0), and η̈ the change of the measured rate over a period. The model plant
+(:class:`InnerLoopModel`) flies the paper's translational equations with the thrust
+commanded and these angular dynamics; the learning linearization uses it in place of the
+controller's moment-level model. Nothing about the autopilot is assumed but that its loop is
+roughly second order per axis; its bandwidth, lag and damping are measured.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from quadilc._dispatch import implements
+from quadilc.control.cascade import OUTPUT_ATTITUDE, OUTPUT_RATES
+from quadilc.plant.dynamics import PaperPlant
+from quadilc.plant.integrators import STATE_SIZES, plant_observe, plant_period, plant_reset
+from quadilc.plant.rotations import euler_rates
+
+
+class InnerLoopModel(NamedTuple):
+    """The controller's model of vehicle + unknown inner loop (a plant kernel bundle).
+
+    Attributes:
+        plant: the paper model's parameters (translational dynamics, thrust limits).
+        mode: OUTPUT_RATES or OUTPUT_ATTITUDE (what the commands are).
+        angle_gain: (3,) a per axis, 1/s² (attitude setpoints).
+        rate_gain: (3,) c per axis, 1/s.
+    """
+
+    plant: PaperPlant
+    mode: int
+    angle_gain: np.ndarray
+    rate_gain: np.ndarray
+
+
+STATE_SIZES[InnerLoopModel] = (12, 4)
+
+
+def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares ``(a, c)`` per axis (3,) each from measured ``states`` (N, 12) and the
+    ``commands`` (N, 4) the controller issued (setpoints in columns 1..3)."""
+    t = control_period
+    eta, rate = states[:, 3:6], states[:, 9:12]
+    acc = (rate[1:] - rate[:-1]) / t
+    a, c = np.zeros(3), np.zeros(3)
+    for i in range(3):
+        if mode == OUTPUT_ATTITUDE:
+            err = np.arctan2(np.sin(commands[:-1, 1 + i] - eta[:-1, i]),
+                             np.cos(commands[:-1, 1 + i] - eta[:-1, i]))
+            regressors = np.stack([err, -rate[:-1, i]], axis=1)
+        else:
+            sp = _euler_rate_setpoints(states[:-1], commands[:-1])
+            regressors = (sp[:, i] - rate[:-1, i])[:, None]
+        good = np.all(np.isfinite(regressors), axis=1) & np.isfinite(acc[:, i])
+        coef, *_ = np.linalg.lstsq(regressors[good], acc[good, i], rcond=None)
+        if mode == OUTPUT_ATTITUDE:
+            a[i], c[i] = max(coef[0], 0.0), max(coef[1], 0.0)
+        else:
+            c[i] = max(coef[0], 0.0)
+    return a, c
+
+
+def _euler_rate_setpoints(states: np.ndarray, commands: np.ndarray) -> np.ndarray:
+    """The commanded body rates as Euler-angle rates at the measured attitude, (N, 3)."""
+    phi, theta = states[:, 3], states[:, 4]
+    p, q, r = commands[:, 1], commands[:, 2], commands[:, 3]
+    sf, cf, tt, ct = np.sin(phi), np.cos(phi), np.tan(theta), np.cos(theta)
+    return np.stack([p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct],
+                    axis=1)
+
+
+@numba.njit(cache=True, inline="always")
+def _derivative(m, x, u, out):  # type: ignore[no-untyped-def]
+    p = m.plant
+    phi, theta, psi = x[3], x[4], x[5]
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    u1 = u[0]
+    for i in range(6):
+        out[i] = x[6 + i]
+    out[6] = (cphi * sth * cpsi + sphi * spsi) * u1 / p.mass
+    out[7] = (cphi * sth * spsi - sphi * cpsi) * u1 / p.mass
+    out[8] = cphi * cth * u1 / p.mass - p.gravity
+    sp = np.empty(3)
+    if m.mode == OUTPUT_RATES:
+        euler_rates(phi, theta, u[1], u[2], u[3], sp)
+    for i in range(3):
+        if m.mode == OUTPUT_ATTITUDE:
+            err = (u[1 + i] - x[3 + i] + math.pi) % (2.0 * math.pi) - math.pi
+            out[9 + i] = m.angle_gain[i] * err - m.rate_gain[i] * x[9 + i]
+        else:
+            out[9 + i] = m.rate_gain[i] * (sp[i] - x[9 + i])
+
+
+@implements(plant_period, InnerLoopModel)
+def _inner_period(m, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency):  # type: ignore[no-untyped-def]
+    u = np.empty(4)
+    for i in range(4):
+        u[i] = u_cmd[i]
+    u[0] = min(4.0 * ceiling, max(4.0 * m.plant.min_rotor_thrust, u[0]))
+    k1 = np.empty(12)
+    k2 = np.empty(12)
+    k3 = np.empty(12)
+    k4 = np.empty(12)
+    xs = np.empty(12)
+    for _ in range(n_sub):
+        _derivative(m, x, u, k1)
+        for i in range(12):
+            xs[i] = x[i] + 0.5 * dt * k1[i]
+        _derivative(m, xs, u, k2)
+        for i in range(12):
+            xs[i] = x[i] + 0.5 * dt * k2[i]
+        _derivative(m, xs, u, k3)
+        for i in range(12):
+            xs[i] = x[i] + dt * k3[i]
+        _derivative(m, xs, u, k4)
+        for i in range(12):
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return u
+
+
+@implements(plant_observe, InnerLoopModel)
+def _inner_observe(m, x, out):  # type: ignore[no-untyped-def]
+    for i in range(12):
+        out[i] = x[i]
+
+
+@implements(plant_reset, InnerLoopModel)
+def _inner_reset(m, x, actuator, state12, forces):  # type: ignore[no-untyped-def]
+    for i in range(12):
+        x[i] = state12[i]
+    for i in range(4):
+        actuator[i] = forces[i]

@@ -1,0 +1,65 @@
+import numpy as np
+import pytest
+
+from quadilc.control.cascade import OUTPUT_ATTITUDE, OUTPUT_RATES
+from quadilc.disturbances import PaperDisturbance
+from quadilc.experiments.registry import make_controller
+from quadilc.learning.inner_loop import identify
+from quadilc.plant.params import QuadrotorParams
+from quadilc.references import Lemniscate
+from quadilc.sim.autopilot import AutopilotSettings
+from quadilc.sim.grid import TimeGrid
+from quadilc.sim.runner import Scenario, run_trial
+
+P = QuadrotorParams.paper()
+D = PaperDisturbance(gains=(0.027,) * 3 + (0.0019, 0.0019, 0.00011))
+
+
+def test_mpc_ilc_learns_around_a_rate_autopilot_it_does_not_know():
+    sc = Scenario(P, Lemniscate(), D, TimeGrid(20.0, 0.01, 10),
+                  autopilot=AutopilotSettings(mode="rates"))
+    ctl = make_controller("mpc-ilc", sc.reference, P, output="rates")
+    rmse = [run_trial(sc, ctl, j).rmse_3d() for j in range(5)]
+    assert all(b <= a for a, b in zip(rmse, rmse[1:], strict=False)), rmse  # every trial
+    assert rmse[4] <= 0.010, rmse  # issue target: <= 10 mm 3-D at trial 5
+
+
+def test_setpoints_reach_the_plant_through_the_autopilot():
+    sc = Scenario(P, Lemniscate(), grid=TimeGrid(2.0, 0.01, 10),
+                  autopilot=AutopilotSettings(mode="attitude"))
+    res = run_trial(sc, make_controller("mpc", sc.reference, P, duration=2.0,
+                                        output="attitude"))
+    assert res.status.ok
+    # the commands are angles (rad) and the rotors produced something else: moments
+    assert np.abs(res.inputs[:, 1:3]).max() <= 0.6 + 1e-12  # the cascade's tilt bound
+    assert not np.allclose(res.applied_inputs[:, 1:], res.inputs[:, 1:])
+    with pytest.raises(ValueError, match="^output"):
+        make_controller("se3", sc.reference, P, output="rates")
+
+
+@pytest.mark.parametrize("mode", [OUTPUT_RATES, OUTPUT_ATTITUDE])
+def test_the_inner_loop_is_identified_from_a_known_response(mode):
+    # a synthetic second-order response per axis: rate' = a (sp − η) − c η̇ (attitude) or
+    # c (sp − η̇) (rates), sampled like a flight
+    rng = np.random.default_rng(0)
+    t, n = 0.01, 3000
+    a_true, c_true = np.array([25.0, 30.0, 8.0]), np.array([9.0, 10.0, 4.0])
+    states, commands = np.zeros((n, 12)), np.zeros((n, 4))
+    sp = np.cumsum(rng.normal(scale=0.05, size=(n, 3)), axis=0) * 0.1
+    for k in range(n - 1):
+        eta, rate = states[k, 3:6], states[k, 9:12]
+        commands[k, 1:] = sp[k]
+        if mode == OUTPUT_ATTITUDE:
+            acc = a_true * (sp[k] - eta) - c_true * rate
+        else:
+            acc = c_true * (sp[k] - rate)  # level flight: body rates are Euler rates
+        states[k + 1, 9:12] = rate + t * acc
+        if mode == OUTPUT_ATTITUDE:
+            states[k + 1, 3:6] = eta + t * rate
+    commands[-1, 1:] = sp[-1]
+    a, c = identify(states, commands, mode, t)
+    np.testing.assert_allclose(c, c_true, rtol=0.02)
+    if mode == OUTPUT_ATTITUDE:
+        np.testing.assert_allclose(a, a_true, rtol=0.02)
+    else:
+        assert np.all(a == 0)
