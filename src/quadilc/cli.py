@@ -7,6 +7,8 @@ traceback, nothing half-written.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
 import sys
 import time
 from pathlib import Path
@@ -36,22 +38,28 @@ def _progress_bar(cfg: ExperimentConfig):  # type: ignore[no-untyped-def]
 def _fly(cfg: ExperimentConfig, out: Path | None) -> int:
     from quadilc.experiments.runner import run_experiment
     from quadilc.report.plots import plot_all
-    from quadilc.report.store import write_results
+    from quadilc.report.store import reserve
     from quadilc.report.tables import convergence_table, rmse_table
 
-    bar, tick = _progress_bar(cfg)
-    start = time.perf_counter()
-    result = run_experiment(cfg, tick)
-    if bar is not None:
-        bar.close()
-    print(f"{cfg.name}: {cfg.trials} trials x {len(cfg.controllers)} controllers")
-    print(rmse_table(result))
-    print()
-    print(convergence_table(result))
-    if out is not None:
-        dest = write_results(result, out, time.perf_counter() - start,
-                             extra=lambda tmp: plot_all(result, tmp))
-        print(f"\nresults in {dest} ({time.perf_counter() - start:.1f} s)")
+    # everything about --out is checked (and its staging directory made) before flying
+    reservation = reserve(out) if out is not None else None
+    try:
+        bar, tick = _progress_bar(cfg)
+        start = time.perf_counter()
+        result = run_experiment(cfg, tick)
+        if bar is not None:
+            bar.close()
+        print(f"{cfg.name}: {cfg.trials} trials x {len(cfg.controllers)} controllers")
+        print(rmse_table(result))
+        print()
+        print(convergence_table(result))
+        if reservation is not None:
+            dest = reservation.write(result, time.perf_counter() - start,
+                                     extra=lambda tmp: plot_all(result, tmp))
+            print(f"\nresults in {dest} ({time.perf_counter() - start:.1f} s)")
+    finally:
+        if reservation is not None:
+            reservation.release()
     failed = [f"{n} trial {t.trial + 1}: {t.status}" for n, r in result.runs.items()
               for t in r.trials if not t.status.ok]
     for line in failed:
@@ -64,8 +72,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.iterations is not None:
         if args.iterations < 1:
             raise ConfigError(f"--iterations: must be >= 1, got {args.iterations}")
-        cfg = ExperimentConfig(cfg.name, cfg.scenario, cfg.model, cfg.controllers,
-                               args.iterations, cfg.seed, cfg.raw)
+        cfg = dataclasses.replace(cfg, trials=args.iterations)
     return _fly(cfg, Path(args.out))
 
 
@@ -98,28 +105,32 @@ def _toml_keys(path: Path) -> set[str]:
 
 def _cmd_plot(args: argparse.Namespace) -> int:
     from quadilc.report.plots import plot_all
-    from quadilc.report.store import ResultsDirError, load_results
+    from quadilc.report.store import load_results, updating
 
-    out = Path(args.dir)
-    try:
-        result = load_results(out)
-    except ResultsDirError as exc:
-        raise ConfigError(str(exc)) from None
-    for p in plot_all(result, out):
-        print(p)
+    result = load_results(args.dir)
+    with updating(args.dir) as staging:
+        names = [p.name for p in plot_all(result, staging)]
+    for name in names:
+        print(Path(args.dir) / name)
     return 0
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
     from quadilc.report.html import write_report
-    from quadilc.report.store import ResultsDirError, load_results
+    from quadilc.report.store import load_results, updating
 
-    try:
-        result = load_results(Path(args.dir))
-    except ResultsDirError as exc:
-        raise ConfigError(str(exc)) from None
-    print(write_report(result, args.dir))
+    result = load_results(args.dir)
+    with updating(args.dir) as staging:
+        name = write_report(result, staging).name
+        (staging / name).chmod(_umask_mode(0o666))  # written 0600 by mkstemp
+    print(Path(args.dir) / name)
     return 0
+
+
+def _umask_mode(mode: int) -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mode & ~mask
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:

@@ -47,7 +47,8 @@ def test_run_writes_results_atomically_and_plot_redraws(tmp_path):
     out = tmp_path / "out"
     assert main(["run", str(cfg), "--out", str(out)]) == 0
     rows = (out / "rmse.csv").read_text().splitlines()
-    assert rows[0] == "controller,iteration,rmse_x,rmse_y,rmse_z" and len(rows) == 5
+    assert rows[0] == "controller,iteration,rmse_x,rmse_y,rmse_z,status,horizon_s"
+    assert len(rows) == 5 and rows[1].endswith(",completed,2")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["controllers"]["mpc-ilc"]["trials"][1]["status"] == "completed"
     for png in ("path3d.png", "error.png", "convergence.png", "inputs.png", "learning.png"):
