@@ -6,7 +6,7 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -122,10 +122,15 @@ junk = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.text(max_siz
 @given(st.sampled_from([("grid", "duration"), ("grid", "control_period"),
                         ("grid", "plant_substeps"), ("vehicle", "thrust_to_weight"),
                         ("experiment", "trials"), ("disturbance", "gains"),
-                        ("grid", "initial")]), junk)
+                        ("grid", "initial"), ("bounds", "max_tilt"),
+                        ("bounds", "stop_distance"), ("limits", "max_steps"),
+                        ("limits", "max_memory_gb"), ("experiment", "seed")]), junk)
+# duration / period overflows to inf: once an OverflowError from TimeGrid (issue 18)
+@example(("grid", "duration"), 1.797693134862316e306)
+@example(("grid", "control_period"), 5e-324)
 def test_config_loader_only_ever_raises_config_errors(key, value):
     doc = copy.deepcopy(RAW)
-    doc[key[0]][key[1]] = value
+    doc.setdefault(key[0], {})[key[1]] = value
     try:
         parse_config(doc)
     except ConfigError as exc:
@@ -133,3 +138,14 @@ def test_config_loader_only_ever_raises_config_errors(key, value):
         # name the other field, e.g. a period that no longer divides the duration)
         msg = str(exc)
         assert "\n" not in msg and re.match(r"^[\w.\[\]]+: ", msg), msg
+
+
+def test_a_duration_whose_step_count_overflows_names_grid_duration():
+    doc = copy.deepcopy(RAW)
+    doc["grid"]["duration"] = 1.797693134862316e306
+    try:
+        parse_config(doc)
+    except ConfigError as exc:
+        assert str(exc).startswith("grid.duration: ") and "max_steps" in str(exc)
+    else:
+        raise AssertionError("accepted")

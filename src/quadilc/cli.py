@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import sys
 import time
@@ -141,6 +142,9 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     sc = cfg.scenario
+    if not (math.isfinite(args.window) and 0 < args.window <= sc.grid.duration):
+        raise ConfigError(f"--window: expected seconds in (0, {sc.grid.duration:g}] (the "
+                          f"trial's duration), got {args.window}")
     window = int(round(args.window / sc.grid.control_period))
     if window < 2:
         raise ConfigError(f"--window: must cover at least two control periods, got {args.window}")

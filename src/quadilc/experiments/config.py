@@ -1,15 +1,29 @@
 """Scenario files (TOML): parsed and validated once at the boundary into typed objects.
 
 Every error is one line naming the key: ``ConfigError("grid.duration: must be > 0, got -1")``.
+A document that parses is one that ``quadilc run`` can fly: every controller is built against
+the scenario here, and the run's size is held to :class:`Limits` (``[limits]``).
+
+Seeds: every random component that names no ``seed`` of its own (a ``dryden`` disturbance
+part, the ``[noise]`` table) gets one derived from ``[experiment] seed`` (default 0):
+``SeedSequence([seed, i]).generate_state(1)[0]``, with i = 0 for the noise and i = 1, 2, ...
+for the random disturbance parts in document order. So changing ``[experiment] seed`` redraws
+every such component, and each gets its own stream. The derived seeds are written into
+:attr:`ExperimentConfig.raw` (and so into ``summary.json``).
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import datetime
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from quadilc.disturbances import (
     Disturbance,
@@ -17,7 +31,8 @@ from quadilc.disturbances import (
     make_disturbance,
     make_measurement_noise,
 )
-from quadilc.experiments.registry import CONTROLLERS
+from quadilc.disturbances.registry import DISTURBANCES
+from quadilc.experiments.registry import CONTROLLERS, LEARNING, make_controller
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference, make_reference
 from quadilc.sim.faults import make_fault
@@ -31,14 +46,45 @@ class ConfigError(ValueError):
 
 SCHEMA: dict[str, set[str]] = {
     "": {"name", "description", "vehicle", "model", "reference", "disturbance", "noise",
-         "grid", "experiment", "bounds", "faults"},
+         "grid", "experiment", "bounds", "faults", "limits"},
     "vehicle": {"preset", "thrust_to_weight", "motor_time_constant", "mass", "arm_length", "Ix",
                 "Iy", "Iz", "gravity", "yaw_moment_coefficient"},
     "model": {"mass_scale", "inertia_scale"},
     "grid": {"duration", "control_period", "plant_substeps", "initial"},
     "experiment": {"trials", "controllers", "seed"},
     "bounds": {"max_position_error", "max_tilt", "floor", "stop_distance"},
+    "limits": {"max_steps", "max_trials", "max_memory_gb"},
 }
+
+#: Deepest nesting of tables and arrays accepted in a document (the shipped ones use 4).
+MAX_DEPTH = 32
+#: A control period below this is taken to be the mistake when a trial has too many steps.
+FAST_CONTROL_PERIOD = 1e-4  # s
+
+# Bytes held per control period, measured with ``ru_maxrss`` on the paper scenario (20-400 s):
+# the flight's own arrays, the disturbance at every RK4 stage (per plant sub-step), a stored
+# trial log (per trial and controller), and a learning controller's lifted model and records.
+_BYTES_PER_STEP = 1500
+_BYTES_PER_SUBSTEP = 2 * 6 * 8
+_BYTES_PER_LOGGED_STEP = 256
+_BYTES_PER_LEARNING_STEP = 24_000
+
+
+@dataclass(frozen=True)
+class Limits:
+    """How big a run may be (``[limits]``); larger ones are refused before flying.
+
+    Attributes:
+        max_steps: control periods per trial (duration / control_period).
+        max_trials: trials per controller.
+        max_memory_gb: estimated peak memory of the run, GB (1e9 bytes): per control period
+            about 1.5 kB, plus 96 B per plant sub-step, plus 256 B per trial and controller
+            for the stored logs, plus 24 kB when a learning controller flies.
+    """
+
+    max_steps: int = 1_000_000
+    max_trials: int = 1000
+    max_memory_gb: float = 4.0
 
 
 @dataclass(frozen=True)
@@ -51,7 +97,8 @@ class ExperimentConfig:
     controllers: tuple[str, ...]
     trials: int
     seed: int
-    raw: dict[str, Any] = field(default_factory=dict)
+    raw: dict[str, Any] = field(default_factory=dict)  # the document, derived seeds filled in
+    limits: Limits = field(default_factory=Limits)
 
 
 def _check_keys(table: dict[str, Any], section: str) -> None:
@@ -85,15 +132,70 @@ def _table(raw: dict[str, Any], key: str) -> dict[str, Any]:
     return value
 
 
-def _finite_tree(value: Any, where: str) -> None:
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ConfigError(f"{where}: must be finite, got {value}")
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _finite_tree(v, f"{where}.{k}")
-    if isinstance(value, list):
-        for i, v in enumerate(value):
-            _finite_tree(v, f"{where}[{i}]")
+def _check_tree(value: Any, where: str) -> None:
+    """Every leaf finite, no dates or times, nesting at most :data:`MAX_DEPTH` (iterative:
+    a 2000-deep array must give one line, not a RecursionError)."""
+    stack: list[tuple[Any, str, int]] = [(value, where, 0)]
+    while stack:
+        node, path, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            top = path.split(".")[1] if path.count(".") else path
+            raise ConfigError(f"{top.split('[')[0]}: nested deeper than {MAX_DEPTH} levels")
+        if isinstance(node, float) and not math.isfinite(node):
+            raise ConfigError(f"{path}: must be finite, got {node}")
+        if isinstance(node, datetime.date | datetime.time):
+            raise ConfigError(f"{path}: dates and times are not accepted, got {node}")
+        if isinstance(node, dict):
+            stack.extend((v, f"{path}.{k}", depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{path}[{i}]", depth + 1) for i, v in enumerate(node))
+
+
+def _positive_int(table: dict[str, Any], section: str, key: str, default: int) -> int:
+    value = _int(table, section, key, default)
+    if value < 1:
+        raise ConfigError(f"{section}.{key}: must be >= 1, got {value}")
+    return value
+
+
+def limits_from(table: dict[str, Any]) -> Limits:
+    _check_keys(table, "limits")
+    base = Limits()
+    mem = _number(table, "limits", "max_memory_gb", base.max_memory_gb)
+    if mem <= 0:
+        raise ConfigError(f"limits.max_memory_gb: must be > 0, got {mem}")
+    return Limits(_positive_int(table, "limits", "max_steps", base.max_steps),
+                  _positive_int(table, "limits", "max_trials", base.max_trials), mem)
+
+
+def _derive_seed(seed: int, index: int) -> int:
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def _with_derived_seeds(raw: dict[str, Any], seed: int) -> dict[str, Any]:
+    """A copy of ``raw`` where every random component without a seed has a derived one."""
+    out = copy.deepcopy(raw)
+    if isinstance(out.get("noise"), dict) and "seed" not in out["noise"]:
+        out["noise"]["seed"] = _derive_seed(seed, 0)
+    count = 0
+    stack = [out.get("disturbance")]
+    order = []
+    while stack:  # depth-first, in document order
+        spec = stack.pop()
+        if not isinstance(spec, dict):
+            continue
+        order.append(spec)
+        parts = spec.get("parts")
+        children = ([*parts] if isinstance(parts, list) else []) + [spec.get("part")]
+        stack.extend(reversed(children))
+    for spec in order:
+        kind = spec.get("type")
+        cls = DISTURBANCES.get(kind) if isinstance(kind, str) else None
+        if cls is not None and dataclasses.is_dataclass(cls) and "seed" not in spec and \
+                "seed" in {f.name for f in dataclasses.fields(cls)}:
+            count += 1
+            spec["seed"] = _derive_seed(seed, count)
+    return out
 
 
 def vehicle_from(table: dict[str, Any]) -> QuadrotorParams:
@@ -121,9 +223,21 @@ def vehicle_from(table: dict[str, Any]) -> QuadrotorParams:
 
 
 def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfig:
-    """Validate a parsed TOML document into an :class:`ExperimentConfig`."""
+    """Validate a parsed TOML document into an :class:`ExperimentConfig`.
+
+    Everything ``quadilc run`` would refuse is refused here (``quadilc check`` is this).
+    """
+    if not isinstance(raw, dict):
+        raise ConfigError(f"config: expected a table, got {type(raw).__name__}")
     _check_keys(raw, "")
-    _finite_tree(raw, "config")
+    _check_tree(raw, "config")
+    limits = limits_from(_table(raw, "limits"))
+    exp_t = _table(raw, "experiment")
+    _check_keys(exp_t, "experiment")
+    seed = _int(exp_t, "experiment", "seed", 0)
+    if seed < 0:
+        raise ConfigError(f"experiment.seed: must be >= 0, got {seed}")
+    raw = _with_derived_seeds(raw, seed)
     params = vehicle_from(_table(raw, "vehicle"))
     model_t = _table(raw, "model")
     _check_keys(model_t, "model")
@@ -149,54 +263,35 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
     noise: MeasurementNoise | None = None
     if "noise" in raw:
         try:
-            noise = make_measurement_noise(_table(raw, "noise"))
+            noise = make_measurement_noise(_table(raw, "noise"), path="noise")
         except (ValueError, TypeError) as exc:
             msg = str(exc)
             raise ConfigError(msg if msg.startswith("noise") else f"noise.{msg}") from None
 
-    grid_t = _table(raw, "grid")
-    _check_keys(grid_t, "grid")
-    try:
-        grid = TimeGrid(_number(grid_t, "grid", "duration", 20.0),
-                        _number(grid_t, "grid", "control_period", 0.01),
-                        _int(grid_t, "grid", "plant_substeps", 10))
-    except ConfigError:
-        raise
-    except ValueError as exc:
-        raise ConfigError(f"grid.{exc}") from None
-    initial = grid_t.get("initial", "reference")
-    if initial not in ("reference", "rest"):
-        raise ConfigError(f"grid.initial: expected 'reference' or 'rest', got {initial!r}")
-
-    b_t = _table(raw, "bounds")
-    _check_keys(b_t, "bounds")
-    floor = b_t.get("floor")
-    if floor is not None:
-        floor = _number(b_t, "bounds", "floor", 0.0)
-    stop = b_t.get("stop_distance")
-    if stop is not None:
-        stop = _number(b_t, "bounds", "stop_distance", 0.0)
-        if stop <= 0:
-            raise ConfigError(f"bounds.stop_distance: must be > 0, got {stop}")
-    bounds = SafetyBounds(_number(b_t, "bounds", "max_position_error", 10.0),
-                          _number(b_t, "bounds", "max_tilt", 0.5 * math.pi), floor, stop)
-    if bounds.max_position_error <= 0:
-        raise ConfigError("bounds.max_position_error: must be > 0")
-
-    exp_t = _table(raw, "experiment")
-    _check_keys(exp_t, "experiment")
     trials = _int(exp_t, "experiment", "trials", 5)
     if trials < 1:
         raise ConfigError(f"experiment.trials: must be >= 1, got {trials}")
+    if trials > limits.max_trials:
+        raise ConfigError(f"experiment.trials: {trials} is above limits.max_trials = "
+                          f"{limits.max_trials} (raise it in [limits] to fly this many)")
     controllers = exp_t.get("controllers", ["pid", "mpc", "mpc-ilc", "mpc-ilc-paper",
                                             "smc-ilc", "robust-ilc"])
     if not isinstance(controllers, list) or not controllers:
         raise ConfigError("experiment.controllers: expected a non-empty list of names")
-    for c in controllers:
+    for i, c in enumerate(controllers):
         if c not in CONTROLLERS:
             raise ConfigError(f"experiment.controllers: unknown controller {c!r}; choose from "
                               f"{', '.join(CONTROLLERS)}")
-    seed = _int(exp_t, "experiment", "seed", 0)
+        if c in controllers[:i]:
+            raise ConfigError(f"experiment.controllers: {c!r} is listed twice")
+
+    grid = _grid(_table(raw, "grid"), limits, trials, controllers)
+    grid_t = _table(raw, "grid")
+    initial = grid_t.get("initial", "reference")
+    if initial not in ("reference", "rest"):
+        raise ConfigError(f"grid.initial: expected 'reference' or 'rest', got {initial!r}")
+
+    bounds = _bounds(_table(raw, "bounds"))
     fault_specs = raw.get("faults", [])
     if not isinstance(fault_specs, list):
         raise ConfigError("faults: expected an array of tables ([[faults]])")
@@ -207,8 +302,74 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
         raise ConfigError(str(exc)) from None
     scenario = Scenario(params=params, reference=reference, disturbance=disturbance, grid=grid,
                         initial=initial, noise=noise, bounds=bounds, faults=faults)
+    for c in controllers:  # what run does first: a controller that cannot fly this is refused
+        try:
+            make_controller(c, reference, model, grid.control_period, grid.duration)
+        except ValueError as exc:
+            raise ConfigError(f"grid.control_period: controller {c!r} cannot fly this grid "
+                              f"({exc})") from None
     return ExperimentConfig(name=str(raw.get("name", name)), scenario=scenario, model=model,
-                            controllers=tuple(controllers), trials=trials, seed=seed, raw=raw)
+                            controllers=tuple(controllers), trials=trials, seed=seed, raw=raw,
+                            limits=limits)
+
+
+def _grid(grid_t: dict[str, Any], limits: Limits, trials: int,
+          controllers: list[str]) -> TimeGrid:
+    """The time grid, held to ``limits`` before anything the size of a trial is made."""
+    _check_keys(grid_t, "grid")
+    duration = _number(grid_t, "grid", "duration", 20.0)
+    period = _number(grid_t, "grid", "control_period", 0.01)
+    substeps = _int(grid_t, "grid", "plant_substeps", 10)
+    if duration <= 0:
+        raise ConfigError(f"grid.duration: must be > 0, got {duration}")
+    if period <= 0:
+        raise ConfigError(f"grid.control_period: must be > 0, got {period}")
+    if substeps < 1:
+        raise ConfigError(f"grid.plant_substeps: must be >= 1, got {substeps}")
+    steps = duration / period  # may overflow to inf: still refused below, by name
+    if not steps <= limits.max_steps:
+        key = "grid.control_period" if period < FAST_CONTROL_PERIOD else "grid.duration"
+        raise ConfigError(f"{key}: {duration:g} s at a control period of {period:g} s is "
+                          f"{steps:.3g} control periods, above limits.max_steps = "
+                          f"{limits.max_steps} (raise it in [limits] to fly this long)")
+    # the estimate of the peak memory, by the field that drives each part
+    n = math.ceil(steps)
+    parts = {"grid.plant_substeps": n * substeps * _BYTES_PER_SUBSTEP,
+             "experiment.trials": n * trials * len(controllers) * _BYTES_PER_LOGGED_STEP,
+             "experiment.controllers": n * _BYTES_PER_LEARNING_STEP
+             if any(c in LEARNING for c in controllers) else 0,
+             "grid.duration": n * _BYTES_PER_STEP}
+    total = sum(parts.values())
+    if total > limits.max_memory_gb * 1e9:
+        key = max(parts, key=lambda k: parts[k])
+        raise ConfigError(f"{key}: this run needs about {total / 1e9:.3g} GB "
+                          f"({n} control periods, {substeps} plant sub-steps each, {trials} "
+                          f"trials x {len(controllers)} controllers), above "
+                          f"limits.max_memory_gb = {limits.max_memory_gb:g} (raise it in "
+                          "[limits] if the machine has the memory)")
+    try:
+        return TimeGrid(duration, period, substeps)
+    except ValueError as exc:
+        raise ConfigError(f"grid.{exc}") from None
+
+
+def _bounds(b_t: dict[str, Any]) -> SafetyBounds:
+    _check_keys(b_t, "bounds")
+    floor = b_t.get("floor")
+    if floor is not None:
+        floor = _number(b_t, "bounds", "floor", 0.0)
+    stop = b_t.get("stop_distance")
+    if stop is not None:
+        stop = _number(b_t, "bounds", "stop_distance", 0.0)
+        if stop <= 0:
+            raise ConfigError(f"bounds.stop_distance: must be > 0, got {stop}")
+    max_err = _number(b_t, "bounds", "max_position_error", 10.0)
+    if max_err <= 0:
+        raise ConfigError(f"bounds.max_position_error: must be > 0, got {max_err}")
+    tilt = _number(b_t, "bounds", "max_tilt", 0.5 * math.pi)
+    if not 0 < tilt <= math.pi:
+        raise ConfigError(f"bounds.max_tilt: must be in (0, pi] rad, got {tilt}")
+    return SafetyBounds(max_err, tilt, floor, stop)
 
 
 def read_toml(path: str | Path, what: str = "") -> dict[str, Any]:
@@ -223,6 +384,10 @@ def read_toml(path: str | Path, what: str = "") -> dict[str, Any]:
         raise ConfigError(f"{where}: invalid TOML: {exc}") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{where}: not a text file") from None
+    except RecursionError:
+        raise ConfigError(f"{where}: nested too deeply (at most {MAX_DEPTH} levels)") from None
+    except OSError as exc:
+        raise ConfigError(f"{where}: cannot read it: {exc.strerror or exc}") from None
 
 
 def load_config(path: str | Path) -> ExperimentConfig:

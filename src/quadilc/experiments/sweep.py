@@ -141,14 +141,18 @@ def load_sweep(path: str | Path) -> SweepSpec:
         n = raw.get("samples")
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise SweepError("samples: expected a positive integer in random mode")
-        rng = np.random.default_rng(raw.get("sample_seed", 0))
+        sample_seed = raw.get("sample_seed", 0)
+        if not isinstance(sample_seed, int) or isinstance(sample_seed, bool) or sample_seed < 0:
+            raise SweepError(f"sample_seed: expected a non-negative integer, got {sample_seed!r}")
+        rng = np.random.default_rng(sample_seed)
         picks = rng.choice(len(combos), size=min(n, len(combos)), replace=False)
         combos = [combos[i] for i in sorted(picks)]
     elif mode != "grid":
         raise SweepError(f"mode: expected 'grid' or 'random', got {mode!r}")
     threshold = raw.get("threshold", 0.01)
-    if isinstance(threshold, bool) or not isinstance(threshold, int | float) or threshold <= 0:
-        raise SweepError(f"threshold: expected a positive number, got {threshold!r}")
+    if isinstance(threshold, bool) or not isinstance(threshold, int | float) \
+            or not math.isfinite(threshold) or threshold <= 0:
+        raise SweepError(f"threshold: expected a finite positive number (m), got {threshold!r}")
     tasks = []
     for i, c in enumerate(combos):
         fields = dict(zip(FACTORS, c, strict=True))
@@ -235,9 +239,6 @@ class SweepStore:
         if not manifest.exists():
             _atomic_write(manifest, json.dumps({"name": spec.name, "digest": spec.digest,
                                                 "tasks": len(spec.tasks)}, indent=2))
-
-    def _path(self, task: Task) -> Path:
-        return self.dir / "tasks" / f"{task.task_id}.json"
 
     def done(self) -> dict[str, dict[str, Any]]:
         """Stored results by task id; a damaged file is refused, not silently rerun."""
