@@ -181,7 +181,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     rows = run_sweep(spec, args.out, args.scheduler,
                      "sequential" if args.sequential else "dask",
-                     on_done=(lambda row: bar.update(1)) if bar is not None else None)
+                     on_done=(lambda row: bar.update(1)) if bar is not None else None,
+                     connect_timeout=args.connect_timeout, worker_timeout=args.worker_timeout)
     if bar is not None:
         bar.close()
     print(f"{spec.name}: {len(rows)} of {len(spec.tasks)} tasks stored in {args.out} "
@@ -226,6 +227,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="results directory (resumed if it exists)")
     p.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of a Dask scheduler")
     p.add_argument("--sequential", action="store_true", help="run in this process, no Dask")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds for --scheduler to answer as a Dask scheduler (default 10)")
+    p.add_argument("--worker-timeout", type=float, default=60.0, metavar="S",
+                   help="seconds the cluster may have no worker while tasks wait (default 60)")
     p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser("bench", help="benchmarks: sim | mpc | learning | all [--json PATH]")
     p.add_argument("rest", nargs=argparse.REMAINDER)
@@ -240,8 +245,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError, OSError) as exc:
         print(f"quadilc: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("quadilc: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"quadilc: interrupted; {exc}" if str(exc) else "quadilc: interrupted",
+              file=sys.stderr)
         return 130
 
 

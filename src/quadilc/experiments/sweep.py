@@ -21,19 +21,32 @@ stored in ``DIR/tasks/<task_id>.json`` atomically as soon as it finishes; re-run
 same command skips stored tasks, so a killed sweep resumes with nothing lost or repeated.
 ``DIR/results.csv`` (one row per task, in task order) and ``DIR/summary.csv`` are rebuilt from
 the store. Everything is seeded, so the rows equal those of an uninterrupted run.
+
+A trial that diverged, crashed or was stopped is never a success: a task row gives the status
+and horizon of its last trial and counts the trials that did not complete; "trials to
+threshold" counts only completed trials; the RMSE statistics of ``summary.csv`` are over the
+tasks whose last trial completed, and the prefix RMSE of the others is reported apart
+(``prefix_rmse_mean``). The tables and figures quadilc writes are listed with their hashes in
+``sweep.json``; one that changed since (a user's edit) is never overwritten.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import csv
 import hashlib
 import itertools
 import json
+import logging
 import math
 import os
-import tempfile
-from collections.abc import Callable, Iterable
+import secrets
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -43,13 +56,26 @@ import numpy as np
 from quadilc.experiments.config import ConfigError, parse_config, read_toml
 from quadilc.experiments.registry import CONTROLLERS
 from quadilc.experiments.runner import run_experiment
+from quadilc.report.store import FileRecord
+from quadilc.sim.result import ExitKind
 
 FACTORS = ("controller", "seed", "disturbance_scale", "gust_intensity", "mass_mismatch",
            "trials")
 SWEEP_KEYS = {"name", "description", "base", "mode", "samples", "sample_seed", "threshold",
               "factors", "overrides"}
-RESULT_COLUMNS = ("task_id", *FACTORS, "rmse_x", "rmse_y", "rmse_z", "rmse_3d_first",
-                  "rmse_3d_last", "diverged_trials", "trials_to_threshold")
+RESULT_COLUMNS = ("task_id", *FACTORS, "status_last", "horizon_last_s", "rmse_x", "rmse_y",
+                  "rmse_z", "rmse_3d_first", "rmse_3d_last", "diverged_trials",
+                  "stopped_trials", "trials_to_threshold")
+SUMMARY_COLUMNS = ("controller", "disturbance_scale", "gust_intensity", "mass_mismatch",
+                   "trials", "tasks", "completed_tasks", "rmse_mean", "rmse_std", "rmse_cvar10",
+                   "prefix_rmse_mean", "diverged_fraction", "stopped_fraction",
+                   "reached_fraction", "trials_to_threshold_mean")
+#: Version of a task row's fields; part of the digest, so a store of older rows is refused
+#: rather than summarized with missing columns.
+ROW_FORMAT = 2
+#: Default seconds to wait for a scheduler's answer, and with no worker in the cluster.
+CONNECT_TIMEOUT = 10.0
+WORKER_TIMEOUT = 60.0
 
 
 class SweepError(ConfigError):
@@ -162,8 +188,10 @@ def load_sweep(path: str | Path) -> SweepSpec:
         except ConfigError as exc:
             raise SweepError(f"task {task.task_id}: {exc}") from None
         tasks.append(task)
-    digest = hashlib.sha256(json.dumps([base, [asdict(t) for t in tasks], threshold],
-                                       sort_keys=True).encode()).hexdigest()[:16]
+    # the base scenario's content (overrides merged), every task and the threshold: a store
+    # made by a sweep that differs in any of them is refused, never resumed into
+    digest = hashlib.sha256(json.dumps([ROW_FORMAT, base, [asdict(t) for t in tasks],
+                                        threshold], sort_keys=True).encode()).hexdigest()[:16]
     return SweepSpec(str(raw.get("name", p.stem)), base, tuple(tasks), float(threshold), digest)
 
 
@@ -185,30 +213,42 @@ def task_config(base: dict[str, Any], task: Task) -> Any:
 
 
 def run_task(base: dict[str, Any], task: Task, threshold: float) -> dict[str, Any]:
-    """Fly one task; its figures as a flat dict (one results.csv row)."""
+    """Fly one task; its figures as a flat dict (one results.csv row).
+
+    The RMSE figures are those of the last trial over its flown part; ``status_last`` says
+    whether that is the whole trial. ``trials_to_threshold`` is the first trial that both
+    completed and reached ``threshold`` (3-D RMSE, m), or "" if none did.
+    """
     cfg = task_config(base, task)
     run = run_experiment(cfg).runs[task.controller]
     r3 = [t.rmse_3d() for t in run.trials]
-    reached = [j + 1 for j, v in enumerate(r3) if v <= threshold]
-    last = run.trials[-1].rmse()
-    return {**asdict(task), "rmse_x": float(last[0]), "rmse_y": float(last[1]),
+    reached = [j + 1 for j, (t, v) in enumerate(zip(run.trials, r3, strict=True))
+               if t.status.ok and v <= threshold]
+    last_trial = run.trials[-1]
+    last = last_trial.rmse()
+    return {**asdict(task), "status_last": last_trial.status.kind.value,
+            "horizon_last_s": float(last_trial.times[-1]),
+            "rmse_x": float(last[0]), "rmse_y": float(last[1]),
             "rmse_z": float(last[2]), "rmse_3d_first": r3[0], "rmse_3d_last": r3[-1],
-            "diverged_trials": sum(not t.status.ok for t in run.trials),
+            "diverged_trials": sum(t.status.kind in (ExitKind.DIVERGED, ExitKind.CRASHED)
+                                   for t in run.trials),
+            "stopped_trials": sum(t.status.kind is ExitKind.STOPPED for t in run.trials),
             "trials_to_threshold": reached[0] if reached else ""}
 
 
 # ---- the durable store
 
 def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    """Replace ``path`` by ``text`` in one rename (the new file's mode follows the umask)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
+        with open(tmp, "x") as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
@@ -236,9 +276,41 @@ class SweepStore:
                 raise SweepError(f"{directory}: exists and does not hold a quadilc sweep; "
                                  "refusing to overwrite it")
         (self.dir / "tasks").mkdir(parents=True, exist_ok=True)
-        if not manifest.exists():
-            _atomic_write(manifest, json.dumps({"name": spec.name, "digest": spec.digest,
-                                                "tasks": len(spec.tasks)}, indent=2))
+        self.files: dict[str, FileRecord] = {}  # tables and figures written, by name
+        if manifest.exists():
+            try:
+                self.files = {k: FileRecord(int(v["size"]), str(v["sha256"]))
+                              for k, v in json.loads(manifest.read_text())
+                              .get("files", {}).items()}
+            except (OSError, ValueError, KeyError, TypeError, AttributeError):
+                raise SweepError(f"{directory}: corrupt sweep store (sweep.json); "
+                                 "refusing to touch it") from None
+        else:
+            self._write_manifest()
+
+    def _write_manifest(self) -> None:
+        _atomic_write(self.dir / "sweep.json", json.dumps(
+            {"name": self.spec.name, "digest": self.spec.digest, "tasks": len(self.spec.tasks),
+             "files": {k: asdict(v) for k, v in sorted(self.files.items())}}, indent=2))
+
+    def _install(self, tmp: Path, name: str) -> Path:
+        """Move the freshly written ``tmp`` to ``DIR/name``, never over a file quadilc did not
+        write (or that changed since it did)."""
+        path = self.dir / name
+        if (path.exists() or path.is_symlink()) and (
+                path.is_symlink() or not path.is_file()
+                or FileRecord.of(path) != self.files.get(name)):
+            tmp.unlink(missing_ok=True)
+            raise SweepError(f"{path}: not as quadilc wrote it; refusing to overwrite it "
+                             "(move it away and run again)")
+        self.files[name] = FileRecord.of(tmp)
+        os.replace(tmp, path)
+        return path
+
+    def _write(self, name: str, text: str) -> Path:
+        tmp = self.dir / f".{name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
+        _atomic_write(tmp, text)
+        return self._install(tmp, name)
 
     def done(self) -> dict[str, dict[str, Any]]:
         """Stored results by task id; a damaged file is refused, not silently rerun."""
@@ -260,15 +332,15 @@ class SweepStore:
         _atomic_write(self.dir / "tasks" / f"{row['task_id']}.json", json.dumps(row))
 
     def write_tables(self) -> list[dict[str, Any]]:
-        """Rebuild results.csv and summary.csv (atomically) from the stored tasks."""
+        """Rebuild results.csv, summary.csv and the figures from the stored tasks."""
         done = self.done()
         rows = [done[t.task_id] for t in self.spec.tasks if t.task_id in done]
-        _atomic_write(self.dir / "results.csv", _csv(RESULT_COLUMNS, rows))
-        summ = summarize(rows)
-        cols = ("controller", "disturbance_scale", "gust_intensity", "mass_mismatch", "trials",
-                "tasks", "rmse_mean", "rmse_std", "rmse_cvar10", "diverged_fraction",
-                "reached_fraction", "trials_to_threshold_mean")
-        _atomic_write(self.dir / "summary.csv", _csv(cols, summ))
+        try:
+            self._write("results.csv", _csv(RESULT_COLUMNS, rows))
+            self._write("summary.csv", _csv(SUMMARY_COLUMNS, summarize(rows)))
+            plot_factors(rows, self.dir, install=self._install)
+        finally:
+            self._write_manifest()
         return rows
 
 
@@ -291,41 +363,60 @@ def cvar(values: np.ndarray, tail: float = 0.1) -> float:
 
 
 def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per controller and condition (all factors but the seed): RMSE statistics."""
+    """Per controller and condition (all factors but the seed): RMSE statistics.
+
+    ``rmse_mean``/``rmse_std``/``rmse_cvar10`` are over the tasks whose last trial completed
+    (``completed_tasks``; blank if none); ``prefix_rmse_mean`` is the mean RMSE of the others'
+    flown part. ``diverged_fraction`` (diverged or crashed) and ``stopped_fraction`` are per
+    trial; ``reached_fraction`` is per task, a trial counting only if it completed.
+    """
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     keys = ("controller", "disturbance_scale", "gust_intensity", "mass_mismatch", "trials")
     for r in rows:
         groups.setdefault(tuple(r[k] for k in keys), []).append(r)
     out = []
     for key, members in groups.items():
-        rm = np.array([m["rmse_3d_last"] for m in members])
+        ok = [m for m in members if m["status_last"] == ExitKind.COMPLETED.value]
+        rm = np.array([m["rmse_3d_last"] for m in ok])
+        prefix = [m["rmse_3d_last"] for m in members if m not in ok]
         reached = [m["trials_to_threshold"] for m in members if m["trials_to_threshold"] != ""]
         total_trials = sum(m["trials"] for m in members)
         out.append({**dict(zip(keys, key, strict=True)), "tasks": len(members),
-                    "rmse_mean": float(rm.mean()), "rmse_std": float(rm.std()),
-                    "rmse_cvar10": cvar(rm),
+                    "completed_tasks": len(ok),
+                    "rmse_mean": float(rm.mean()) if ok else "",
+                    "rmse_std": float(rm.std()) if ok else "",
+                    "rmse_cvar10": cvar(rm) if ok else "",
+                    "prefix_rmse_mean": float(np.mean(prefix)) if prefix else "",
                     "diverged_fraction": sum(m["diverged_trials"] for m in members)
+                    / total_trials,
+                    "stopped_fraction": sum(m["stopped_trials"] for m in members)
                     / total_trials,
                     "reached_fraction": len(reached) / len(members),
                     "trials_to_threshold_mean": float(np.mean(reached)) if reached else ""})
     return out
 
 
-def plot_factors(rows: list[dict[str, Any]], out: Path) -> list[Path]:
-    """RMSE after the last trial against each swept factor, one line per controller."""
+def plot_factors(rows: list[dict[str, Any]], out: Path,
+                 install: Callable[[Path, str], Path] | None = None) -> list[Path]:
+    """RMSE after the last trial against each swept factor, one line per controller.
+
+    Only tasks whose last trial completed are drawn (a level with none is a gap).
+    ``install(tmp, name)`` moves each figure into place (default: saved there directly).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     paths = []
+    done = [r for r in rows if r["status_last"] == ExitKind.COMPLETED.value]
     for factor in ("seed", "disturbance_scale", "gust_intensity", "mass_mismatch", "trials"):
         levels = sorted({r[factor] for r in rows})
         if len(levels) < 2:
             continue
         fig, ax = plt.subplots(figsize=(5, 3.5))
         for c in sorted({r["controller"] for r in rows}):
-            means = [np.mean([r["rmse_3d_last"] for r in rows
+            means = [np.mean([r["rmse_3d_last"] for r in done
                               if r["controller"] == c and r[factor] == lv] or [np.nan])
                      for lv in levels]
             ax.plot(levels, means, "o-", label=c)
@@ -335,8 +426,14 @@ def plot_factors(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
         fig.tight_layout()
-        path = out / f"rmse_vs_{factor}.png"
-        fig.savefig(path, dpi=90)
+        name = f"rmse_vs_{factor}.png"
+        if install is None:
+            path = out / name
+            fig.savefig(path, dpi=90)
+        else:
+            tmp = out / f".{name}.{os.getpid()}-{secrets.token_hex(4)}.tmp.png"
+            fig.savefig(tmp, dpi=90)
+            path = install(tmp, name)
         plt.close(fig)
         paths.append(path)
     return paths
@@ -344,55 +441,263 @@ def plot_factors(rows: list[dict[str, Any]], out: Path) -> list[Path]:
 
 # ---- execution
 
-def _client(scheduler: str | None):  # type: ignore[no-untyped-def]
+def _probe(address: str, timeout: float) -> dict[str, Any]:
+    """The identity of the Dask scheduler at ``address``, within ``timeout`` s or SweepError.
+
+    ``Client(address, timeout=...)`` bounds only the TCP connect: a listener that accepts and
+    then never speaks Dask (an HTTP server, say) would hang it. This asks the scheduler who it
+    is over a raw comm, every step under a deadline, in a daemon thread that is abandoned if
+    it still hangs.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def ask() -> Any:
+        comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout)
+        try:
+            await asyncio.wait_for(comm.write({"op": "identity", "reply": True}), timeout)
+            return await asyncio.wait_for(comm.read(), timeout)
+        finally:
+            comm.abort()
+
+    box: list[Any] = []
+
+    def run() -> None:
+        try:
+            box.append(asyncio.run(ask()))
+        except BaseException as exc:  # reported below, in the caller's thread
+            box.append(exc)
+
+    worker = threading.Thread(target=run, name="quadilc-probe", daemon=True)
+    worker.start()
+    worker.join(timeout + 2.0)
+    reply = box[0] if box else TimeoutError()
+    if isinstance(reply, BaseException):
+        why = "no answer" if isinstance(reply, TimeoutError | asyncio.TimeoutError) else (
+            str(reply).splitlines()[0] if str(reply) else type(reply).__name__)
+        raise SweepError(f"--scheduler: cannot reach a Dask scheduler at {address} within "
+                         f"{timeout:g} s ({why})")
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        raise SweepError(f"--scheduler: {address} answered, but not as a Dask scheduler")
+    return reply
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored (in the main thread; elsewhere a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        from dask.distributed import Client, LocalCluster
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+#: Runs the embedded cluster in its own session (see :class:`_LocalCluster`).
+_CLUSTER_SCRIPT = """
+import sys
+from dask.distributed import LocalCluster
+if __name__ == "__main__":
+    with LocalCluster(n_workers=int(sys.argv[1]), threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        print(cluster.scheduler_address, flush=True)
+        sys.stdin.read()  # until the sweep closes the pipe, or dies
+"""
+
+
+class _LocalCluster:
+    """A local Dask cluster in a process of its own session.
+
+    A terminal sends Ctrl-C to its whole foreground process group; workers in it would each
+    print a traceback. In a session of their own they never see it: this process decides,
+    and stops them. The cluster also stops when this process dies (its stdin closes).
+    """
+
+    def __init__(self, n_workers: int, start_timeout: float = 120.0):
+        import select
+        import subprocess
+        import sys
+        import tempfile
+
+        self._log = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _CLUSTER_SCRIPT, str(n_workers)], stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE, stderr=self._log, text=True, start_new_session=True)
+        try:
+            assert self.proc.stdout is not None
+            ready, _, _ = select.select([self.proc.stdout], [], [], start_timeout)
+            line = self.proc.stdout.readline().strip() if ready else ""
+            if not line.startswith(("tcp://", "inproc://", "ws://", "tls://")):
+                self._log.seek(0)
+                last = [ln for ln in self._log.read().splitlines() if ln.strip()][-1:]
+                raise SweepError("sweep: the local Dask cluster did not start"
+                                 + (f" ({last[0].strip()})" if last else ""))
+        except BaseException:
+            self.close(fast=True)
+            raise
+        self.scheduler_address = line
+
+    def close(self, fast: bool = False) -> None:
+        """Stop the cluster: politely (close its stdin), or at once (``fast``)."""
+        import subprocess
+
+        if self.proc.poll() is None and not fast:
+            try:
+                if self.proc.stdin is not None:
+                    self.proc.stdin.close()
+                self.proc.wait(timeout=20)
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+        if self.proc.poll() is None or fast:
+            try:
+                os.killpg(self.proc.pid, signal.SIGTERM)  # the helper and its workers
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self._log.close()
+
+
+def _client(scheduler: str | None,  # type: ignore[no-untyped-def]
+            connect_timeout: float = CONNECT_TIMEOUT):
+    try:
+        from dask.distributed import Client
     except ImportError:
         raise SweepError("sweep: needs Dask; pip install 'quadilc[sweep]'") from None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=min(2, os.cpu_count() or 1), threads_per_worker=1,
-                               processes=True, dashboard_address=None)
-        return Client(cluster), cluster
+        cluster = _LocalCluster(min(2, os.cpu_count() or 1))
+        try:
+            return Client(cluster.scheduler_address, timeout=f"{connect_timeout}s"), cluster
+        except BaseException:
+            cluster.close(fast=True)
+            raise
+    _probe(scheduler, connect_timeout)
     try:
-        return Client(scheduler, timeout="5s"), None
+        return Client(scheduler, timeout=f"{connect_timeout}s"), None
     except (OSError, TimeoutError, ValueError) as exc:
         raise SweepError(f"--scheduler: cannot reach {scheduler}: {exc}") from None
 
 
+@contextmanager
+def _quiet_distributed() -> Iterator[None]:
+    """Dask's loggers silenced (while a cluster is torn down after Ctrl-C or an error)."""
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
+
+
+def _positive_seconds(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not math.isfinite(value) or value <= 0:
+        raise SweepError(f"{name}: expected a finite number of seconds > 0, got {value!r}")
+    return float(value)
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a sweep; the store holds every task finished before it."""
+
+    def __init__(self, stored: int, total: int, directory: Path):
+        super().__init__(f"{stored} of {total} tasks stored in {directory}; run the same "
+                         "command again to resume")
+
+
 def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
               executor: str = "dask",
-              on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+              on_done: Callable[[dict[str, Any]], None] | None = None,
+              connect_timeout: float = CONNECT_TIMEOUT,
+              worker_timeout: float = WORKER_TIMEOUT) -> list[dict[str, Any]]:
     """Run the tasks not yet stored in ``out``; returns all rows in task order.
 
     ``executor`` "dask" (default: an embedded local cluster, or ``scheduler``) or
     "sequential" (in this process, for debugging). A worker that dies mid-task has its task
     rescheduled by Dask; a task that raises is retried twice, then reported.
+
+    ``connect_timeout`` (s) bounds the wait for ``scheduler`` to answer as a Dask scheduler;
+    ``worker_timeout`` (s) bounds how long the cluster may have no worker at all while tasks
+    are pending (SweepError then, with every finished task stored). On Ctrl-C the cluster is
+    stopped quietly, the tables are rebuilt from what is stored, and
+    :class:`SweepInterrupted` (a KeyboardInterrupt) says how much is.
     """
+    connect_timeout = _positive_seconds("--connect-timeout", connect_timeout)
+    worker_timeout = _positive_seconds("--worker-timeout", worker_timeout)
     store = SweepStore(out, spec)
     pending = [t for t in spec.tasks if t.task_id not in store.done()]
-    if pending and executor == "sequential":
-        for t in pending:
-            row = run_task(spec.base, t, spec.threshold)
-            store.save(row)
-            if on_done:
-                on_done(row)
-    elif pending:
-        from dask.distributed import as_completed
+    try:
+        if pending and executor == "sequential":
+            for t in pending:
+                row = run_task(spec.base, t, spec.threshold)
+                store.save(row)
+                if on_done:
+                    on_done(row)
+        elif pending:
+            _run_on_dask(spec, store, pending, scheduler, on_done, connect_timeout,
+                         worker_timeout)
+    except KeyboardInterrupt:
+        with _sigint_ignored():  # a second Ctrl-C must not leave the tables half rebuilt
+            rows = store.write_tables()
+        raise SweepInterrupted(len(rows), len(spec.tasks), store.dir) from None
+    except BaseException:
+        with contextlib.suppress(Exception):  # the tables agree with the store, as far as it got
+            store.write_tables()
+        raise
+    return store.write_tables()
 
-        client, cluster = _client(scheduler)
-        try:
-            futures = [client.submit(run_task, spec.base, t, spec.threshold, pure=False,
-                                     retries=2, key=f"quadilc-{spec.digest}-{t.task_id}")
-                       for t in pending]
-            for fut in as_completed(futures):
+
+def _run_on_dask(spec: SweepSpec, store: SweepStore, pending: list[Task],
+                 scheduler: str | None, on_done: Callable[[dict[str, Any]], None] | None,
+                 connect_timeout: float, worker_timeout: float) -> None:
+    from dask.distributed import wait
+
+    client, cluster = _client(scheduler, connect_timeout)
+    try:
+        futures = {client.submit(run_task, spec.base, t, spec.threshold, pure=False,
+                                 retries=2, key=f"quadilc-{spec.digest}-{t.task_id}")
+                   for t in pending}
+        idle_since: float | None = None
+        poll = min(1.0, worker_timeout / 4)
+        while futures:
+            try:
+                done = wait(list(futures), timeout=poll, return_when="FIRST_COMPLETED").done
+            except TimeoutError:
+                done = set()
+            for fut in sorted(done, key=lambda f: str(f.key)):
+                futures.discard(fut)
                 row = fut.result()
                 store.save(row)
                 if on_done:
                     on_done(row)
-        finally:
-            client.close()
+            if done:
+                idle_since = None
+                continue
+            if client.nthreads():
+                idle_since = None
+            elif idle_since is None:
+                idle_since = time.monotonic()
+            elif time.monotonic() - idle_since > worker_timeout:
+                where = scheduler or "the local cluster"
+                raise SweepError(f"sweep: {where} has had no worker for {worker_timeout:g} s "
+                                 f"with {len(futures)} tasks pending; the finished ones are "
+                                 f"stored in {store.dir} (start workers and run again, or "
+                                 "raise --worker-timeout)")
+    except BaseException:
+        with _quiet_distributed():
+            client.close(timeout=5)
             if cluster is not None:
-                cluster.close()
-    rows = store.write_tables()
-    plot_factors(rows, store.dir)
-    return rows
+                cluster.close(fast=True)
+        raise
+    with _quiet_distributed():
+        client.close()
+        if cluster is not None:
+            cluster.close()
