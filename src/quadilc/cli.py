@@ -1,39 +1,88 @@
-"""Command line: ``quadilc reproduce | run | check | plot | bench``.
+"""quadilc: fly, check, sweep, analyze and report quadrotor MPC + ILC experiments.
 
-Bad input gives one line naming the key and the problem on stderr and exit status 2; no
-traceback, nothing half-written.
+Commands: reproduce, run, check, plot, report, analyze, sweep, bench (``quadilc COMMAND
+--help`` for each, with an example). Bad input gives one line naming the key and the problem
+on stderr and exit status 2, before anything is flown; no traceback, nothing half-written.
+Ctrl-C stops with one line and exit status 130.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import copy
 import math
 import os
 import sys
+import textwrap
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from quadilc.experiments.config import ConfigError, ExperimentConfig, load_config, read_toml
+from quadilc import __version__
+from quadilc.experiments.config import (
+    ConfigError,
+    ExperimentConfig,
+    load_config,
+    parse_config,
+    read_toml,
+)
+from quadilc.sim.result import TrialResult
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.toml"
 
+#: Seconds to compile the kernels on a cold cache (measured on an idle laptop core): the
+#: feedback kernels (first ``compute``), then the learning ones (first ``end_trial``).
+COMPILE_SECONDS_FEEDBACK = 17
+COMPILE_SECONDS_LEARNING = 13
 
-def _progress_bar(cfg: ExperimentConfig):  # type: ignore[no-untyped-def]
-    total = cfg.trials * len(cfg.controllers)
-    if not sys.stderr.isatty():
-        return None, None
-    from tqdm import tqdm
 
-    bar = tqdm(total=total, unit="trial", file=sys.stderr, leave=False)
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
-    def tick(name: str, trial: int) -> None:
-        bar.set_description(name)
-        bar.update(1)
 
-    return bar, tick
+def _compile_notice(controllers: tuple[str, ...] | list[str]) -> None:
+    """Say so when the kernels are not compiled yet (the first run sits still meanwhile)."""
+    from quadilc._kernel_cache import is_warm
+    from quadilc.experiments.registry import LEARNING
+
+    if is_warm():
+        return
+    seconds = COMPILE_SECONDS_FEEDBACK + (
+        COMPILE_SECONDS_LEARNING if any(c in LEARNING for c in controllers) else 0)
+    _say(f"quadilc: compiling kernels (first run, about {seconds} s); later runs reuse them")
+
+
+def _trial_line(name: str, trial: TrialResult, trials: int) -> str:
+    """One progress line: controller, trial, RMSE, and how the trial ended."""
+    head = f"{name} trial {trial.trial + 1}/{trials}: RMSE {1000 * trial.rmse_3d():.3g} mm"
+    if trial.status.ok:
+        return f"{head} (completed)"
+    return f"{head} over the first {float(trial.times[-1]):.2f} s only ({trial.status})"
+
+
+class _Progress:
+    """A tqdm bar on a terminal; otherwise (a pipe, a CI log) one line per trial on stderr."""
+
+    def __init__(self, total: int, unit: str):
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit=unit, file=sys.stderr, leave=False)
+
+    def step(self, label: str, line: str) -> None:
+        if self.bar is not None:
+            self.bar.set_description(label)
+            self.bar.update(1)
+        else:
+            _say(line)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def _fly(cfg: ExperimentConfig, out: Path | None) -> int:
@@ -44,12 +93,17 @@ def _fly(cfg: ExperimentConfig, out: Path | None) -> int:
 
     # everything about --out is checked (and its staging directory made) before flying
     reservation = reserve(out) if out is not None else None
+    progress = None
     try:
-        bar, tick = _progress_bar(cfg)
+        _compile_notice(cfg.controllers)
+        bar = progress = _Progress(cfg.trials * len(cfg.controllers), "trial")
+
+        def tick(name: str, t: TrialResult) -> None:
+            bar.step(name, _trial_line(name, t, cfg.trials))
+
         start = time.perf_counter()
         result = run_experiment(cfg, tick)
-        if bar is not None:
-            bar.close()
+        progress.close()
         print(f"{cfg.name}: {cfg.trials} trials x {len(cfg.controllers)} controllers")
         print(rmse_table(result))
         print()
@@ -59,6 +113,8 @@ def _fly(cfg: ExperimentConfig, out: Path | None) -> int:
                                      extra=lambda tmp: plot_all(result, tmp))
             print(f"\nresults in {dest} ({time.perf_counter() - start:.1f} s)")
     finally:
+        if progress is not None:
+            progress.close()
         if reservation is not None:
             reservation.release()
     failed = [f"{n} trial {t.trial + 1}: {t.status}" for n, r in result.runs.items()
@@ -73,7 +129,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.iterations is not None:
         if args.iterations < 1:
             raise ConfigError(f"--iterations: must be >= 1, got {args.iterations}")
-        cfg = dataclasses.replace(cfg, trials=args.iterations)
+        raw = copy.deepcopy(cfg.raw)
+        raw.setdefault("experiment", {})["trials"] = args.iterations
+        try:  # held to the same limits as the file
+            cfg = parse_config(raw, cfg.name)
+        except ConfigError as exc:
+            raise ConfigError(f"--iterations: {exc}") from None
     return _fly(cfg, Path(args.out))
 
 
@@ -148,6 +209,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     window = int(round(args.window / sc.grid.control_period))
     if window < 2:
         raise ConfigError(f"--window: must cover at least two control periods, got {args.window}")
+    _compile_notice(cfg.controllers)
     print(f"Convergence of the learning laws at their first update, lifted model of the closed "
           f"loop flown in trial 1 ({args.window} s window)")
     print(f"{'controller':<22}{'law':<18}{'rho(Q(I-LP))':>14}{'||Q(I-LP)||2':>14}"
@@ -173,74 +235,148 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from quadilc.experiments.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.sweep)
-    bar = None
-    if sys.stderr.isatty():
-        from tqdm import tqdm
+    _compile_notice(sorted({t.controller for t in spec.tasks}))
+    progress = _Progress(len(spec.tasks), "task")
 
-        bar = tqdm(total=len(spec.tasks), unit="task", file=sys.stderr, leave=False)
+    def done(row: dict[str, Any]) -> None:
+        progress.step(str(row["controller"]),
+                      f"task {row['task_id']} {row['controller']} seed {row['seed']}: RMSE "
+                      f"{1000 * row['rmse_3d_last']:.3g} mm at trial {row['trials']} "
+                      f"({row['status_last']})")
+
     start = time.perf_counter()
-    rows = run_sweep(spec, args.out, args.scheduler,
-                     "sequential" if args.sequential else "dask",
-                     on_done=(lambda row: bar.update(1)) if bar is not None else None,
-                     connect_timeout=args.connect_timeout, worker_timeout=args.worker_timeout)
-    if bar is not None:
-        bar.close()
+    try:
+        rows = run_sweep(spec, args.out, args.scheduler,
+                         "sequential" if args.sequential else "dask", on_done=done,
+                         connect_timeout=args.connect_timeout,
+                         worker_timeout=args.worker_timeout)
+    finally:
+        progress.close()
     print(f"{spec.name}: {len(rows)} of {len(spec.tasks)} tasks stored in {args.out} "
           f"({time.perf_counter() - start:.1f} s)")
     print((Path(args.out) / "summary.csv").read_text(), end="")
     return 0
 
 
-def _cmd_bench(args: argparse.Namespace) -> int:
+def _bench(argv: list[str]) -> int:
     from quadilc import bench  # type: ignore[attr-defined]
 
-    return int(bench.main(args.rest))
+    return int(bench.main(argv))
+
+
+_EXAMPLES = """\
+examples:
+  quadilc reproduce                          the paper's experiment -> results/
+  quadilc run configs/circle.toml --out results/circle
+  quadilc check configs/realistic.toml       validate a scenario (or sweep) file
+  quadilc report results                     results/report.html, opens offline
+  quadilc sweep configs/sweep-smoke.toml --out sweep-out
+  quadilc bench sim                          benchmarks (quadilc bench --help)
+"""
+
+
+def _sub(sub: argparse._SubParsersAction, name: str, summary: str, example: str,
+         description: str = "") -> argparse.ArgumentParser:
+    """A subcommand whose --help ends with an example."""
+    return sub.add_parser(name, help=summary,
+                          description=textwrap.fill(description or summary + ".", 79),
+                          epilog=f"example:\n  {example}", formatter_class=_formatter)
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Examples kept as written; subcommand names measured at the indent they are drawn at
+    (argparse measures them two columns short, and wraps the longest onto its own line)."""
+
+    def __init__(self, prog: str):
+        super().__init__(prog, max_help_position=28)
+
+    def add_argument(self, action: argparse.Action) -> None:
+        super().add_argument(action)
+        if isinstance(action, argparse._SubParsersAction):
+            longest = max((len(a.dest) for a in action._get_subactions()), default=0)
+            self._action_max_length = max(self._action_max_length,
+                                          longest + self._current_indent + 2)
+
+
+def _formatter(prog: str) -> argparse.HelpFormatter:
+    return _Formatter(prog)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="quadilc", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("reproduce", help="fly the paper's experiment for every controller")
-    p.add_argument("--iterations", type=int, default=None, help="trials (default: config)")
-    p.add_argument("--out", default="results", help="results directory (default: results)")
+    parser = argparse.ArgumentParser(
+        prog="quadilc", description=__doc__.splitlines()[0], epilog=_EXAMPLES,
+        formatter_class=_formatter)
+    parser.add_argument("--version", action="version", version=f"quadilc {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                title="commands")
+    out_help = ("results directory: created, or an empty one, or one holding only quadilc "
+                "results (replaced); anything else is refused before flying")
+    p = _sub(sub, "reproduce", "fly the paper's experiment for every controller",
+             "quadilc reproduce --iterations 10 --out results-10",
+             "Fly the paper's experiment (configs/paper.toml: lemniscate, disturbance, six "
+             "controllers) and write the tables, logs and figures.")
+    p.add_argument("--iterations", type=int, default=None, metavar="N",
+                   help="trials per controller (default: the config's, 5)")
+    p.add_argument("--out", default="results", metavar="DIR",
+                   help=out_help + " (default: results)")
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help=argparse.SUPPRESS)
     p.set_defaults(func=_cmd_reproduce)
-    p = sub.add_parser("run", help="fly any scenario file")
-    p.add_argument("config")
-    p.add_argument("--out", default=None)
+    p = _sub(sub, "run", "fly any scenario file",
+             "quadilc run configs/circle.toml --out results/circle",
+             "Fly every controller of a scenario file (TOML) for its trials and print the "
+             "RMSE tables; with --out, also write the results directory.")
+    p.add_argument("config", metavar="SCENARIO.toml", help="scenario file (see configs/)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help=out_help + " (default: print only)")
     p.set_defaults(func=_cmd_run)
-    p = sub.add_parser("check", help="validate a scenario file")
-    p.add_argument("config")
+    p = _sub(sub, "check", "validate a scenario or sweep file without flying",
+             "quadilc check configs/paper.toml",
+             "Validate a scenario or sweep file: everything run (or sweep) would refuse is "
+             "refused here, with one line naming the key (exit 2).")
+    p.add_argument("config", metavar="FILE.toml", help="scenario file, or a sweep file")
     p.set_defaults(func=_cmd_check)
-    p = sub.add_parser("plot", help="redraw the plots of a results directory")
-    p.add_argument("dir")
+    p = _sub(sub, "plot", "redraw the figures of a results directory", "quadilc plot results")
+    p.add_argument("dir", metavar="DIR", help="a results directory written by quadilc")
     p.set_defaults(func=_cmd_plot)
-    p = sub.add_parser("report", help="write DIR/report.html (self-contained, offline)")
-    p.add_argument("dir")
+    p = _sub(sub, "report", "write DIR/report.html (self-contained, offline)",
+             "quadilc report results")
+    p.add_argument("dir", metavar="DIR", help="a results directory written by quadilc")
     p.set_defaults(func=_cmd_report)
-    p = sub.add_parser("analyze", help="convergence figures of each learning law")
-    p.add_argument("config")
-    p.add_argument("--window", type=float, default=2.0, help="seconds analyzed (default 2)")
+    p = _sub(sub, "analyze", "convergence figures of each learning law",
+             "quadilc analyze configs/paper.toml --window 2",
+             "Fly trial 1 of each learning controller and print the convergence figures of "
+             "its law on the lifted model of that closed loop.")
+    p.add_argument("config", metavar="SCENARIO.toml", help="scenario file")
+    p.add_argument("--window", type=float, default=2.0, metavar="S",
+                   help="seconds of the trial analyzed, from its start (default 2)")
     p.set_defaults(func=_cmd_analyze)
-    p = sub.add_parser("sweep", help="Monte Carlo sweep on Dask, resumable")
-    p.add_argument("sweep")
-    p.add_argument("--out", required=True, help="results directory (resumed if it exists)")
-    p.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of a Dask scheduler")
+    p = _sub(sub, "sweep", "Monte Carlo sweep on Dask, resumable",
+             "quadilc sweep configs/sweep-smoke.toml --out sweep-out",
+             "Fly every task of a sweep file (controllers x seeds x disturbances x ...), each "
+             "stored as it finishes: rerun the same command to resume a stopped sweep.")
+    p.add_argument("sweep", metavar="SWEEP.toml", help="sweep file (see configs/sweep-smoke)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="sweep store (resumed if it holds this sweep)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="a running Dask scheduler (default: a local cluster of 2 workers)")
     p.add_argument("--sequential", action="store_true", help="run in this process, no Dask")
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                    help="seconds for --scheduler to answer as a Dask scheduler (default 10)")
     p.add_argument("--worker-timeout", type=float, default=60.0, metavar="S",
                    help="seconds the cluster may have no worker while tasks wait (default 60)")
     p.set_defaults(func=_cmd_sweep)
-    p = sub.add_parser("bench", help="benchmarks: sim | mpc | learning | all [--json PATH]")
-    p.add_argument("rest", nargs=argparse.REMAINDER)
-    p.set_defaults(func=_cmd_bench)
+    # listed here for the overview; its arguments are the benchmark runner's own
+    _sub(sub, "bench", "benchmarks: sim | mpc | learning | batch | all [--json PATH]",
+         "quadilc bench sim --json bench.json")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
     try:
+        if argv[:1] == ["bench"]:
+            return _bench(argv[1:])  # its own parser: ``quadilc bench --help``
+        args = build_parser().parse_args(argv)
         return int(args.func(args))
     except (ConfigError, ValueError, OSError) as exc:
         print(f"quadilc: error: {exc}", file=sys.stderr)
@@ -249,5 +385,3 @@ def main(argv: list[str] | None = None) -> int:
         print(f"quadilc: interrupted; {exc}" if str(exc) else "quadilc: interrupted",
               file=sys.stderr)
         return 130
-
-

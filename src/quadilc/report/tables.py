@@ -46,7 +46,7 @@ def rmse_table(result: ExperimentResult) -> str:
         lines.append(f"{name:<22}{cells}  {_status(last):<20}{ptxt}")
     if partial:
         lines.append(PREFIX_NOTE)
-    return "\n".join(lines)
+    return "\n".join(line.rstrip() for line in lines)
 
 
 def convergence_table(result: ExperimentResult) -> str:
@@ -61,4 +61,4 @@ def convergence_table(result: ExperimentResult) -> str:
         lines.append(f"{name:<27}{vals}")
     if partial:
         lines.append(PREFIX_NOTE)
-    return "\n".join(lines)
+    return "\n".join(line.rstrip() for line in lines)

@@ -1,0 +1,120 @@
+"""What a newcomer meets on the command line: accurate help with examples, --version, progress
+that shows through a pipe, a notice while kernels compile, one line on Ctrl-C (issue 17)."""
+
+import shlex
+
+import pytest
+
+import quadilc
+from quadilc.cli import build_parser, main
+
+COMMANDS = {"reproduce", "run", "check", "plot", "report", "analyze", "sweep", "bench"}
+
+
+def _help(capsys, argv):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_top_level_help_lists_every_command_plainly(capsys):
+    out = _help(capsys, ["--help"])
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert set(sub.choices) == COMMANDS
+    for name in COMMANDS:
+        assert f"\n    {name} " in out, name
+    assert "``" not in out and "examples:" in out
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS - {"bench"}))
+def test_every_command_has_a_working_example(capsys, name):
+    out = _help(capsys, [name, "--help"])
+    assert "example:\n  quadilc " in out
+    example = out.split("example:\n  quadilc ", 1)[1].splitlines()[0]
+    args = build_parser().parse_args(shlex.split(example))  # the example parses
+    assert args.command == name
+    assert "``" not in out
+
+
+def test_positional_arguments_are_documented(capsys):
+    assert "SCENARIO.toml  scenario file" in _help(capsys, ["run", "--help"])
+    assert "--out DIR" in _help(capsys, ["run", "--help"])
+    assert "scenario file, or a sweep file" in _help(capsys, ["check", "--help"])
+
+
+def test_bench_help_is_the_benchmark_runners_own(capsys):
+    out = _help(capsys, ["bench", "--help"])
+    assert out.startswith("usage: quadilc bench") and "rest" not in out
+    assert "sim" in out and "--json" in out
+
+
+def test_version(capsys):
+    assert _help(capsys, ["--version"]).strip() == f"quadilc {quadilc.__version__}"
+
+
+@pytest.fixture
+def small(tmp_path):
+    f = tmp_path / "small.toml"
+    f.write_text("[reference]\ntype = 'circle'\n[grid]\nduration = 1.0\n"
+                 "[experiment]\ntrials = 2\ncontrollers = ['pid', 'mpc']\n")
+    return f
+
+
+def test_one_progress_line_per_trial_through_a_pipe(small, capsys, monkeypatch):
+    import quadilc._kernel_cache as kc
+
+    monkeypatch.setattr(kc, "is_warm", lambda path=None: True)
+    assert main(["run", str(small)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert [e.split(":")[0] for e in err] == ["pid trial 1/2", "pid trial 2/2",
+                                               "mpc trial 1/2", "mpc trial 2/2"]
+    assert all(" mm (completed)" in e and "RMSE " in e for e in err)
+
+
+def test_a_trial_that_did_not_complete_says_so_in_its_line(tmp_path, capsys):
+    f = tmp_path / "d.toml"
+    f.write_text("[reference]\ntype = 'circle'\n[grid]\nduration = 1.0\n"
+                 "[disturbance]\ntype = 'constant'\nvalue = [1.0, 0, 0, 0, 0, 0]\n"
+                 "[bounds]\nmax_position_error = 0.01\n"
+                 "[experiment]\ntrials = 1\ncontrollers = ['pid']\n")
+    assert main(["run", str(f)]) == 0
+    out, err = capsys.readouterr()
+    line = next(e for e in err.splitlines() if e.startswith("pid trial 1/1"))
+    assert "over the first" in line and "(diverged at t=" in line
+    assert "diverged at" in out and ")d" in out  # and the table marks it
+
+
+def test_compile_notice_only_on_a_cold_cache(small, capsys, monkeypatch):
+    import quadilc._kernel_cache as kc
+
+    monkeypatch.setattr(kc, "is_warm", lambda path=None: False)
+    assert main(["run", str(small)]) == 0
+    first = capsys.readouterr().err.splitlines()[0]
+    assert first == "quadilc: compiling kernels (first run, about 17 s); later runs reuse them"
+    small.write_text(small.read_text().replace("'mpc'", "'mpc-ilc'"))
+    assert main(["run", str(small)]) == 0
+    assert "about 30 s" in capsys.readouterr().err.splitlines()[0]
+    monkeypatch.setattr(kc, "is_warm", lambda path=None: True)
+    assert main(["run", str(small)]) == 0
+    assert "compiling" not in capsys.readouterr().err
+
+
+def test_a_terminal_gets_the_bar_not_lines(small, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    assert main(["run", str(small)]) == 0
+    assert "trial 1/2:" not in capsys.readouterr().err
+
+
+def test_ctrl_c_is_one_line_and_leaves_nothing(small, tmp_path, capsys, monkeypatch):
+    import quadilc.experiments.runner as runner
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "run_experiment", interrupted)
+    assert main(["run", str(small), "--out", str(tmp_path / "o" / "deep")]) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "quadilc: interrupted"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.toml"]
