@@ -213,3 +213,32 @@ def test_ctrl_c_prints_one_line_and_leaves_the_store_consistent(tiny, tmp_path):
     assert set(_cluster_helpers()) <= before  # the cluster went with it
     assert subprocess.run(cmd, capture_output=True).returncode == 0
     assert (out / "results.csv").read_text() == (reference / "results.csv").read_text()
+
+
+def test_temporaries_of_a_killed_sweep_are_cleaned_and_only_those(tmp_path):
+    f = tmp_path / "t.toml"
+    f.write_text(TINY.replace('controller = ["mpc", "mpc-ilc"]', 'controller = ["pid"]')
+                 .replace("seed = [0, 1]", "seed = [0]"))
+    spec = load_sweep(f)
+    out = tmp_path / "o"
+    run_sweep(spec, out, executor="sequential")
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    dead, alive = proc.pid, os.getppid()
+    stale = [out / f".results.csv.{dead}-0123abcd.tmp", out / "tasks" / f".00000.json."
+             f"{dead}-89abcdef.tmp", out / f".rmse_vs_seed.png.{dead}-00000000.tmp.png"]
+    kept = [out / f".summary.csv.{alive}-0123abcd.tmp", out / "notes.tmp"]
+    for p in stale + kept:
+        p.write_text("x")
+    run_sweep(spec, out, executor="sequential")
+    assert not any(p.exists() for p in stale) and all(p.exists() for p in kept)
+
+
+def test_an_uncreatable_store_is_one_line(tmp_path, capsys):
+    f = tmp_path / "t.toml"
+    f.write_text(TINY)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["sweep", str(f), "--out", str(blocker / "sub"), "--sequential"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("quadilc: error: --out ") and len(err.splitlines()) == 1

@@ -41,6 +41,7 @@ import json
 import logging
 import math
 import os
+import re
 import secrets
 import signal
 import threading
@@ -252,6 +253,23 @@ def _atomic_write(path: Path, text: str) -> None:
         raise
 
 
+#: A temporary file of :func:`_atomic_write` (or a figure being saved): ``.NAME.PID-HEX.tmp``.
+_TEMPORARY = re.compile(r"^\..+\.(\d+)-[0-9a-f]{8}\.tmp(\.png)?$")
+
+
+def _clean_stale_temporaries(directory: Path) -> None:
+    """Remove the temporary files a killed sweep left in ``directory`` (named by their pid)."""
+    for f in directory.iterdir():
+        m = _TEMPORARY.match(f.name)
+        if m and f.is_file() and not f.is_symlink():
+            try:
+                os.kill(int(m.group(1)), 0)
+            except ProcessLookupError:
+                f.unlink(missing_ok=True)
+            except (PermissionError, OSError):
+                pass  # alive (another user's), or unknowable: leave it
+
+
 class SweepStore:
     """``DIR/sweep.json`` (which sweep), ``DIR/tasks/<id>.json`` (one per finished task)."""
 
@@ -275,7 +293,13 @@ class SweepStore:
             elif any(self.dir.iterdir()):
                 raise SweepError(f"{directory}: exists and does not hold a quadilc sweep; "
                                  "refusing to overwrite it")
-        (self.dir / "tasks").mkdir(parents=True, exist_ok=True)
+        try:
+            (self.dir / "tasks").mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SweepError(f"--out {directory}: cannot create it: {exc.strerror or exc}") \
+                from None
+        for d in (self.dir, self.dir / "tasks"):
+            _clean_stale_temporaries(d)
         self.files: dict[str, FileRecord] = {}  # tables and figures written, by name
         if manifest.exists():
             try:
