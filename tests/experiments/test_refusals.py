@@ -213,3 +213,10 @@ def test_finite_check_names_nested_keys():
     doc["disturbance"]["gains"][2] = math.inf
     with pytest.raises(ConfigError, match=r"gains\[2\]: must be finite"):
         parse_config(doc)
+
+
+def test_reproduce_iterations_are_held_to_the_limits(tmp_path, capsys):
+    err = _one_line_error(capsys, ["reproduce", "--iterations", "5000", "--out",
+                                   str(tmp_path / "o")], "--iterations")
+    assert "limits.max_trials" in err
+    assert not (tmp_path / "o").exists()
