@@ -204,7 +204,8 @@ def test_ctrl_c_prints_one_line_and_leaves_the_store_consistent(tiny, tmp_path):
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
-    lines = err.strip().splitlines()
+    # through a pipe: one progress line per finished task, then the one line of the Ctrl-C
+    lines = [ln for ln in err.strip().splitlines() if not ln.startswith("task ")]
     assert len(lines) == 1 and lines[0].startswith("quadilc: interrupted; "), err
     stored = sorted(p.stem for p in (out / "tasks").glob("*.json"))
     assert f"{len(stored)} of 4 tasks stored" in lines[0]
