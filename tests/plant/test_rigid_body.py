@@ -413,14 +413,15 @@ _GROUPS = {"position": slice(0, 3), "velocity": slice(3, 6), "quaternion": slice
            "rates": slice(10, 13), "rotors": slice(13, 17)}
 
 
+@pytest.mark.parametrize(("name", "aero"), [("paper", True), ("paper", False),
+                                            ("hummingbird", True), ("crazyflie", True)])
 @pytest.mark.parametrize("horizon", [0.05, 0.1, 0.2])
-@pytest.mark.parametrize("name", ["paper", "hummingbird", "crazyflie"])
-def test_short_horizons_match_rotorpy(rotorpy_vehicles, name, horizon):
+def test_short_horizons_match_rotorpy(rotorpy_vehicles, name, aero, horizon):
     from rotorpy.vehicles.multirotor import Multirotor
 
     p = rotorpy_vehicles[name]
-    mine = RigidBodyQuadrotor(p)
-    veh = Multirotor(p.to_rotorpy(), aero=True, control_abstraction="cmd_ctbm",
+    mine = RigidBodyQuadrotor(p if aero else p.without_aerodynamics())
+    veh = Multirotor(p.to_rotorpy(), aero=aero, control_abstraction="cmd_ctbm",
                      integrator_kwargs={"method": "DOP853", "rtol": 1e-13, "atol": 1e-13})
     rng = np.random.default_rng(12)
     dt, period = 0.001, 0.01
