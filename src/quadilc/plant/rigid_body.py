@@ -428,31 +428,25 @@ class RigidBodyPlant(NamedTuple):
 
 
 # ---------------------------------------------------------------------- compiled kernels
-@numba.njit(cache=True, inline="always")
-def quat_to_matrix(qx, qy, qz, qw, r):  # type: ignore[no-untyped-def]
-    """Write the body-to-world rotation of unit quaternion [x y z w] into ``r`` (3, 3)."""
-    r[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r[0, 1] = 2.0 * (qx * qy - qz * qw)
-    r[0, 2] = 2.0 * (qx * qz + qy * qw)
-    r[1, 0] = 2.0 * (qx * qy + qz * qw)
-    r[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r[1, 2] = 2.0 * (qy * qz - qx * qw)
-    r[2, 0] = 2.0 * (qx * qz - qy * qw)
-    r[2, 1] = 2.0 * (qy * qz + qx * qw)
-    r[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
-
-
 @numba.njit(cache=True)
 def _rigid_rows(x, d, plant, out):  # type: ignore[no-untyped-def]
     """Rows 0..12 of dx/dt (position, velocity, quaternion, body rates) at x's rotor speeds."""
     qx, qy, qz, qw = x[6], x[7], x[8], x[9]
     wx, wy, wz = x[10], x[11], x[12]
-    r = np.empty((3, 3))
-    quat_to_matrix(qx, qy, qz, qw, r)
+    # body-to-world rotation as scalars (no allocation in the innermost kernel)
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qz * qw)
+    r02 = 2.0 * (qx * qz + qy * qw)
+    r10 = 2.0 * (qx * qy + qz * qw)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r12 = 2.0 * (qy * qz - qx * qw)
+    r20 = 2.0 * (qx * qz - qy * qw)
+    r21 = 2.0 * (qy * qz + qx * qw)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
     # body-frame airspeed (no wind): R^T v
-    vb0 = r[0, 0] * x[3] + r[1, 0] * x[4] + r[2, 0] * x[5]
-    vb1 = r[0, 1] * x[3] + r[1, 1] * x[4] + r[2, 1] * x[5]
-    vb2 = r[0, 2] * x[3] + r[1, 2] * x[4] + r[2, 2] * x[5]
+    vb0 = r00 * x[3] + r10 * x[4] + r20 * x[5]
+    vb1 = r01 * x[3] + r11 * x[4] + r21 * x[5]
+    vb2 = r02 * x[3] + r12 * x[4] + r22 * x[5]
     k_eta = plant.thrust_coefficient
     k_m = plant.yaw_moment_coefficient
     k_d = plant.rotor_drag_coefficient
@@ -492,9 +486,9 @@ def _rigid_rows(x, d, plant, out):  # type: ignore[no-untyped-def]
     out[0] = x[3]
     out[1] = x[4]
     out[2] = x[5]
-    out[3] = (r[0, 0] * fb0 + r[0, 1] * fb1 + r[0, 2] * fb2 - d[0]) / m
-    out[4] = (r[1, 0] * fb0 + r[1, 1] * fb1 + r[1, 2] * fb2 - d[1]) / m
-    out[5] = (r[2, 0] * fb0 + r[2, 1] * fb1 + r[2, 2] * fb2 - d[2]) / m - plant.gravity
+    out[3] = (r00 * fb0 + r01 * fb1 + r02 * fb2 - d[0]) / m
+    out[4] = (r10 * fb0 + r11 * fb1 + r12 * fb2 - d[1]) / m
+    out[5] = (r20 * fb0 + r21 * fb1 + r22 * fb2 - d[2]) / m - plant.gravity
     # quaternion [x y z w]: qdot = 1/2 [w omega + v x omega, -v . omega]
     out[6] = 0.5 * (qw * wx + qy * wz - qz * wy)
     out[7] = 0.5 * (qw * wy + qz * wx - qx * wz)
