@@ -402,6 +402,16 @@ def test_derivative_matches_rotorpy(rotorpy_vehicles, name, aero):
         pub = veh.statedot(_rotorpy_state(x), {"cmd_motor_speeds": cmd}, 0.01)
         assert np.allclose(got[3:6], pub["vdot"], rtol=1e-10, atol=1e-12)
         assert np.allclose(got[10:13], pub["wdot"], rtol=1e-10, atol=1e-10)
+        # the paper input allocated to rotor speeds as RotorPy's cmd_ctbm allocates it
+        u = random_input(rng, p) * rng.uniform(0.0, 3.0)
+        l_arm = p.input_arm_length
+        veh.control_abstraction = "cmd_ctbm"
+        theirs = veh.get_cmd_motor_speeds(_rotorpy_state(x), {
+            "cmd_thrust": u[0], "cmd_moment": np.array([l_arm * u[1], l_arm * u[2], u[3]])})
+        veh.control_abstraction = "cmd_motor_speeds"
+        assert np.allclose(mine.rotor_speed_command(u),
+                           np.clip(theirs, p.rotor_speed_min, p.rotor_speed_max),
+                           rtol=1e-12, atol=1e-9)
 
 
 #: Agreement required over a short open-loop horizon at the closed loop's 1 ms step
