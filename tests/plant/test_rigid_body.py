@@ -6,18 +6,16 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import numba
 import numpy as np
 import pytest
-from numba import types
-from numba.extending import overload
 from scipy.spatial.transform import Rotation
 
-from quadilc.plant.dynamics import Quadrotor
-from quadilc.plant.integrators import ActuatorModel, advance_period_with
+from quadilc.plant import integrators
+from quadilc.plant.dynamics import Quadrotor, paper_plant
 from quadilc.plant.mixer import mixer_matrix
 from quadilc.plant.params import QuadrotorParams
 from quadilc.plant.rigid_body import (
+    LOOP_STATE_DIM,
     ROTORPY_GRAVITY,
     RigidBodyParams,
     RigidBodyPlant,
@@ -27,7 +25,6 @@ from quadilc.plant.rigid_body import (
     euler_rates_from_body_rates,
     layout_geometry,
     paper_state_to_rigid,
-    rigid_body_advance_period,
     rigid_state_to_paper,
 )
 
@@ -194,17 +191,19 @@ def test_rotor_limits_and_faults():
 
 
 def test_period_contract_matches_the_paper_integrator_at_the_start():
-    """Same u, limits and efficiency: the same applied input as ``advance_period_with``."""
+    """Same u, limits, ceiling and efficiency: the same applied input as the paper plant's."""
     rng = np.random.default_rng(4)
-    act = ActuatorModel(PAPER)
+    paper = paper_plant(PAPER)
     for _ in range(50):
         u = rng.normal(size=4) * np.array([8.0, 2.0, 2.0, 0.05]) + np.array([8.0, 0, 0, 0])
         eff = rng.uniform(0.5, 1.0, 4)
-        x12 = np.zeros(12)
+        ceiling = rng.uniform(0.5, 1.0) * PAPER.max_rotor_thrust  # a fault may lower it
         d_half = np.zeros((3, 6))
-        applied_paper = advance_period_with(x12, np.zeros(4), u, d_half, 0.001, 1,
-                                            act.params_array, act.f_min, act.f_max, 0.0, eff)
-        _, applied = IDEAL.advance(IDEAL.hover_state(), u, 0.001, 1, efficiency=eff)
+        applied_paper = integrators.advance(paper, np.zeros(12), np.zeros(4), u, d_half,
+                                            0.001, 1, ceiling, eff)
+        x, act = np.empty(LOOP_STATE_DIM), np.empty(4)
+        integrators.reset(IDEAL.plant, x, act, np.zeros(12), np.full(4, 2.0))
+        applied = integrators.advance(IDEAL.plant, x, act, u, d_half, 0.001, 1, ceiling, eff)
         assert np.allclose(applied, applied_paper, rtol=1e-12, atol=1e-12)
 
 
@@ -332,32 +331,33 @@ def test_agrees_with_the_paper_plant_for_small_rates():
     assert 3.0 < g1 / g2 < 5.0  # quadratic in the input size
 
 
-# ---------------------------------------------------------------------- compile-time dispatch
-def _plant_period(plant, x, u, d_half, dt, n_sub, eff):  # type: ignore[no-untyped-def]
-    raise NotImplementedError
-
-
-@overload(_plant_period)
-def _plant_period_overload(plant, x, u, d_half, dt, n_sub, eff):  # type: ignore[no-untyped-def]
-    if isinstance(plant, types.BaseNamedTuple) and plant.instance_class is RigidBodyPlant:
-        def impl(plant, x, u, d_half, dt, n_sub, eff):  # type: ignore[no-untyped-def]
-            return rigid_body_advance_period(x, u, d_half, dt, n_sub, plant, eff)
-        return impl
-    return None
-
-
-@numba.njit
-def _generic_period(plant, x, u, d_half, dt, n_sub, eff):  # type: ignore[no-untyped-def]
-    return _plant_period(plant, x, u, d_half, dt, n_sub, eff)
-
-
-def test_bundle_dispatches_at_compile_time():
-    x = QUAD.hover_state()
-    u = np.array([9.0, 0.1, 0.0, 0.0])
-    y = x.copy()
-    applied = _generic_period(QUAD.plant, y, u, np.zeros((21, 6)), 0.001, 10, np.ones(4))
-    z, applied_ref = QUAD.advance(x, u, 0.001, 10)
-    assert np.array_equal(y, z) and np.array_equal(applied, applied_ref)
+# ---------------------------------------------------------------------- the closed loop's hooks
+def test_loop_plant_functions():
+    """``plant_reset``/``plant_period``/``plant_observe`` as the compiled loop calls them."""
+    assert integrators.STATE_SIZES[type(QUAD.plant)] == (18, 4)
+    bundle = integrators.plant_kernel(RB)
+    assert isinstance(bundle, RigidBodyPlant)
+    assert all(np.array_equal(a, b) for a, b in zip(bundle, QUAD.plant, strict=True))
+    x12 = np.array([0.5, -1.0, 2.0, 0.05, -0.1, math.pi - 0.01, 1.0, 0, 0, 0.1, 0, 3.0])
+    forces = np.array([1.5, 2.0, 2.5, 1.0])
+    x, act = np.empty(LOOP_STATE_DIM), np.empty(4)
+    integrators.reset(QUAD.plant, x, act, x12, forces)
+    assert np.allclose(act, forces, rtol=1e-12)
+    out = np.empty(12)
+    integrators.observe(QUAD.plant, x, out)
+    assert np.allclose(out, x12, atol=1e-12)
+    u = np.array([8.0, 0.1, 0.0, 0.01])
+    d_half = np.zeros((21, 6))
+    ref, applied_ref = QUAD.advance(x[:17], u, 0.001, 10)
+    applied = integrators.advance(QUAD.plant, x, act, u, d_half, 0.001, 10, math.inf,
+                                  np.ones(4))
+    assert np.array_equal(x[:17], ref) and np.array_equal(applied, applied_ref)
+    assert np.allclose(act, RB.thrust_coefficient * x[13:17] ** 2)
+    # the yaw turns past pi at 3 rad/s and stays continuous in what the loop observes
+    for _ in range(10):
+        integrators.advance(QUAD.plant, x, act, u, d_half, 0.001, 10, math.inf, np.ones(4))
+    integrators.observe(QUAD.plant, x, out)
+    assert out[5] > math.pi and out[5] == pytest.approx(rigid_state_to_paper(x[:17], 3.3)[5])
 
 
 # ---------------------------------------------------------------------- RotorPy

@@ -35,11 +35,16 @@ bundle (a NamedTuple) built by :meth:`RigidBodyParams.bundle`:
 
 * :func:`rigid_body_derivative` — ``f(x, Ω_cmd, d, plant, out)``;
 * :func:`rigid_body_advance_period` — one control period, the contract of
-  :func:`quadilc.plant.integrators.advance_period_with`;
+  :func:`quadilc.plant.integrators.plant_period`;
 * :func:`rigid_to_paper`, :func:`paper_to_rigid`, :func:`euler_rates_from_body_rates`,
   :func:`body_rates_from_euler_rates`, :func:`quat_to_euler_zyx`, :func:`euler_zyx_to_quat`.
 
 :class:`RigidBodyQuadrotor` wraps them for Python callers and tests.
+
+For the closed loop the module implements :func:`~quadilc.plant.integrators.plant_period`,
+``plant_observe`` and ``plant_reset`` for :class:`RigidBodyPlant` and registers
+``RigidBodyParams`` in ``PLANT_KERNELS`` (on import): the loop's plant state is the 17-state
+plus the continuous yaw (:data:`LOOP_STATE_DIM`), its actuator state the rotor thrusts (N).
 """
 
 from __future__ import annotations
@@ -52,7 +57,15 @@ from typing import Any, Literal, NamedTuple
 import numba
 import numpy as np
 
+from quadilc._dispatch import implements
 from quadilc._validate import array_shape, finite, nonnegative, positive
+from quadilc.plant.integrators import (
+    PLANT_KERNELS,
+    STATE_SIZES,
+    plant_observe,
+    plant_period,
+    plant_reset,
+)
 from quadilc.plant.params import QuadrotorParams
 
 STATE_DIM = 17
@@ -400,8 +413,8 @@ class RigidBodyParams:
 class RigidBodyPlant(NamedTuple):
     """:class:`RigidBodyParams` as the compiled kernels read them (built by ``bundle()``).
 
-    A numba kernel generic over plants can dispatch on this class at compile time
-    (``numba.extending.overload`` testing ``typ.instance_class is RigidBodyPlant``).
+    The closed loop's generic plant functions dispatch on this class at compile time
+    (:func:`quadilc._dispatch.implements`).
     Units as in :class:`RigidBodyParams`; ``input_to_forces`` (4, 4) maps the paper's input
     to rotor thrusts (N) and ``forces_to_input`` (4, 4) back.
     """
@@ -528,20 +541,20 @@ def rigid_body_derivative(x, rotor_speed_cmd, d, plant, out):  # type: ignore[no
 
 
 @numba.njit(cache=True)
-def rotor_speed_command(u_cmd, plant, efficiency, out):  # type: ignore[no-untyped-def]
+def rotor_speed_command(u_cmd, plant, ceiling, efficiency, out):  # type: ignore[no-untyped-def]
     """Rotor-speed commands (4,), rad/s, for the paper's input ``u_cmd`` (4,).
 
     The input is allocated to rotor thrusts by the plant's geometry, each clipped to
-    ``[k_η Ω_min², k_η Ω_max²]`` and scaled by ``efficiency[i]`` (a damaged rotor), then
-    ``Ω = √(F / k_η)``.
+    ``[k_η Ω_min², min(k_η Ω_max², ceiling)]`` (``ceiling`` N: a fault may lower the rotors'
+    maximum force) and scaled by ``efficiency[i]`` (a damaged rotor), then ``Ω = √(F / k_η)``.
     """
     a = plant.input_to_forces
     k_eta = plant.thrust_coefficient
     f_min = k_eta * plant.rotor_speed_min * plant.rotor_speed_min
-    f_max = k_eta * plant.rotor_speed_max * plant.rotor_speed_max
+    f_max = min(k_eta * plant.rotor_speed_max * plant.rotor_speed_max, ceiling)
     for i in range(4):
         f = a[i, 0] * u_cmd[0] + a[i, 1] * u_cmd[1] + a[i, 2] * u_cmd[2] + a[i, 3] * u_cmd[3]
-        f = min(max(f, f_min), f_max) * efficiency[i]
+        f = max(min(f, f_max), f_min) * efficiency[i]
         out[i] = math.sqrt(max(f, 0.0) / k_eta)
 
 
@@ -558,19 +571,19 @@ def input_from_rotor_speeds(rotor_speeds, plant, out):  # type: ignore[no-untype
 
 
 @numba.njit(cache=True)
-def rigid_body_advance_period(x, u_cmd, d_half, dt, n_sub, plant, efficiency):  # type: ignore[no-untyped-def]
+def rigid_body_advance_period(x, u_cmd, d_half, dt, n_sub, plant, ceiling, efficiency):  # type: ignore[no-untyped-def]
     """Advance the rigid-body state ``x`` (17,) in place over ``n_sub`` RK4 steps of ``dt`` s.
 
-    The contract of :func:`quadilc.plant.integrators.advance_period_with`: the commanded
-    paper input ``u_cmd`` (4,) is held over the period and turned into rotor-speed commands
-    (:func:`rotor_speed_command`, with ``efficiency`` (4,) per rotor); ``d_half``
+    The contract of :func:`quadilc.plant.integrators.plant_period`: the commanded paper input
+    ``u_cmd`` (4,) is held over the period and turned into rotor-speed commands
+    (:func:`rotor_speed_command`, rotor force ``ceiling`` N, ``efficiency`` (4,)); ``d_half``
     (2 n_sub + 1, 6) is the disturbance at half-step times. The rotor-speed lag is solved
     exactly (so every RK4 stage sees the exact rotor speeds); the quaternion is renormalised
     after each step. Returns the input the rotors applied at the start of the period (4,)
     (:func:`input_from_rotor_speeds`).
     """
     cmd = np.empty(4)
-    rotor_speed_command(u_cmd, plant, efficiency, cmd)
+    rotor_speed_command(u_cmd, plant, ceiling, efficiency, cmd)
     tau = plant.motor_time_constant
     if tau <= 0.0:
         for i in range(4):
@@ -721,6 +734,52 @@ def _batch_derivative(x, cmd, d, plant, out):  # type: ignore[no-untyped-def]
         rigid_body_derivative(x[k], cmd[k], d[k], plant, out[k])
 
 
+# ---------------------------------------------------------------------- the closed loop's plant
+#: Size of the plant state the closed loop keeps for this plant: the 17-state, then the yaw
+#: ψ (rad) of the last period on its continuous branch (the quaternion alone gives ψ only in
+#: (−π, π]; the controllers need it unwrapped, as the paper plant's state has it).
+LOOP_STATE_DIM = STATE_DIM + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _unwrap_near(angle, near):  # type: ignore[no-untyped-def]
+    return angle + 2.0 * math.pi * math.floor((near - angle) / (2.0 * math.pi) + 0.5)
+
+
+@implements(plant_period, RigidBodyPlant)
+def _loop_period(plant, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency):  # type: ignore[no-untyped-def]
+    # x: (18,) loop state; actuator: (4,) rotor thrusts k_η Ω², N, written at the period's end
+    applied = rigid_body_advance_period(x[:STATE_DIM], u_cmd, d_half, dt, n_sub, plant,
+                                        ceiling, efficiency)
+    e = np.empty(3)
+    quat_to_euler_zyx(x[6:10], e)
+    x[STATE_DIM] = _unwrap_near(e[2], x[STATE_DIM])
+    for i in range(4):
+        actuator[i] = plant.thrust_coefficient * x[13 + i] * x[13 + i]
+    return applied
+
+
+@implements(plant_observe, RigidBodyPlant)
+def _loop_observe(plant, x, out):  # type: ignore[no-untyped-def]
+    rigid_to_paper(x[:STATE_DIM], x[STATE_DIM], out)
+
+
+@implements(plant_reset, RigidBodyPlant)
+def _loop_reset(plant, x, actuator, state12, forces):  # type: ignore[no-untyped-def]
+    # rotor forces (N) become the rotor speeds that produce them, inside the speed range
+    speeds = np.empty(4)
+    for i in range(4):
+        w = math.sqrt(max(forces[i], 0.0) / plant.thrust_coefficient)
+        speeds[i] = min(max(w, plant.rotor_speed_min), plant.rotor_speed_max)
+        actuator[i] = plant.thrust_coefficient * speeds[i] * speeds[i]
+    paper_to_rigid(state12, speeds, x[:STATE_DIM])
+    x[STATE_DIM] = state12[5]
+
+
+STATE_SIZES[RigidBodyPlant] = (LOOP_STATE_DIM, 4)
+PLANT_KERNELS[RigidBodyParams] = RigidBodyParams.bundle
+
+
 _HEALTHY = np.ones(4)
 
 
@@ -787,7 +846,7 @@ class RigidBodyQuadrotor:
         eff = _HEALTHY if efficiency is None else np.ascontiguousarray(efficiency, dtype=float)
         if eff.shape != (4,):
             raise ValueError(f"efficiency: expected shape (4,), got {eff.shape}")
-        applied = rigid_body_advance_period(x, uu, dh, step, n, self.plant, eff)
+        applied = rigid_body_advance_period(x, uu, dh, step, n, self.plant, math.inf, eff)
         return _check_finite("state", x), applied
 
     def simulate(self, state: np.ndarray, u: np.ndarray, dt: float, n_sub: int, periods: int
@@ -806,7 +865,7 @@ class RigidBodyQuadrotor:
         out = np.empty(4)
         eff = _HEALTHY if efficiency is None else np.ascontiguousarray(efficiency, dtype=float)
         rotor_speed_command(np.ascontiguousarray(array_shape("u", u, (4,)).reshape(4)),
-                            self.plant, eff, out)
+                            self.plant, math.inf, eff, out)
         return out
 
     def input_from_rotor_speeds(self, rotor_speeds: np.ndarray) -> np.ndarray:
