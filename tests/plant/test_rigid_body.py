@@ -65,7 +65,7 @@ def random_input(rng: np.random.Generator, p: RigidBodyParams) -> np.ndarray:
 def test_paper_builder_matches_the_rotor_force_limits_and_mixer():
     assert RB.min_rotor_thrust == pytest.approx(PAPER.min_rotor_thrust, abs=1e-15)
     assert RB.max_rotor_thrust == pytest.approx(PAPER.max_rotor_thrust, rel=1e-14)
-    assert RB.yaw_moment_coefficient / RB.thrust_coefficient == pytest.approx(
+    assert RB.torque_coefficient / RB.thrust_coefficient == pytest.approx(
         PAPER.yaw_moment_coefficient, rel=1e-14)
     assert (RB.mass, RB.Ixx, RB.Iyy, RB.Izz, RB.gravity) == (
         PAPER.mass, PAPER.Ix, PAPER.Iy, PAPER.Iz, PAPER.gravity)

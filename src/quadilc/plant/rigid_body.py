@@ -129,7 +129,8 @@ class RigidBodyParams:
         rotor_positions: four rotor hubs relative to the centre of mass, body frame, m.
         rotor_directions: four signs (±1) of each rotor's reaction moment about body +z.
         thrust_coefficient: k_η, N/(rad/s)²; ``T_i = k_η Ω_i²``.
-        yaw_moment_coefficient: k_m, N·m/(rad/s)²; ``|M_z,i| = k_m Ω_i²``.
+        torque_coefficient: k_m, N·m/(rad/s)²; ``|M_z,i| = k_m Ω_i²`` (RotorPy's ``k_m``; not
+            ``QuadrotorParams.yaw_moment_coefficient``, which is the ratio k = k_m/k_η in m).
         rotor_speed_min, rotor_speed_max: bounds on each rotor speed, rad/s.
         motor_time_constant: τ_m of the rotor-speed lag, s (0: rotors reach their command at
             once).
@@ -149,7 +150,7 @@ class RigidBodyParams:
     rotor_positions: tuple[tuple[float, float, float], ...]
     rotor_directions: tuple[float, ...]
     thrust_coefficient: float
-    yaw_moment_coefficient: float
+    torque_coefficient: float
     rotor_speed_max: float
     input_arm_length: float
     rotor_speed_min: float = 0.0
@@ -166,7 +167,7 @@ class RigidBodyParams:
 
     def __post_init__(self) -> None:
         for name in ("mass", "Ixx", "Iyy", "Izz", "gravity", "thrust_coefficient",
-                     "yaw_moment_coefficient", "rotor_speed_max", "input_arm_length"):
+                     "torque_coefficient", "rotor_speed_max", "input_arm_length"):
             object.__setattr__(self, name, positive(name, getattr(self, name)))
         for name in ("Ixy", "Ixz", "Iyz"):
             object.__setattr__(self, name, finite(name, getattr(self, name)))
@@ -211,13 +212,14 @@ class RigidBodyParams:
         """The paper's vehicle ``params`` as a rigid body with rotor-speed motors.
 
         ``k_η = max_rotor_thrust / rotor_speed_max²`` and ``Ω_min = √(min_rotor_thrust/k_η)``,
-        so the rotor force limits are exactly ``params``'; ``k_m = k_η ·
-        yaw_moment_coefficient`` keeps the paper's ``M_i = k F_i``. The + layout puts the rotors
-        at ``arm_length`` as the paper numbers them; ``"x"`` puts them on the diagonals at the
-        same distance. ``motor_time_constant`` (s) defaults to ``params``' (there a lag on
-        rotor force, here on rotor speed). With ``aerodynamics``, the rotor-drag, inflow,
-        translational-lift and frame-drag coefficients give the same aerodynamic
-        acceleration per unit airspeed at hover as RotorPy's Hummingbird (its default vehicle):
+        so the rotor force limits are exactly ``params``'; ``k_m = k_η k`` (k the
+        ``params.yaw_moment_coefficient``) keeps the paper's ``M_i = k F_i``. The + layout puts
+        the rotors at ``arm_length`` as the paper numbers them; ``"x"`` puts them on the
+        diagonals at the same distance. ``motor_time_constant`` (s) defaults to ``params``'
+        (there a lag on rotor force, here on rotor speed). With ``aerodynamics``, the
+        rotor-drag, inflow, translational-lift and frame-drag coefficients give the same
+        aerodynamic acceleration per unit airspeed at hover as RotorPy's Hummingbird (its
+        default vehicle):
         ``k_d, k_z`` scaled by mass and inversely by hover rotor speed, ``k_h, c_D`` by mass.
 
         Raises ``ValueError`` when ``params`` has no finite upper rotor limit (the
@@ -247,7 +249,7 @@ class RigidBodyParams:
         return cls(mass=params.mass, Ixx=params.Ix, Iyy=params.Iy, Izz=params.Iz,
                    gravity=params.gravity, rotor_positions=pos, rotor_directions=dirs,
                    thrust_coefficient=k_eta,
-                   yaw_moment_coefficient=k_eta * params.yaw_moment_coefficient,
+                   torque_coefficient=k_eta * params.yaw_moment_coefficient,
                    rotor_speed_min=w_min, rotor_speed_max=w_max, motor_time_constant=tau,
                    input_arm_length=params.arm_length, **aero)
 
@@ -277,7 +279,7 @@ class RigidBodyParams:
                 Izz=quad_params["Izz"], Ixy=quad_params.get("Ixy", 0.0),
                 Ixz=quad_params.get("Ixz", 0.0), Iyz=quad_params.get("Iyz", 0.0),
                 gravity=gravity, rotor_positions=pos, rotor_directions=dirs,
-                thrust_coefficient=quad_params["k_eta"], yaw_moment_coefficient=quad_params["k_m"],
+                thrust_coefficient=quad_params["k_eta"], torque_coefficient=quad_params["k_m"],
                 rotor_speed_min=quad_params["rotor_speed_min"],
                 rotor_speed_max=quad_params["rotor_speed_max"],
                 motor_time_constant=quad_params["tau_m"],
@@ -320,7 +322,7 @@ class RigidBodyParams:
             "rI": np.zeros(3),
             "c_Dx": self.parasitic_drag[0], "c_Dy": self.parasitic_drag[1],
             "c_Dz": self.parasitic_drag[2],
-            "k_eta": self.thrust_coefficient, "k_m": self.yaw_moment_coefficient,
+            "k_eta": self.thrust_coefficient, "k_m": self.torque_coefficient,
             "k_d": self.rotor_drag_coefficient, "k_z": self.induced_inflow_coefficient,
             "k_h": self.translational_lift_coefficient,
             "k_flap": self.flapping_moment_coefficient,
@@ -349,7 +351,7 @@ class RigidBodyParams:
         """``[T, M_x, M_y, M_z] = A F`` from rotor thrusts F (N), shape (4, 4) (RotorPy's
         ``f_to_TM``)."""
         pos = np.asarray(self.rotor_positions)
-        k = self.yaw_moment_coefficient / self.thrust_coefficient
+        k = self.torque_coefficient / self.thrust_coefficient
         return np.vstack([np.ones(4), pos[:, 1], -pos[:, 0], k * np.asarray(self.rotor_directions)])
 
     @property
@@ -392,7 +394,7 @@ class RigidBodyParams:
             rotor_positions=np.ascontiguousarray(self.rotor_positions, dtype=float),
             rotor_directions=np.asarray(self.rotor_directions, dtype=float),
             thrust_coefficient=float(self.thrust_coefficient),
-            yaw_moment_coefficient=float(self.yaw_moment_coefficient),
+            torque_coefficient=float(self.torque_coefficient),
             rotor_speed_min=float(self.rotor_speed_min),
             rotor_speed_max=float(self.rotor_speed_max),
             motor_time_constant=float(self.motor_time_constant),
@@ -426,7 +428,7 @@ class RigidBodyPlant(NamedTuple):
     rotor_positions: np.ndarray  # (4, 3)
     rotor_directions: np.ndarray  # (4,)
     thrust_coefficient: float
-    yaw_moment_coefficient: float
+    torque_coefficient: float
     rotor_speed_min: float
     rotor_speed_max: float
     motor_time_constant: float
@@ -461,7 +463,7 @@ def _rigid_rows(x, d, plant, out):  # type: ignore[no-untyped-def]
     vb1 = r01 * x[3] + r11 * x[4] + r21 * x[5]
     vb2 = r02 * x[3] + r12 * x[4] + r22 * x[5]
     k_eta = plant.thrust_coefficient
-    k_m = plant.yaw_moment_coefficient
+    k_m = plant.torque_coefficient
     k_d = plant.rotor_drag_coefficient
     k_z = plant.induced_inflow_coefficient
     k_h = plant.translational_lift_coefficient
