@@ -146,7 +146,14 @@ class TrialLog(NamedTuple):
 @numba.njit(cache=True)
 def sense_period(k, data, st, out):  # type: ignore[no-untyped-def]
     """The measurement of period ``k`` into ``out`` (12,)."""
-    mode = data.sensor.mode[k]
+    plant_observe(data.plant, st.plant, st.scratch)
+    sense_from(k, data.sensor, st, st.scratch, out)
+
+
+@numba.njit(cache=True)
+def sense_from(k, sensor, st, true12, out):  # type: ignore[no-untyped-def]
+    """The measurement of period ``k`` into ``out`` (12,), given the true 12-state."""
+    mode = sensor.mode[k]
     if mode == MEAS_NAN:
         for i in range(12):
             out[i] = math.nan
@@ -160,8 +167,7 @@ def sense_period(k, data, st, out):  # type: ignore[no-untyped-def]
             for i in range(12):
                 out[i] = st.delivered[i]
             return
-    plant_observe(data.plant, st.plant, st.scratch)
-    measure(data.sensor.chain, k, st.scratch, st.sensing, out)
+    measure(sensor.chain, k, true12, st.sensing, out)
     for i in range(12):
         st.delivered[i] = out[i]
 

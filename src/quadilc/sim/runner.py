@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -18,12 +18,12 @@ from quadilc.control.base import CompiledController, CompiledFlight, Controller
 from quadilc.disturbances import Disturbance, MeasurementNoise, Zero
 from quadilc.plant.flatness import thrust_and_attitude
 from quadilc.plant.integrators import STATE_SIZES, plant_kernel, reset
-from quadilc.plant.mixer import input_from_forces, rotor_forces
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference
 from quadilc.sim import loop
 from quadilc.sim.autopilot import AUTOPILOT_STATE, AutopilotSettings, DirectInput
-from quadilc.sim.faults import Fault, schedule
+from quadilc.sim.external import ExternalPlant
+from quadilc.sim.faults import ActuatorSaturation, Fault, RotorLoss, schedule
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
 from quadilc.sim.sensing import (
@@ -84,7 +84,10 @@ class Scenario:
     """Everything about a flight except the controller.
 
     Attributes:
-        params: the true plant (controllers may hold a different model of it).
+        params: the true plant (controllers may hold a different model of it): the paper
+            model's :class:`QuadrotorParams`, another compiled plant's parameters (e.g.
+            :class:`~quadilc.plant.rigid_body.RigidBodyParams`), or an
+            :class:`~quadilc.sim.external.ExternalPlant` flown from Python (RotorPy).
         reference: desired position and yaw.
         disturbance: external forces and torques acting on the plant.
         grid: time grid.
@@ -103,7 +106,7 @@ class Scenario:
             are then thrust and body-rate or attitude setpoints (None: the paper's input).
     """
 
-    params: QuadrotorParams
+    params: QuadrotorParams | Any
     reference: Reference
     disturbance: Disturbance = field(default_factory=Zero)
     grid: TimeGrid = field(default_factory=TimeGrid)
@@ -119,6 +122,13 @@ class Scenario:
     def __post_init__(self) -> None:
         if self.initial not in ("reference", "rest"):
             raise ValueError(f"initial: expected 'reference' or 'rest', got {self.initial!r}")
+        if isinstance(self.params, ExternalPlant):
+            refused = [f.describe() for f in self.faults
+                       if isinstance(f, RotorLoss | ActuatorSaturation)]
+            if refused or self.latency is not None or self.autopilot is not None:
+                raise ValueError("params: an external plant flies without rotor faults, "
+                                 "latency or a simulated autopilot (its command interface is "
+                                 "its own)")
         if self.estimator is not None and self.noise is not None:
             raise ValueError("noise: with a state estimator the sensors' noise is the "
                              "estimator's; leave noise out")
@@ -147,10 +157,11 @@ def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCo
 
 def initial_rotor_forces(params: QuadrotorParams, reference: Reference, state: np.ndarray,
                          mode: InitialCondition) -> np.ndarray:
-    """Rotor forces (4,), N, that hold the initial state's thrust (level at rest)."""
+    """Rotor forces (4,), N, that hold the initial state's thrust (level at rest): equal,
+    a quarter of the thrust each."""
     acc = np.zeros(3) if mode == "rest" else reference.evaluate(0.0).acceleration[0]
     thrust, _, _ = thrust_and_attitude(acc, state[5], params.mass, params.gravity)
-    return rotor_forces(np.array([float(thrust), 0.0, 0.0, 0.0]), params)
+    return np.full(4, 0.25 * float(thrust))
 
 
 @dataclass(frozen=True)
@@ -223,19 +234,22 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
     latency = scenario.latency if scenario.latency is not None else Latency()
     effective = latency.effective_steps(n, n_sub, grid.control_period, trial)
     pending = int(math.ceil((latency.delay + latency.jitter) / grid.control_period)) + 2
-    faults = schedule(scenario.faults, grid, float(params.max_rotor_thrust))
+    faults = schedule(scenario.faults, grid, float(getattr(params, "max_rotor_thrust", math.inf)))
     if scenario.faults:
         d_half = d_half.copy()
         d_half[:, :3] += faults.extra_force
-    plant = plant_kernel(params)
-    size, act_size = STATE_SIZES[type(plant)]
     x12 = initial_state(params, scenario.reference, scenario.initial)
     forces = initial_rotor_forces(params, scenario.reference, x12, scenario.initial)
     if scenario.variation is not None:
         x12 = x12 + deviation
         faults = replace(faults, efficiency=faults.efficiency * thrust_scale)
-    plant0, actuator0 = np.empty(size), np.empty(act_size)
-    reset(plant, plant0, actuator0, x12, forces)
+    if isinstance(params, ExternalPlant):  # flown from Python: its state is its own
+        plant, plant0, actuator0 = None, x12.copy(), forces.copy()
+    else:
+        plant = plant_kernel(params)
+        size, act_size = STATE_SIZES[type(plant)]
+        plant0, actuator0 = np.empty(size), np.empty(act_size)
+        reset(plant, plant0, actuator0, x12, forces)
     ref = scenario.reference.evaluate(grid.times)
     data = loop.LoopData(
         plant=plant, disturbance=d_half, plant_dt=grid.plant_dt, substeps=n_sub,
@@ -245,7 +259,7 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
         bounds=scenario.bounds.kernel(),
         autopilot=(DirectInput() if scenario.autopilot is None
                    else scenario.autopilot.bundle(params, grid.plant_dt)))
-    command0 = input_from_forces(forces, params)
+    command0 = np.array([forces.sum(), 0.0, 0.0, 0.0])
     if scenario.autopilot is not None:  # the setpoint that holds the initial state
         command0[1:] = x12[3:6] if scenario.autopilot.mode == "attitude" else 0.0
     return PreparedTrial(data, x12, plant0, actuator0, np.asarray(ref.yaw, dtype=float),
@@ -282,7 +296,10 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
     check_controller(scenario, controller)
     prep = prepare(scenario, trial)
     controller.begin_trial()
-    if isinstance(controller, CompiledController):
+    if isinstance(scenario.params, ExternalPlant):
+        log = prep.new_log(0)
+        code, k = _fly_external(prep, scenario.params, controller, log)
+    elif isinstance(controller, CompiledController):
         spec = controller.kernel_spec()
         log = prep.new_log(spec.state.shape[0])
         code, k = loop.fly(0, prep.data, spec.bundle, spec.state,
@@ -312,6 +329,34 @@ def _fly_python(prep: PreparedTrial, controller: Controller, log: loop.TrialLog
             log.inputs[k] = u if u.shape == (4,) else np.nan
             return loop.BAD_COMMAND, k
         code = loop.actuate_period(k, data, st, np.ascontiguousarray(u), log)
+        if code != loop.GO:
+            return code, k
+    return loop.GO, prep.steps
+
+
+def _fly_external(prep: PreparedTrial, plant: ExternalPlant, controller: Controller,
+                  log: loop.TrialLog) -> tuple[int, int]:
+    data, st = prep.data, prep.new_state()
+    s = data.substeps
+    period = data.plant_dt * s
+    plant.plant.reset(prep.state0, 0.0)
+    meas = np.empty(12)
+    log.actuator[:] = np.nan  # the plant's own actuator state is not observed
+    for k in range(prep.steps):
+        true12 = np.ascontiguousarray(plant.plant.state12(), dtype=float)
+        loop.sense_from(k, data.sensor, st, true12, meas)
+        log.measurements[k] = meas
+        u = np.asarray(controller.compute(k * period, meas.copy()), dtype=float)
+        if u.shape != (4,) or not np.all(np.isfinite(u)):
+            log.inputs[k] = u if u.shape == (4,) else np.nan
+            return loop.BAD_COMMAND, k
+        log.inputs[k] = u
+        log.applied[k] = plant.advance(u, data.disturbance[2 * k * s: 2 * (k + 1) * s + 1],
+                                       data.plant_dt, s)
+        x = np.ascontiguousarray(plant.plant.state12(), dtype=float)
+        log.states[k + 1] = x
+        log.plant_states[k + 1] = x
+        code = loop.violation(x, data.reference[k + 1], data.bounds)
         if code != loop.GO:
             return code, k
     return loop.GO, prep.steps
