@@ -196,7 +196,6 @@ def _umask_mode(mode: int) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from quadilc.experiments.registry import make_controller
     from quadilc.learning.analysis import analyze_learning
     from quadilc.learning.controller import LearningController
     from quadilc.sim.runner import run_trial
@@ -215,8 +214,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     print(f"{'controller':<22}{'law':<18}{'rho(Q(I-LP))':>14}{'||Q(I-LP)||2':>14}"
           f"{'||I-PL||2':>11}")
     for name in cfg.controllers:
-        ctl = make_controller(name, sc.reference, cfg.model, sc.grid.control_period,
-                              sc.grid.duration)
+        ctl = cfg.controller(name)
         if not isinstance(ctl, LearningController):
             continue
         run_trial(sc, ctl)

@@ -7,8 +7,9 @@ the scenario here, and the run's size is held to :class:`Limits` (``[limits]``).
 Seeds: every random component that names no ``seed`` of its own (a ``dryden`` disturbance
 part, the ``[noise]`` table) gets one derived from ``[experiment] seed`` (default 0):
 ``SeedSequence([seed, i]).generate_state(1)[0]``, with i = 0 for the noise and i = 1, 2, ...
-for the random disturbance parts in document order. So changing ``[experiment] seed`` redraws
-every such component, and each gets its own stream. The derived seeds are written into
+for the random disturbance parts in document order, i = 101, 102, 103 for ``[latency]``,
+``[estimator]`` and ``[variation]``. So changing ``[experiment] seed`` redraws every such
+component, and each gets its own stream. The derived seeds are written into
 :attr:`ExperimentConfig.raw` (and so into ``summary.json``).
 """
 
@@ -25,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from quadilc.control.controllers import FeedbackController
 from quadilc.disturbances import (
     Disturbance,
     MeasurementNoise,
@@ -33,11 +35,15 @@ from quadilc.disturbances import (
 )
 from quadilc.disturbances.registry import DISTURBANCES
 from quadilc.experiments.registry import CONTROLLERS, LEARNING, make_controller
+from quadilc.learning.controller import LearningController
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference, make_reference
+from quadilc.sim.autopilot import AutopilotSettings
+from quadilc.sim.external import ExternalPlant
 from quadilc.sim.faults import make_fault
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import SafetyBounds, Scenario
+from quadilc.sim.sensing import Latency, StateEstimator, TrialVariation
 
 
 class ConfigError(ValueError):
@@ -46,9 +52,11 @@ class ConfigError(ValueError):
 
 SCHEMA: dict[str, set[str]] = {
     "": {"name", "description", "vehicle", "model", "reference", "disturbance", "noise",
-         "grid", "experiment", "bounds", "faults", "limits"},
+         "grid", "experiment", "bounds", "faults", "limits", "autopilot", "latency",
+         "estimator", "variation"},
     "vehicle": {"preset", "thrust_to_weight", "motor_time_constant", "mass", "arm_length", "Ix",
-                "Iy", "Iz", "gravity", "yaw_moment_coefficient"},
+                "Iy", "Iz", "gravity", "yaw_moment_coefficient", "plant", "layout",
+                "aerodynamics", "rotor_speed_max"},
     "model": {"mass_scale", "inertia_scale"},
     "grid": {"duration", "control_period", "plant_substeps", "initial"},
     "experiment": {"trials", "controllers", "seed"},
@@ -99,6 +107,13 @@ class ExperimentConfig:
     seed: int
     raw: dict[str, Any] = field(default_factory=dict)  # the document, derived seeds filled in
     limits: Limits = field(default_factory=Limits)
+    output: str = "moments"  # what the controllers command (the autopilot's setpoints)
+
+    def controller(self, name: str) -> FeedbackController | LearningController:
+        """A fresh controller ``name`` for this experiment's flight."""
+        grid = self.scenario.grid
+        return make_controller(name, self.scenario.reference, self.model, grid.control_period,
+                               grid.duration, self.output)
 
 
 def _check_keys(table: dict[str, Any], section: str) -> None:
@@ -222,6 +237,62 @@ def vehicle_from(table: dict[str, Any]) -> QuadrotorParams:
     return params
 
 
+PLANTS = ("paper", "rigid-body", "rotorpy")
+
+
+def plant_from(table: dict[str, Any], params: QuadrotorParams, command: str) -> Any:
+    """The flown plant of ``[vehicle]``: the paper model itself, the compiled rigid body built
+    from it, or RotorPy's (an external plant flown through ``command``)."""
+    plant = table.get("plant", "paper")
+    if plant not in PLANTS:
+        raise ConfigError(f"vehicle.plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
+    if plant == "paper":
+        for key in ("layout", "aerodynamics", "rotor_speed_max"):
+            if key in table:
+                raise ConfigError(f"vehicle.{key}: only for plant = 'rigid-body' or 'rotorpy'")
+        return params
+    from quadilc.plant.rigid_body import RigidBodyParams
+
+    layout = table.get("layout", "plus")
+    if layout not in ("plus", "x"):
+        raise ConfigError(f"vehicle.layout: expected 'plus' or 'x', got {layout!r}")
+    aero = table.get("aerodynamics", True)
+    if not isinstance(aero, bool):
+        raise ConfigError(f"vehicle.aerodynamics: expected true or false, got {aero!r}")
+    try:
+        rb = RigidBodyParams.from_quadrotor(
+            params, layout=layout, aerodynamics=aero,
+            rotor_speed_max=_number(table, "vehicle", "rotor_speed_max", 1000.0))
+    except ValueError as exc:
+        raise ConfigError(f"vehicle.{exc}") from None
+    if plant == "rigid-body":
+        return rb
+    from quadilc.plant.rotorpy_backend import RotorPyPlant, rotorpy_available
+
+    if not rotorpy_available():
+        raise ConfigError("vehicle.plant: 'rotorpy' needs RotorPy (pip install "
+                          "'quadilc[rotorpy]')")
+    return ExternalPlant(RotorPyPlant(rb, aero=aero), command, params.mass, params.gravity)
+
+
+def _settings(raw: dict[str, Any], key: str, cls: type, seed: int | None = None) -> Any:
+    """A settings dataclass from an optional table, errors naming the key (None if absent)."""
+    if key not in raw:
+        return None
+    table = dict(_table(raw, key))
+    names = {f.name for f in dataclasses.fields(cls)}
+    for k in table:
+        if k not in names:
+            raise ConfigError(f"{key}.{k}: unknown key; expected one of {', '.join(sorted(names))}")
+    if seed is not None and "seed" in names and "seed" not in table:
+        table["seed"] = raw[key]["seed"] = seed  # recorded with the results
+    try:
+        return cls(**table)
+    except (TypeError, ValueError) as exc:
+        msg = str(exc)
+        raise ConfigError(msg if msg.startswith(key) else f"{key}.{msg}") from None
+
+
 def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfig:
     """Validate a parsed TOML document into an :class:`ExperimentConfig`.
 
@@ -300,17 +371,41 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
                        make_fault({}, f"faults[{i}]") for i, f in enumerate(fault_specs))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    scenario = Scenario(params=params, reference=reference, disturbance=disturbance, grid=grid,
-                        initial=initial, noise=noise, bounds=bounds, faults=faults)
+    autopilot = _settings(raw, "autopilot", AutopilotSettings)
+    output = autopilot.mode if autopilot is not None else "moments"
+    plant = plant_from(_table(raw, "vehicle"), params, output)
+    if isinstance(plant, ExternalPlant) and autopilot is not None:
+        extra = set(_table(raw, "autopilot")) - {"mode"}
+        if extra:
+            raise ConfigError(f"autopilot.{sorted(extra)[0]}: RotorPy's plant runs its own "
+                              "inner loop; only autopilot.mode applies")
+        autopilot = None  # the plant's own
+    elif autopilot is not None:
+        try:
+            autopilot.bundle(plant, grid.plant_dt)
+        except ValueError as exc:
+            raise ConfigError(f"autopilot.{exc}") from None
+    latency = _settings(raw, "latency", Latency, _derive_seed(seed, 101))
+    estimator = _settings(raw, "estimator", StateEstimator, _derive_seed(seed, 102))
+    variation = _settings(raw, "variation", TrialVariation, _derive_seed(seed, 103))
+    try:
+        scenario = Scenario(
+            params=plant, reference=reference, disturbance=disturbance, grid=grid,
+            initial=initial, noise=noise, bounds=bounds, faults=faults, latency=latency,
+            estimator=estimator, variation=variation, autopilot=autopilot)
+    except ValueError as exc:  # a combination the scenario refuses: named by its first key
+        msg = str(exc)
+        raise ConfigError(msg if msg.split(":")[0] in SCHEMA else f"vehicle.{msg}") from None
     for c in controllers:  # what run does first: a controller that cannot fly this is refused
         try:
-            make_controller(c, reference, model, grid.control_period, grid.duration)
+            make_controller(c, reference, model, grid.control_period, grid.duration, output)
         except ValueError as exc:
-            raise ConfigError(f"grid.control_period: controller {c!r} cannot fly this grid "
-                              f"({exc})") from None
+            field_name = "autopilot.mode" if str(exc).startswith("output") else \
+                "grid.control_period"
+            raise ConfigError(f"{field_name}: controller {c!r} cannot fly this ({exc})") from None
     return ExperimentConfig(name=str(raw.get("name", name)), scenario=scenario, model=model,
                             controllers=tuple(controllers), trials=trials, seed=seed, raw=raw,
-                            limits=limits)
+                            limits=limits, output=output)
 
 
 def _grid(grid_t: dict[str, Any], limits: Limits, trials: int,

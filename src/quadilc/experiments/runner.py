@@ -6,7 +6,6 @@ import time
 from collections.abc import Callable
 
 from quadilc.experiments.config import ExperimentConfig
-from quadilc.experiments.registry import make_controller
 from quadilc.results import ControllerRun, ExperimentResult
 from quadilc.sim.result import TrialResult
 from quadilc.sim.runner import run_trial
@@ -27,8 +26,7 @@ def run_experiment(config: ExperimentConfig,
     result = ExperimentResult(config.name, config.raw, config.trials, config.seed)
     sc = config.scenario
     for name in config.controllers:
-        ctl = make_controller(name, sc.reference, config.model, sc.grid.control_period,
-                              sc.grid.duration)
+        ctl = config.controller(name)
         start = time.perf_counter()
         trials = []
         for j in range(config.trials):

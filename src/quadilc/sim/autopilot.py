@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -84,19 +84,29 @@ class AutopilotSettings:
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
 
-    def bundle(self, params: QuadrotorParams, plant_dt: float) -> RateAutopilot | AttitudeAutopilot:
+    def bundle(self, params: Any, plant_dt: float) -> RateAutopilot | AttitudeAutopilot:
+        """The kernel bundle on the vehicle ``params`` (the paper model's or a rigid body's:
+        the firmware knows its own inertia and rotor limits) with plant steps of
+        ``plant_dt`` s."""
         every = int(round(1.0 / (self.rate_hz * plant_dt)))
         if every < 1 or abs(every * plant_dt * self.rate_hz - 1.0) > 1e-9:
             raise ValueError(f"rate_hz: {self.rate_hz} Hz does not divide the plant rate "
                              f"{1.0 / plant_dt:g} Hz")
         rates = RateAutopilot(self.rate_gain, self.rate_integral, self.rate_damping, every,
-                              every * plant_dt, float(params.Ix), float(params.Iy),
-                              float(params.Iz), float(params.arm_length),
-                              float(params.yaw_moment_coefficient),
-                              float(params.min_rotor_thrust), float(params.max_rotor_thrust))
+                              every * plant_dt, *_vehicle_constants(params))
         if self.mode == "rates":
             return rates
         return AttitudeAutopilot(rates, self.attitude_gain, self.max_rate)
+
+
+def _vehicle_constants(p: Any) -> tuple[float, ...]:
+    """(Ix, Iy, Iz, l, k, F_min, F_max) of a paper-model or rigid-body vehicle (SI units)."""
+    if isinstance(p, QuadrotorParams):
+        return (p.Ix, p.Iy, p.Iz, p.arm_length, p.yaw_moment_coefficient,
+                p.min_rotor_thrust, p.max_rotor_thrust)
+    return (p.Ixx, p.Iyy, p.Izz, p.input_arm_length,
+            p.torque_coefficient / p.thrust_coefficient, p.min_rotor_thrust,
+            p.max_rotor_thrust)
 
 
 class RateAutopilot(NamedTuple):

@@ -129,6 +129,8 @@ class Scenario:
                 raise ValueError("params: an external plant flies without rotor faults, "
                                  "latency or a simulated autopilot (its command interface is "
                                  "its own)")
+        elif self.autopilot is not None:
+            self.autopilot.bundle(self.params, self.grid.plant_dt)  # its rate fits the plant's
         if self.estimator is not None and self.noise is not None:
             raise ValueError("noise: with a state estimator the sensors' noise is the "
                              "estimator's; leave noise out")
