@@ -62,7 +62,9 @@ def machine() -> str:
 
 
 def shipped() -> list[Path]:
-    return sorted(p for p in CONFIGS.glob("*.toml") if "base" not in p.read_text())
+    """Every shipped scenario (not sweeps), but RotorPy's (slow; tested on its own)."""
+    return sorted(p for p in CONFIGS.glob("*.toml")
+                  if "base" not in p.read_text() and '"rotorpy"' not in p.read_text())
 
 
 def main() -> int:
