@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from quadilc.cli import main
+from quadilc.report.palette import controller_colors
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -42,6 +43,12 @@ def test_report_renders_in_headless_chromium_without_console_errors(results, tmp
     assert 'data-rendered="yes"' in proc.stdout
     console = [line for line in proc.stderr.splitlines() if ":CONSOLE" in line]
     assert console == []
+    # the drawn chart: its axes are labelled with units, each controller in its palette colour
+    dom = proc.stdout
+    assert ">3-D RMSE (m)</text>" in dom and ">trial</text>" in dom
+    for name, color in controller_colors(["mpc", "mpc-ilc"]).items():
+        assert f'stroke="{color}"' in dom and f">{name}</text>" in dom
+    assert "desired</span>" in dom and "trial 2 (mpc)</span>" in dom  # the path key
 
 
 def test_report_refuses_a_directory_without_results(tmp_path, capsys):
