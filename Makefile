@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= results
 
-.PHONY: reproduce test lint bench clean
+.PHONY: reproduce test lint bench clean docs
 
 $(BIN)/quadilc: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,3 +25,11 @@ bench: $(BIN)/quadilc
 
 clean:
 	rm -rf $(VENV) $(OUT)
+
+# The API reference and the notes in docs/ into docs/_build/html, warnings as errors.
+docs: $(BIN)/sphinx-build
+	$(BIN)/sphinx-build -W --keep-going -b html -q docs docs/_build/html
+
+$(BIN)/sphinx-build: $(BIN)/quadilc
+	$(BIN)/pip install --quiet -e ".[docs]"
+	@touch $@

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-#: The desired (reference) path: black, drawn dashed.
+#: The colour of the desired (reference) path, drawn dashed.
 DESIRED_COLOR = "#000000"
-#: Trial 1 in path figures: a neutral grey under the last trial's controller colour.
+#: The colour of trial 1 in path figures, a neutral grey under the last trial's colour.
 FIRST_TRIAL_COLOR = "#a0a0a0"
 
-#: Fixed colours of the registry's controllers (hex RGB). No grey or black: those are the
-#: desired path and trial 1.
+#: Fixed colours of the registry's controllers (hex RGB), never grey or black, which are
+#: the desired path and trial 1.
 KNOWN: dict[str, str] = {
     "pid": "#1f77b4",
     "mpc": "#ff7f0e",
