@@ -21,6 +21,7 @@ import quadilc  # noqa: E402
 
 project = "quadilc"
 author = "the quadilc authors"
+copyright = "the quadilc authors"  # noqa: A001 (Sphinx's name)
 release = version = quadilc.__version__
 
 extensions = ["sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.viewcode", "myst_parser"]
@@ -140,15 +141,18 @@ def _automodule(name: str) -> str:
 def _public_face() -> str:
     """The names ``quadilc`` exports (its ``__all__``), linked to where they are described."""
     names = list(getattr(quadilc, "__all__", []))
-    lines = [_title("The quadilc package"), _automodule("quadilc")]
+    # the package's docstring only: its names are described where they are defined
+    lines = [_title("The quadilc package"), ".. automodule:: quadilc\n   :no-members:\n\n"]
     if names:
         lines.append("Exported by ``import quadilc``:\n\n")
         for n in names:
             obj = getattr(quadilc, n)
             module = getattr(obj, "__module__", None)
             qual = getattr(obj, "__qualname__", None)
+            doc = (getattr(obj, "__doc__", None) or "").strip().split("\n")[0]
+            summary = f": {_escape_bars(doc)}" if module and qual and doc else ""
             if module and qual and module != "quadilc":
-                lines.append(f"- :py:obj:`{n} <{module}.{qual}>`\n")
+                lines.append(f"- :py:obj:`{n} <{module}.{qual}>`{summary}\n")
             else:
                 lines.append(f"- ``{n}``\n")
     return "".join(lines)

@@ -38,10 +38,9 @@ from typing import TextIO
 
 import numpy as np
 
-from quadilc.experiments.registry import make_controller
+from quadilc import Lemniscate, QuadrotorParams, make_controller
 from quadilc.plant.flatness import thrust_and_attitude
-from quadilc.plant.params import QuadrotorParams
-from quadilc.references import Lemniscate, Reference
+from quadilc.references import Reference
 
 CONTROL_PERIOD = 0.01  # s: the controller runs at 100 Hz
 SUBSTEPS = 10  # the simulator integrates at 1 kHz
