@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
+from matplotlib.ticker import LogFormatterSciNotation, MaxNLocator  # noqa: E402
 
 from quadilc.report.palette import DESIRED_COLOR, FIRST_TRIAL_COLOR, controller_colors  # noqa: E402
 
@@ -84,17 +84,17 @@ def figures(result: Result) -> dict[str, Figure]:
     return out
 
 
+class _PlainLogFormatter(LogFormatterSciNotation):
+    """Log-axis tick labels as plain numbers (0.05, not 5×10⁻²), on the ticks matplotlib's
+    own formatter would label."""
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        return f"{x:g}" if super().__call__(x, pos) else ""
+
+
 def _plain_log(ax: Axes) -> None:
-    """Log-scale y tick labels as plain numbers (0.05, not 5×10⁻²), on the ticks matplotlib
-    chose to label."""
-    for which, fmt in (("major", ax.yaxis.get_major_formatter()),
-                       ("minor", ax.yaxis.get_minor_formatter())):
-        def plain(v: float, pos: int | None, fmt: Any = fmt) -> str:
-            return f"{v:g}" if fmt(v, pos) else ""
-        if which == "major":
-            ax.yaxis.set_major_formatter(FuncFormatter(plain))
-        else:
-            ax.yaxis.set_minor_formatter(FuncFormatter(plain))
+    ax.yaxis.set_major_formatter(_PlainLogFormatter())
+    ax.yaxis.set_minor_formatter(_PlainLogFormatter(labelOnlyBase=False))
 
 
 def _colors(result: Result) -> dict[str, str]:
@@ -195,7 +195,7 @@ def error_figure(result: Result) -> Figure | None:
         fig, axes = plt.subplots(len(which), 1, figsize=(10, 3.2 * len(which) + 0.6),
                                  sharex=True, sharey=True, layout="constrained", squeeze=False)
         positive = []
-        notes: dict[str, list[str]] = {}
+        notes: dict[str, list[tuple[int, str]]] = {}
         for ax, j in zip(axes[:, 0], which, strict=True):
             curves = {}
             for name, run in result.runs.items():
@@ -208,7 +208,7 @@ def error_figure(result: Result) -> Figure | None:
                 ax.semilogy(t.times, np.where(err > 0, err, np.nan), color=colors[name], lw=1.0)
                 if not t.status.ok:
                     ax.semilogy(t.times[-1], err[-1], "x", color=colors[name], ms=9, mew=2)
-                    notes.setdefault(name, []).append(f"trial {j + 1} {_ended_early(t)}")
+                    notes.setdefault(name, []).append((j + 1, _ended_early(t)))
             same = _coinciding(curves)
             ax.set_title(f"trial {j + 1}" + (f" (identical curves: {same})" if same else ""))
             ax.set_ylabel("|position error| (m)")
@@ -223,8 +223,18 @@ def error_figure(result: Result) -> Figure | None:
             axes[0, 0].set_ylim(bottom=floor)
         fig.suptitle("position error, 3-D distance to the desired path")
         _outside_legend(fig, _controller_handles(
-            result, {n: "\n".join(v) for n, v in notes.items()}))
+            result, {n: _join_notes(v) for n, v in notes.items()}))
     return fig
+
+
+def _join_notes(notes: list[tuple[int, str]]) -> str:
+    """'trials 1, 5 diverged at 0.1 s' from [(1, 'diverged at 0.1 s'), (5, ...)]: one line
+    per distinct ending."""
+    by_text: dict[str, list[int]] = {}
+    for trial, text in notes:
+        by_text.setdefault(text, []).append(trial)
+    return "\n".join(f"trial{'s' if len(js) > 1 else ''} {', '.join(map(str, js))} {text}"
+                     for text, js in by_text.items())
 
 
 def _coinciding(curves: Mapping[str, np.ndarray]) -> str:
