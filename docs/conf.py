@@ -59,8 +59,10 @@ PACKAGES: list[tuple[str, str, str]] = [
     ("quadilc.experiments", "Experiments", "configs, the controller registry, runs, sweeps"),
     ("quadilc.report", "Report", "tables, figures, the HTML page, the results store"),
 ]
-#: Top-level modules documented on the "Command line and integrations" page.
-TOP_MODULES = ["quadilc.cli", "quadilc.bench", "quadilc.gym"]
+#: The top-level modules (``quadilc.results``, ``quadilc.cli``, ...), found by walking
+#: ``quadilc``; a package missing from :data:`PACKAGES` still gets a page of its own.
+TOP_MODULES = sorted(f"quadilc.{m.name}" for m in pkgutil.iter_modules(quadilc.__path__)
+                     if not m.ispkg and not m.name.startswith("_"))
 
 
 # ---- docstrings as the code writes them, made safe for docutils -----------------------------
@@ -162,14 +164,19 @@ def write_api_pages(out: Path = HERE / "api" / "generated") -> None:
     """Write one page per package of :data:`PACKAGES` (and the top-level pages) into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     pages = {"quadilc": _public_face()}
-    for package, title, blurb in PACKAGES:
+    listed = {p for p, _, _ in PACKAGES}
+    # a package nobody has listed yet still gets its page, titled by its name
+    extra = [(f"quadilc.{m.name}", m.name, "not yet described in docs/conf.py")
+             for m in pkgutil.iter_modules(quadilc.__path__)
+             if m.ispkg and not m.name.startswith("_") and f"quadilc.{m.name}" not in listed]
+    for package, title, blurb in PACKAGES + extra:
         text = [_title(f"{title}: ``{package}``"), f"{blurb[0].upper()}{blurb[1:]}.\n\n"]
         for i, name in enumerate(_modules(package)):
             if i:
                 text.append(_title(f"``{name}``", "-"))
             text.append(_automodule(name))
         pages[package] = "".join(text)
-    text = [_title("Command line and integrations")]
+    text = [_title("Results, command line and integrations")]
     for name in TOP_MODULES:
         text += [_title(f"``{name}``", "-"), _automodule(name)]
     pages["quadilc.toplevel"] = "".join(text)

@@ -143,14 +143,10 @@ def test_one_colour_per_controller_in_every_figure_and_the_html_page():
     from quadilc.report.html import report_html
 
     @dataclass
-    class Named:
+    class Named(Result):
         name: str = "t"
 
-    @dataclass
-    class WithConfig(Result):
-        config: Named = field(default_factory=Named)
-
-    page = report_html(WithConfig(result.runs))
+    page = report_html(Named(result.runs))
     import json
 
     data = json.loads(page.split('type="application/json">')[1].split("</script>")[0])

@@ -23,15 +23,11 @@ if TYPE_CHECKING:
     from quadilc.report.plots import Result
     from quadilc.sim.result import TrialResult
 
-    class _Named(Protocol):
+    class ReportResult(Result, Protocol):
+        """An experiment's trials per controller, and its name."""
+
         @property
         def name(self) -> str: ...
-
-    class ReportResult(Result, Protocol):
-        """An experiment's trials per controller, and its config's name."""
-
-        @property
-        def config(self) -> _Named: ...
 
 _SCRIPT = (Path(__file__).with_name("report.js")).read_text()
 
@@ -73,7 +69,7 @@ def report_html(result: ReportResult) -> str:
         rows.append(f"<tr><td>{swatch}{html.escape(name)}</td>{cells}"
                     f'<td title="{html.escape(str(last.status))}">{html.escape(_status(last))}'
                     f"</td>{pcells}</tr>")
-    name = result.config.name
+    name = result.name
     data = json.dumps({"name": name, "desired": DESIRED_COLOR, "first": FIRST_TRIAL_COLOR,
                        "controllers": controllers})
     safe_data = data.replace("</", "<\\/")  # JSON inside <script> must not close it
