@@ -57,10 +57,3 @@ class ExperimentResult:
     trials: int
     seed: int = 0
     runs: dict[str, ControllerRun] = field(default_factory=dict)
-
-    @property
-    def config(self) -> ExperimentResult:
-        """Transitional alias: ``result.config.name`` and ``result.config.trials`` (read by
-        ``report/html.py`` before this type moved here) mean ``result.name``/``result.trials``.
-        """
-        return self
