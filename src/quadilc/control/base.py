@@ -21,8 +21,9 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import numba
 import numpy as np
 
-#: Bits a compiled controller step returns (:func:`controller_step`).
-FLAG_QP_FAILED, FLAG_SATURATED, FLAG_BAD_MEASUREMENT = 1, 2, 4
+#: Bits a compiled controller step returns (:func:`controller_step`). FLAG_SLACK: an MPC's
+#: soft output constraint was violated (its QP's slack ε was positive) at a solve this step.
+FLAG_QP_FAILED, FLAG_SATURATED, FLAG_BAD_MEASUREMENT, FLAG_SLACK = 1, 2, 4, 8
 
 
 @dataclass
@@ -35,6 +36,8 @@ class ControlDiagnostics:
         nonfinite_measurements: periods where the measured state was not finite; the last
             finite measurement (or a hover command) was used instead.
         saturated_steps: periods where the command had to be reduced to fit the rotor limits.
+        slack_steps: periods where an MPC's QP needed its slack (a soft output constraint,
+            the error bound over the horizon, was violated at the optimum).
         rolled_back: a learning controller's safety monitor rolled its memory back to the best
             trial after this one (and reduced its gain).
         learning_gain: the gain scale a learning controller will use for its next update.
@@ -48,6 +51,7 @@ class ControlDiagnostics:
     qp_failures: int = 0
     nonfinite_measurements: int = 0
     saturated_steps: int = 0
+    slack_steps: int = 0
     rolled_back: bool = False
     learning_gain: float = 1.0
     repeating_error: float | None = None
@@ -59,6 +63,7 @@ class ControlDiagnostics:
         self.qp_failures += bool(flags & FLAG_QP_FAILED)
         self.saturated_steps += bool(flags & FLAG_SATURATED)
         self.nonfinite_measurements += bool(flags & FLAG_BAD_MEASUREMENT)
+        self.slack_steps += bool(flags & FLAG_SLACK)
 
 
 @runtime_checkable

@@ -23,7 +23,6 @@ import numpy as np
 from quadilc._dispatch import implements
 from quadilc.control.base import (
     FLAG_BAD_MEASUREMENT,
-    FLAG_QP_FAILED,
     FLAG_SATURATED,
     controller_step,
 )
@@ -127,10 +126,9 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         err_rate = x[6 + ax] - tb.velocity[k, ax]
         if correct:
             law_estimate(c.position, cs, base, x[ax], x[6 + ax], pos_lim[ax])
-        a, failed = law_command(c.position, cs, base, k, err, err_rate, tb.acceleration, ax,
-                                pos_lim[ax])
-        if failed:
-            flags |= FLAG_QP_FAILED
+        a, law_flags = law_command(c.position, cs, base, k, err, err_rate, tb.acceleration, ax,
+                                   pos_lim[ax])
+        flags |= law_flags
         a = a + ff[ax]
         a_cmd[ax] = min(pos_lim[ax, 1], max(pos_lim[ax, 0], a))
 
@@ -160,10 +158,9 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         err_rate = rate - tb.attitude[k, 3 + ax]
         if correct:
             law_estimate(c.attitude, cs, base, ang, rate, att_lim[ax])
-        al, failed = law_command(c.attitude, cs, base, k, err, err_rate, tb.attitude, 6 + ax,
-                                 att_lim[ax])
-        if failed:
-            flags |= FLAG_QP_FAILED
+        al, law_flags = law_command(c.attitude, cs, base, k, err, err_rate, tb.attitude,
+                                    6 + ax, att_lim[ax])
+        flags |= law_flags
         alpha[ax] = min(att_lim[ax, 1], max(att_lim[ax, 0], al))
 
     # ---- moments with the gyroscopic terms compensated, then priority allocation

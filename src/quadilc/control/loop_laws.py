@@ -52,7 +52,9 @@ def law_estimate(law, cs, base, pos, rate, lim):  # type: ignore[no-untyped-def]
 
 
 def law_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ignore[no-untyped-def]
-    """``(acceleration, qp_failed)`` of the axis at period ``k``.
+    """``(acceleration, flags)`` of the axis at period ``k``; ``flags`` holds the
+    :data:`~quadilc.control.base.FLAG_QP_FAILED` and ``FLAG_SLACK`` bits of the law (0 for
+    laws without a QP).
 
     ``err``, ``err_rate`` are measured minus desired; ``table[:, col]`` is the reference's
     acceleration on the control grid (the law reads ``table[k, col]`` and, if it predicts,
@@ -129,7 +131,7 @@ def _pid_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ign
         integ = min(law.integral_limit, max(-law.integral_limit, integ))
         cs[base] = integ
         cs[base + 3] = law.kp * e + law.ki * integ + law.kd * ed
-    return table[k, col] + cs[base + 3], False
+    return table[k, col] + cs[base + 3], 0
 
 
 @implements(law_predict, PIDLaw)
@@ -188,7 +190,7 @@ def _smc_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ign
         e, ed = -err, -err_rate
         s = ed + law.lam * e
         cs[base + 3] = law.lam * ed + law.gain * _sat(s / law.boundary) + law.linear * s
-    return table[k, col] + cs[base + 3], False
+    return table[k, col] + cs[base + 3], 0
 
 
 @implements(law_predict, SMCLaw)

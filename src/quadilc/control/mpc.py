@@ -28,11 +28,16 @@ import numpy as np
 
 from quadilc._dispatch import implements
 from quadilc._validate import finite, nonnegative, positive, positive_int
+from quadilc.control.base import FLAG_QP_FAILED, FLAG_SLACK
 from quadilc.control.loop_laws import law_command, law_estimate, law_predict, periods_in
 from quadilc.control.qp import QP_SOLVED, QPData, setup_qp, solve_qp_kernel
 
 #: Stand-in for an absent bound: finite so the QP data stay finite, never active.
 UNBOUNDED = 1e6
+#: Slack ε (m or rad) above which a solve counts as violating its soft output bounds. With
+#: the bounds met the optimum has ε = 0 exactly (ε is decoupled in the cost and bounded
+#: below by 0), so any tolerance far below the bounds' own scale separates the two cases.
+SLACK_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -241,16 +246,19 @@ def _mpc_estimate(law, cs, base, pos, rate, lim):  # type: ignore[no-untyped-def
 
 @implements(law_command, MPCLaw)
 def _mpc_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ignore[no-untyped-def]
-    failed = False
+    flags = 0
     if k % law.every == 0:
         fa = law.mpc.ff_acc
         h = law.prediction_steps
         for i in range(fa.shape[0]):
             fa[i] = table[k + i * h, col]
         move, status = solve_axis_mpc(law.mpc, err, err_rate, fa, cs[base], lim[0], lim[1])
-        failed = status != QP_SOLVED
+        if status != QP_SOLVED:
+            flags |= FLAG_QP_FAILED
+        elif law.mpc.z[law.mpc.gamma.shape[1]] > SLACK_TOLERANCE:
+            flags |= FLAG_SLACK
         cs[base + 3] = move
-    return table[k, col] - cs[base] + cs[base + 3], failed
+    return table[k, col] - cs[base] + cs[base + 3], flags
 
 
 @implements(law_predict, MPCLaw)
