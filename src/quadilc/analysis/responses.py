@@ -15,7 +15,7 @@ experiment. The figures (docs/review-figures.md):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -171,6 +171,7 @@ class StepResponse:
         metrics: rise, overshoot, settling of that axis.
         cross_axis_peak: the largest deviation of the two other axes, m (coupling).
         statistics: of the whole trial.
+        trial: the flown trial itself (not exported).
     """
 
     axis: str
@@ -179,6 +180,7 @@ class StepResponse:
     metrics: StepMetrics
     cross_axis_peak: float
     statistics: TrialStatistics
+    trial: TrialResult = field(repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -254,7 +256,7 @@ def fly_step(feedback: FeedbackController, vehicle: QuadrotorParams, axis: str,
         metrics = replace(metrics, settling_time=None)
     others = [j for j in range(3) if j != i]
     cross = float(np.max(np.abs(trial.states[:, others] - p0[others])))
-    return StepResponse(axis, settings.step_size, k_step * T, metrics, cross, stats)
+    return StepResponse(axis, settings.step_size, k_step * T, metrics, cross, stats, trial)
 
 
 # ---- gust response
@@ -272,6 +274,7 @@ class GustResponse:
             the flight (or the trial ended early, ``statistics.status``).
         band: the recovery band, m.
         statistics: of the whole trial.
+        trial: the flown trial itself (not exported).
     """
 
     force: tuple[float, float, float]
@@ -282,6 +285,7 @@ class GustResponse:
     recovery_time: float | None
     band: float
     statistics: TrialStatistics
+    trial: TrialResult = field(repr=False, compare=False)
 
 
 def fly_gust(feedback: FeedbackController, vehicle: QuadrotorParams,
@@ -314,4 +318,5 @@ def fly_gust(feedback: FeedbackController, vehicle: QuadrotorParams,
         frac = (dev[i] - band) / (dev[i] - dev[i + 1])
         recovery = float(t[i] + frac * (t[i + 1] - t[i]) - end)
     return GustResponse(settings.gust_force, start, settings.gust_length,
-                        float(dev[i_peak]), float(t[i_peak] - start), recovery, band, stats)
+                        float(dev[i_peak]), float(t[i_peak] - start), recovery, band, stats,
+                        trial)
