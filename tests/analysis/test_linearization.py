@@ -80,10 +80,34 @@ def test_a_small_step_flown_matches_the_linear_model(loops, name, axis):
         assert errors[1] < errors[0] / 3.0, errors
 
 
-@pytest.mark.parametrize("name", ["pid", "mpc", "se3"])
-def test_each_channels_margins_put_the_real_loop_on_the_edge(loops, name):
-    loop = loops[name]
+@pytest.fixture(scope="module")
+def mismatched() -> dict[str, tuple[LinearLoop, object]]:
+    # the controllers' model 20 % heavier and 20 % less inert than the vehicle, rotors lagging
+    vehicle = replace(VEHICLE, motor_time_constant=0.03)
+    model = vehicle.scaled(mass=1.2, inertia=0.8)
+    out = {}
+    for name in ("pid", "mpc"):
+        ctl = make_controller(name, Hover(point=HOVER), model, T, 20.0)
+        out[name] = linear_loop(ctl, vehicle, 10, LoopSettings(hover=HOVER))
+    return out
+
+
+@pytest.mark.parametrize("name", ["pid", "mpc"])
+def test_under_a_model_error_the_hover_is_the_vehicles_equilibrium(mismatched, name):
+    # integrators and estimates settle where the true weight is held
+    _, point = mismatched[name]
+    assert point.residual < 1e-9
+    assert point.plant.input[0] == pytest.approx(VEHICLE.weight, rel=1e-9)
+    assert np.allclose(point.plant.input[1:], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["pid", "mpc", "se3", "mpc mismatched"])
+def test_each_channels_margins_put_the_real_loop_on_the_edge(loops, mismatched, name):
+    loop = mismatched["mpc"][0] if name == "mpc mismatched" else loops[name]
     assert loop.closed_loop().pruned(unreachable=False).spectral_radius() < 1.0
+    if name == "mpc mismatched":  # a conditionally stable roll loop: three crossovers
+        roll = loop_margins(loop.broken_at_input(1).pruned())
+        assert len(roll.crossovers) == 3 and roll.gain_margin_low is not None
     for i, channel in enumerate(CHANNELS):
         broken = loop.broken_at_input(i).pruned()
         m = loop_margins(broken)
@@ -91,6 +115,10 @@ def test_each_channels_margins_put_the_real_loop_on_the_edge(loops, name):
             g = 10 ** (m.gain_margin / 20)
             assert _radius(broken, g * (1 - 1e-4)) < 1.0, channel
             assert _radius(broken, g * (1 + 1e-4)) > 1.0, channel
+        if m.gain_margin_low is not None:  # a gain reduced below it destabilizes too
+            g = 10 ** (m.gain_margin_low / 20)
+            assert _radius(broken, g * (1 + 1e-4)) < 1.0, channel
+            assert _radius(broken, g * (1 - 1e-4)) > 1.0, channel
         d = m.delay_margin_periods
         assert d is not None and abs(d - round(d)) > 1e-2, channel
         assert _radius(broken, 1.0, math.floor(d)) < 1.0, channel

@@ -1,7 +1,9 @@
 """The review of a scenario's controllers: typed results, tables, files, refusals."""
 
+import ast
 import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -112,3 +114,14 @@ def test_uncompiled_or_mismatched_controllers_are_refused():
         review(SCENARIO, [slow], FAST)
     with pytest.raises(ValueError, match="step_axes"):
         ReviewSettings(step_axes=("q",))
+
+
+def test_analysis_imports_nothing_from_experiments_or_report():
+    root = Path(__file__).resolve().parents[2] / "src" / "quadilc" / "analysis"
+    for path in root.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for name in names:
+                assert not name.startswith(("quadilc.experiments", "quadilc.report",
+                                            "quadilc.cli")), (path.name, name)

@@ -37,7 +37,7 @@ from quadilc.plant.integrators import STATE_SIZES, advance, observe, plant_kerne
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Hover, Reference
 from quadilc.sim.grid import TimeGrid
-from quadilc.sim.runner import Scenario, run_trial
+from quadilc.sim.runner import SafetyBounds, Scenario, run_trial
 
 #: The paper's input channels, in order.
 CHANNELS = ("u1 thrust", "u2 roll", "u3 pitch", "u4 yaw")
@@ -376,15 +376,36 @@ class HoverPoint:
 
 
 def settle_at_hover(ctl: FeedbackController, vehicle: QuadrotorParams, substeps: int,
-                    settle: float, point: tuple[float, float, float], law: Any = None
+                    settle: float, point: tuple[float, float, float], law: Any = None,
+                    longest: float | None = None, tolerance: float = 0.0,
+                    bounds: SafetyBounds | None = None
                     ) -> tuple[FeedbackController, HoverPoint]:
-    """Fly ``ctl``'s law (or ``law``) on a :class:`Hover` at ``point`` for ``settle`` s from
-    the hover state; the hover-built controller and where it ended."""
+    """Fly ``ctl``'s law (or ``law``) on a :class:`Hover` at ``point`` from the hover state;
+    the hover-built controller and where it ended.
+
+    The flight lasts ``settle`` s, then four times as long, ... up to ``longest`` s, until
+    the residual (:class:`HoverPoint`) is at most ``tolerance``: slow integrators and
+    estimates (a PID's integral, the MPC's disturbance estimate under a model error) take
+    tens of seconds to reach the value that holds the hover.
+    """
+    duration = settle
+    while True:
+        hover_ctl, point_ = _settle_once(ctl, vehicle, substeps, duration, point, law, bounds)
+        if point_.residual <= tolerance or longest is None or duration * 4 > longest:
+            return hover_ctl, point_
+        duration *= 4
+
+
+def _settle_once(ctl: FeedbackController, vehicle: QuadrotorParams, substeps: int,
+                 settle: float, point: tuple[float, float, float], law: Any,
+                 bounds: SafetyBounds | None) -> tuple[FeedbackController, HoverPoint]:
     T = ctl.control_period
     ref = Hover(point=point)
     hover_ctl = rebuild(ctl, ref, settle, law)
-    grid = TimeGrid(settle, T, substeps)
-    result = run_trial(Scenario(params=vehicle, reference=ref, grid=grid), hover_ctl)
+    grid = TimeGrid(round(settle / T) * T, T, substeps)
+    scenario = Scenario(params=vehicle, reference=ref, grid=grid,
+                        bounds=bounds if bounds is not None else SafetyBounds())
+    result = run_trial(scenario, hover_ctl)
     if not result.status.ok:
         raise ValueError(f"controller: {ctl.name!r} did not hold a hover for {settle} s "
                          f"({result.status})")
@@ -508,9 +529,12 @@ class Margins:
     gain crossover: the phase and delay margins are unlimited).
 
     Attributes:
-        crossover: the gain-crossover frequency (|L| = 1) with the smallest phase margin,
-            rad/s (the loop bandwidth); crossovers: all of them, rad/s.
-        phase_margin: 180° + ∠L at ``crossover``, deg (wrapped to (−180, 180]).
+        crossover: the gain-crossover frequency (|L| = 1) whose phase margin is smallest in
+            magnitude, rad/s (the loop bandwidth); crossovers: all of them, rad/s.
+        phase_margin: 180° + ∠L at ``crossover``, deg (wrapped to (−180, 180]); negative:
+            a phase *lead* of that size reaches −1 (possible in a stable loop whose broken
+            open loop has poles on or outside the unit circle); phase_margins: at each of
+            ``crossovers``.
         phase_crossover: frequency of the upper gain margin (∠L = −180°), rad/s.
         gain_margin: factor by which the loop gain may grow before instability, dB (> 0).
         gain_margin_low: factor by which it may shrink, dB (< 0; loops whose phase is below
@@ -527,6 +551,7 @@ class Margins:
     crossover: float | None
     crossovers: tuple[float, ...]
     phase_margin: float | None
+    phase_margins: tuple[float, ...]
     phase_crossover: float | None
     gain_margin: float | None
     gain_margin_low: float | None
@@ -572,7 +597,8 @@ def loop_margins(loop: StateSpace, grid: np.ndarray | None = None) -> Margins:
         logmag = np.log(mag)
     crossovers = _roots(lambda x: math.log(abs(evaluate(x))), w, logmag)
     pms = [math.degrees(np.angle(-evaluate(x))) for x in crossovers]
-    pm = min(pms, default=None)
+    # the crossover nearest to instability in phase: the smallest |PM|, lag or lead
+    pm = min(pms, key=abs, default=None)
     wc = crossovers[pms.index(pm)] if pm is not None else None
     dms = [math.radians(p % 360.0) / x for p, x in zip(pms, crossovers, strict=True)]
     dm = min(dms, default=None)
@@ -608,7 +634,7 @@ def loop_margins(loop: StateSpace, grid: np.ndarray | None = None) -> Margins:
     else:
         disk_gain = (None, None)
     return Margins(
-        crossover=wc, crossovers=tuple(crossovers), phase_margin=pm,
+        crossover=wc, crossovers=tuple(crossovers), phase_margin=pm, phase_margins=tuple(pms),
         phase_crossover=gm[1] if gm else None, gain_margin=gm[0] if gm else None,
         gain_margin_low=gm_low[0] if gm_low else None, delay_margin=dm,
         delay_margin_periods=None if dm is None else dm / T, disk_margin=alpha,
@@ -686,18 +712,26 @@ class LoopSettings:
 
     Attributes:
         hover: the hover point (x, y, z), m; yaw 0.
-        settle: length of the settling flight at hover before linearizing, s.
+        settle: length of the settling flight at hover before linearizing, s; flown
+            again four times as long, up to ``longest_settle`` s, until the hover's
+            residual is at most ``residual_tolerance`` (SI units per period).
         points: frequencies on the log grid up to π/T; lowest: its lowest frequency, rad/s.
     """
 
     hover: tuple[float, float, float] = (0.0, 0.0, 1.0)
     settle: float = 2.0
+    longest_settle: float = 128.0
+    residual_tolerance: float = 1e-9
     points: int = 2000
     lowest: float = 1e-3
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hover", tuple(vector("hover", self.hover, 3).tolist()))
         positive("settle", self.settle)
+        if positive("longest_settle", self.longest_settle) < self.settle:
+            raise ValueError(f"longest_settle: {self.longest_settle} s is shorter than "
+                             f"settle ({self.settle} s)")
+        positive("residual_tolerance", self.residual_tolerance)
         positive_int("points", self.points)
         positive("lowest", self.lowest)
 
@@ -752,7 +786,8 @@ def linear_loop(ctl: FeedbackController, vehicle: QuadrotorParams, substeps: int
                 settings: LoopSettings) -> tuple[LinearLoop, HoverPoint]:
     """Settle ``ctl``'s law at hover on ``vehicle`` and linearize plant and controller."""
     hover_ctl, point = settle_at_hover(ctl, vehicle, substeps, settings.settle,
-                                       settings.hover)
+                                       settings.hover, longest=settings.longest_settle,
+                                       tolerance=settings.residual_tolerance)
     plant = linearize_plant(vehicle, point.plant, ctl.control_period, substeps)
     meas = _observed(vehicle, point)
     model = linearize_controller(hover_ctl, point.period, meas, point.controller_state)
@@ -766,8 +801,12 @@ def _attitude_bandwidths(ctl: FeedbackController, vehicle: QuadrotorParams, subs
     opener = OUTER_LOOP_OPENERS.get(type(ctl.settings))
     if opener is None:
         return None, None
-    hover_ctl, point = settle_at_hover(ctl, vehicle, substeps, settings.settle,
-                                       settings.hover, opener(ctl.settings))
+    # the translation is free with the position loop open (a model error in mass makes the
+    # vehicle climb or sink): one short flight settles the attitude loop's own states, and
+    # the bound on the position error is lifted for it
+    hover_ctl, point = settle_at_hover(ctl, vehicle, substeps, min(settings.settle, 1.0),
+                                       settings.hover, opener(ctl.settings),
+                                       bounds=SafetyBounds(max_position_error=1e6))
     model = linearize_controller(hover_ctl, point.period, _observed(vehicle, point),
                                  point.controller_state)
     if model.feedforward_size < 2:
@@ -826,4 +865,4 @@ __all__ = ["CHANNELS", "Bandwidth", "ChannelLoop", "ControllerModel",
            "HoverPoint", "LinearLoop", "LoopAnalysis", "LoopSettings", "Margins",
            "PlantPoint", "StateSpace", "analyze_loops", "bandwidth", "frequency_grid",
            "linear_loop", "linearize_controller", "linearize_plant", "loop_margins",
-           "rebuild", "settle_at_hover"]
+           "rebuild", "setpoint_controller", "settle_at_hover"]
