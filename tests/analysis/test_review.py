@@ -125,3 +125,15 @@ def test_analysis_imports_nothing_from_experiments_or_report():
             for name in names:
                 assert not name.startswith(("quadilc.experiments", "quadilc.report",
                                             "quadilc.cli")), (path.name, name)
+
+
+def test_controllers_commanding_an_autopilot_are_refused():
+    # a law whose settings ask for an autopilot's setpoints (``output`` other than moments)
+    ctl = make_controller("pid", SCENARIO.reference, VEHICLE, 0.01, 2.0)
+
+    class RateSetpoints:
+        output = "rates"
+
+    ctl.settings = RateSetpoints()
+    with pytest.raises(ValueError, match="commands an autopilot's 'rates' setpoints"):
+        feedback_part(ctl)

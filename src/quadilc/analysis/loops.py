@@ -776,6 +776,17 @@ class LoopAnalysis:
         return self.spectral_radius < 1.0
 
 
+def check_commands_plant(ctl: FeedbackController) -> None:
+    """A one-line ValueError unless ``ctl`` commands the plant's own input ``u`` (a law
+    whose settings ask for an autopilot's setpoints, ``output`` other than "moments", is
+    linearized with that autopilot only, which the review does not model)."""
+    output = getattr(ctl.settings, "output", "moments")
+    if output != "moments":
+        raise ValueError(f"controllers: {ctl.name!r} commands an autopilot's {output!r} "
+                         "setpoints; the review analyses controllers that command the "
+                         "plant's thrust and moments")
+
+
 def _observed(vehicle: QuadrotorParams, point: HoverPoint) -> np.ndarray:
     out = np.empty(12)
     observe(plant_kernel(vehicle), point.plant.state, out)
@@ -845,6 +856,7 @@ def analyze_loops(ctl: FeedbackController, vehicle: QuadrotorParams, substeps: i
     control period.
     """
     s = settings if settings is not None else LoopSettings()
+    check_commands_plant(ctl)
     loop, point = linear_loop(ctl, vehicle, substeps, s)
     grid = frequency_grid(ctl.control_period, s.points, s.lowest)
     closed = loop.closed_loop()
@@ -861,7 +873,7 @@ def analyze_loops(ctl: FeedbackController, vehicle: QuadrotorParams, substeps: i
     return LoopAnalysis(ctl.name, point, rho, channels, position, (phi, theta, yaw), loop)
 
 
-__all__ = ["CHANNELS", "Bandwidth", "ChannelLoop", "ControllerModel",
+__all__ = ["CHANNELS", "check_commands_plant", "Bandwidth", "ChannelLoop", "ControllerModel",
            "HoverPoint", "LinearLoop", "LoopAnalysis", "LoopSettings", "Margins",
            "PlantPoint", "StateSpace", "analyze_loops", "bandwidth", "frequency_grid",
            "linear_loop", "linearize_controller", "linearize_plant", "loop_margins",

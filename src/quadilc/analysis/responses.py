@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -66,10 +67,11 @@ class TrialStatistics:
     qp_failures: int
 
 
-def trial_statistics(trial: TrialResult, vehicle: QuadrotorParams) -> TrialStatistics:
-    """The :class:`TrialStatistics` of ``trial`` flown on ``vehicle`` (its hover input)."""
+def trial_statistics(trial: TrialResult, vehicle: Any) -> TrialStatistics:
+    """The :class:`TrialStatistics` of ``trial`` flown on ``vehicle`` (its hover input
+    ``[m g, 0, 0, 0]``; any plant's parameters with ``mass`` and ``gravity``)."""
     err = np.linalg.norm(trial.position_error, axis=1)
-    hover = np.array([vehicle.weight, 0.0, 0.0, 0.0])
+    hover = np.array([vehicle.mass * vehicle.gravity, 0.0, 0.0, 0.0])
     dev = np.abs(np.asarray(trial.inputs, dtype=float) - hover)
     if not (np.all(np.isfinite(err)) and np.all(np.isfinite(dev))):
         raise ValueError(f"trial: trial {trial.trial} holds non-finite states or inputs")

@@ -23,7 +23,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from quadilc.analysis.loops import CHANNELS, LoopAnalysis, LoopSettings, analyze_loops
+from quadilc.analysis.loops import (
+    CHANNELS,
+    LoopAnalysis,
+    LoopSettings,
+    analyze_loops,
+    check_commands_plant,
+)
 from quadilc.analysis.responses import (
     GustResponse,
     ResponseSettings,
@@ -113,7 +119,8 @@ class Review:
     """Every controller's figures on one vehicle.
 
     Attributes:
-        vehicle: the true plant flown.
+        vehicle: the true plant flown (its parameters: QuadrotorParams or another
+            registered plant's).
         control_period: s; plant_substeps: RK4 steps per control period.
         latency: the scenario's worst sensor-to-actuator delay (delay + jitter), s; it is not
             in the linear models or the flights, and is compared with the delay margins.
@@ -123,7 +130,7 @@ class Review:
         settings: how the figures were made.
     """
 
-    vehicle: QuadrotorParams
+    vehicle: Any
     control_period: float
     plant_substeps: int
     latency: float
@@ -139,6 +146,7 @@ def feedback_part(controller: Any) -> FeedbackController:
         name = getattr(controller, "name", type(controller).__name__)
         raise ValueError(f"controllers: {name!r} has no compiled feedback law; the review "
                          "linearizes and flies compiled feedback controllers only")
+    check_commands_plant(fb)
     return fb
 
 
@@ -155,6 +163,9 @@ def _notes(scenario: Scenario) -> tuple[str, ...]:
         notes.append("the scenario's measurement noise is left out")
     if scenario.faults:
         notes.append("the scenario's faults are left out")
+    if getattr(scenario, "autopilot", None) is not None:
+        notes.append("the scenario's autopilot inner loop is left out: the controllers' "
+                     "thrust and moments drive the vehicle directly")
     return tuple(notes)
 
 
@@ -298,10 +309,12 @@ def format_review(result: Review) -> str:
     """The review as plain-text tables (units in the headers; '-': none, see the docs)."""
     v = result.vehicle
     s = result.settings
-    lines = [f"Review on the vehicle m = {v.mass:g} kg, thrust-to-weight "
-             f"{v.thrust_to_weight:.3g}, rotor lag {v.motor_time_constant:g} s; control "
-             f"period {result.control_period:g} s, {result.plant_substeps} RK4 steps per "
-             f"period; latency {result.latency:g} s",
+    ratio = 4 * float(v.max_rotor_thrust) / (v.mass * v.gravity)
+    lag = getattr(v, "motor_time_constant", None)
+    lines = [f"Review on the vehicle {type(v).__name__}: m = {v.mass:g} kg, thrust-to-weight "
+             f"{ratio:.3g}" + ("" if lag is None else f", rotor lag {lag:g} s")
+             + f"; control period {result.control_period:g} s, {result.plant_substeps} "
+             f"plant steps per period; latency {result.latency:g} s",
              *(f"note: {n}" for n in result.notes), "",
              f"Loops at hover {s.loops.hover} m, broken at one plant input with the other "
              "three closed"]
