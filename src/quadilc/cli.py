@@ -85,15 +85,41 @@ class _Progress:
             self.bar = None
 
 
-def _fly(cfg: ExperimentConfig, out: Path | None) -> int:
+def _memories(resume: Path | None, cfg: ExperimentConfig) -> dict[str, Path]:
+    """The saved learning memories of a previous results directory, checked before flying."""
+    if resume is None:
+        return {}
+    from quadilc.experiments.registry import LEARNING
+    from quadilc.learning.controller import LearningController
+
+    found = {}
+    for name in cfg.controllers:
+        if name in LEARNING:
+            path = resume / "memory" / f"{name}.npz"
+            if not path.is_file():
+                raise ConfigError(f"--continue: {resume} holds no learning memory of {name!r} "
+                                  f"({path} is missing)")
+            learner = cfg.controller(name)
+            assert isinstance(learner, LearningController)
+            learner.load(path)  # learned on this flight? (refused before flying)
+            found[name] = path
+    if not found:
+        raise ConfigError(f"--continue: {cfg.name} flies no learning controller")
+    return found
+
+
+def _fly(cfg: ExperimentConfig, out: Path | None, review: bool = False,
+         resume: Path | None = None) -> int:
     from quadilc.experiments.runner import run_experiment
     from quadilc.report.plots import plot_all
     from quadilc.report.store import reserve
     from quadilc.report.tables import convergence_table, rmse_table
 
+    memories = _memories(resume, cfg)
     # everything about --out is checked (and its staging directory made) before flying
     reservation = reserve(out) if out is not None else None
     progress = None
+    saved: dict[str, Any] = {}
     try:
         _compile_notice(cfg.controllers)
         bar = progress = _Progress(cfg.trials * len(cfg.controllers), "trial")
@@ -101,16 +127,41 @@ def _fly(cfg: ExperimentConfig, out: Path | None) -> int:
         def tick(name: str, t: TrialResult) -> None:
             bar.step(name, _trial_line(name, t, cfg.trials))
 
+        def setup(name: str, ctl: Any) -> None:
+            if name in memories:
+                ctl.load(memories[name])
+
+        def finish(name: str, ctl: Any) -> None:
+            if hasattr(ctl, "save"):
+                saved[name] = ctl
+
         start = time.perf_counter()
-        result = run_experiment(cfg, tick)
+        result = run_experiment(cfg, tick, setup, finish)
         progress.close()
         print(f"{cfg.name}: {cfg.trials} trials x {len(cfg.controllers)} controllers")
         print(rmse_table(result))
         print()
         print(convergence_table(result))
+        figures = None
+        if review:
+            from quadilc.analysis.review import format_review, review_config
+            from quadilc.experiments.registry import make_controller
+
+            figures = review_config(cfg, make_controller)
+            print()
+            print(format_review(figures))
         if reservation is not None:
-            dest = reservation.write(result, time.perf_counter() - start,
-                                     extra=lambda tmp: plot_all(result, tmp))
+
+            def extra(tmp: Path) -> None:
+                plot_all(result, tmp)
+                for name, ctl in saved.items():
+                    ctl.save(tmp / "memory" / f"{name}.npz")
+                if figures is not None:
+                    from quadilc.analysis.review import write_review
+
+                    write_review(figures, tmp)
+
+            dest = reservation.write(result, time.perf_counter() - start, extra=extra)
             print(f"\nresults in {dest} ({time.perf_counter() - start:.1f} s)")
     finally:
         if progress is not None:
@@ -135,12 +186,23 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             cfg = parse_config(raw, cfg.name)
         except ConfigError as exc:
             raise ConfigError(f"--iterations: {exc}") from None
-    return _fly(cfg, Path(args.out))
+    return _fly(cfg, Path(args.out), args.review)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
-    return _fly(cfg, Path(args.out) if args.out else None)
+    return _fly(cfg, Path(args.out) if args.out else None, args.review,
+                Path(args.resume) if args.resume else None)
+
+
+def _cmd_review(args: argparse.Namespace) -> int:
+    from quadilc.analysis.review import format_review, review_config
+    from quadilc.experiments.registry import make_controller
+
+    cfg = load_config(args.config)
+    _compile_notice(cfg.controllers)
+    print(format_review(review_config(cfg, make_controller)))
+    return 0
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -307,6 +369,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"quadilc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                 title="commands")
+    review_help = ("also compute the reviewer's figures (margins, bandwidths, step and gust "
+                   "responses; docs/review-figures.md) and write review.json/txt")
     out_help = ("results directory: created, or an empty one, or one holding only quadilc "
                 "results (replaced); anything else is refused before flying")
     p = _sub(sub, "reproduce", "fly the paper's experiment for every controller",
@@ -318,6 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", metavar="DIR",
                    help=out_help + " (default: results)")
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help=argparse.SUPPRESS)
+    p.add_argument("--review", action="store_true", help=review_help)
     p.set_defaults(func=_cmd_reproduce)
     p = _sub(sub, "run", "fly any scenario file",
              "quadilc run configs/circle.toml --out results/circle",
@@ -326,7 +391,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("config", metavar="SCENARIO.toml", help="scenario file (see configs/)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help=out_help + " (default: print only)")
+    p.add_argument("--review", action="store_true", help=review_help)
+    p.add_argument("--continue", dest="resume", default=None, metavar="DIR",
+                   help="continue learning from the memories saved in a previous results "
+                        "directory (DIR/memory/*.npz, refused if learned on another flight)")
     p.set_defaults(func=_cmd_run)
+    p = _sub(sub, "review", "the figures a controls reviewer asks for, per controller",
+             "quadilc review configs/paper.toml",
+             "Linearize each feedback controller and the vehicle at hover: gain, phase, disk "
+             "and delay margins per input channel, closed-loop bandwidths, and step and gust "
+             "responses flown on the scenario's vehicle (docs/review-figures.md).")
+    p.add_argument("config", metavar="SCENARIO.toml", help="scenario file")
+    p.set_defaults(func=_cmd_review)
     p = _sub(sub, "check", "validate a scenario or sweep file without flying",
              "quadilc check configs/paper.toml",
              "Validate a scenario or sweep file: everything run (or sweep) would refuse is "

@@ -216,9 +216,14 @@ def review(scenario: Scenario, controllers: Sequence[Any],
 class ConfigLike(Protocol):
     """What :func:`review_config` reads of an experiment configuration."""
 
-    scenario: Scenario
-    model: QuadrotorParams
-    controllers: tuple[str, ...]
+    @property
+    def scenario(self) -> Scenario: ...
+
+    @property
+    def model(self) -> QuadrotorParams: ...
+
+    @property
+    def controllers(self) -> tuple[str, ...]: ...
 
 
 def review_config(config: ConfigLike,

@@ -170,6 +170,11 @@ class LearningController:
     def diagnostics(self) -> ControlDiagnostics:
         return self._diag if self._diag.steps else self.feedback.diagnostics
 
+    @property
+    def trials_done(self) -> int:
+        """Trials learned from so far (including those of a loaded memory)."""
+        return self._trial
+
     # ---- the compiled loop
     def kernel_spec(self) -> KernelSpec:
         spec = self.feedback.kernel_spec()

@@ -1,0 +1,66 @@
+"""A later run continues learning from the memory a results directory saved; --review."""
+
+import json
+
+import numpy as np
+
+from quadilc.cli import main
+
+SCENARIO = """
+name = "short"
+[vehicle]
+preset = "paper"
+[reference]
+type = "lemniscate"
+[disturbance]
+type = "paper"
+gains = [0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011]
+[grid]
+duration = 2.0
+[experiment]
+trials = 2
+controllers = ["mpc", "mpc-ilc"]
+"""
+
+
+def rmse(directory):
+    summary = json.loads((directory / "summary.json").read_text())
+    return [(t["iteration"], t["rmse_3d"]) for t in summary["controllers"]["mpc-ilc"]["trials"]]
+
+
+def test_a_later_run_continues_where_the_saved_memory_stopped(tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(SCENARIO)
+    assert main(["run", str(cfg), "--out", str(tmp_path / "a")]) == 0
+    assert (tmp_path / "a" / "memory" / "mpc-ilc.npz").is_file()
+    assert main(["run", str(cfg), "--out", str(tmp_path / "b"), "--continue",
+                 str(tmp_path / "a")]) == 0
+    # the same four trials flown at once
+    four = SCENARIO.replace("trials = 2", "trials = 4")
+    cfg4 = tmp_path / "s4.toml"
+    cfg4.write_text(four)
+    assert main(["run", str(cfg4), "--out", str(tmp_path / "c")]) == 0
+    continued = rmse(tmp_path / "a") + rmse(tmp_path / "b")
+    assert [i for i, _ in continued] == [1, 2, 3, 4]
+    np.testing.assert_array_equal([r for _, r in continued], [r for _, r in rmse(tmp_path / "c")])
+
+
+def test_continue_refuses_a_directory_without_the_memory_in_one_line(tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(SCENARIO)
+    (tmp_path / "empty").mkdir()
+    assert main(["run", str(cfg), "--continue", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("quadilc: error: --continue:") and len(err.splitlines()) == 1
+
+
+def test_continue_refuses_a_memory_of_another_flight(tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(SCENARIO)
+    assert main(["run", str(cfg), "--out", str(tmp_path / "a")]) == 0
+    other = tmp_path / "o.toml"
+    other.write_text(SCENARIO.replace('type = "lemniscate"', 'type = "circle"'))
+    capsys.readouterr()
+    assert main(["run", str(other), "--continue", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "learned with" in err and len(err.splitlines()) == 1
