@@ -195,6 +195,31 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 Path(args.resume) if args.resume else None)
 
 
+#: Largest position deviation, m, a replay may show (the issue's bar: logs replay exactly).
+REPLAY_TOLERANCE = 1e-9
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from quadilc.experiments.replay import replay_directory
+    from quadilc.report.store import ResultsDirError
+
+    try:
+        rows = replay_directory(args.dir)
+    except ResultsDirError as exc:
+        raise ConfigError(str(exc)) from None
+    print(f"{'controller':<22}{'trial':>6}{'periods':>9}{'max |dpos| m':>15}{'max |dx|':>12}")
+    for r in rows:
+        print(f"{r.controller:<22}{r.trial + 1:>6}{r.periods:>9}{r.position:>15.3e}"
+              f"{r.state:>12.3e}")
+    worst = max((r.position for r in rows), default=0.0)
+    print(f"largest position deviation {worst:.3e} m over {len(rows)} trials")
+    if worst > REPLAY_TOLERANCE:
+        print(f"quadilc: error: replay deviates by {worst:.3e} m > {REPLAY_TOLERANCE:g} m",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_review(args: argparse.Namespace) -> int:
     from quadilc.analysis.review import format_review, review_config
     from quadilc.experiments.registry import make_controller
@@ -416,6 +441,13 @@ def build_parser() -> argparse.ArgumentParser:
              "quadilc report results")
     p.add_argument("dir", metavar="DIR", help="a results directory written by quadilc")
     p.set_defaults(func=_cmd_report)
+    p = _sub(sub, "replay", "re-fly every logged trial with the plant alone",
+             "quadilc replay results",
+             "Rebuild each logged trial's plant input from the saved scenario and seeds, fly "
+             "the plant alone with the logged commands and print the largest deviation from "
+             "the logged states (exit 1 above 1e-9 m).")
+    p.add_argument("dir", metavar="DIR", help="a results directory written by quadilc")
+    p.set_defaults(func=_cmd_replay)
     p = _sub(sub, "analyze", "convergence figures of each learning law",
              "quadilc analyze configs/paper.toml --window 2",
              "Fly trial 1 of each learning controller and print the convergence figures of "

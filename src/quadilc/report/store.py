@@ -9,7 +9,9 @@ Layout of DIR (docs/results-and-files.md):
   figures and diagnostics;
 - ``logs/<controller>.npz``: per trial J ``trialJ_times`` (K+1,), ``trialJ_states`` (K+1, 12),
   ``trialJ_reference`` (K+1, 3), ``trialJ_reference_yaw`` (K+1,), ``trialJ_inputs`` (K, 4)
-  commanded, ``trialJ_applied_inputs`` (K, 4), ``trialJ_disturbances`` (K, 6); SI units;
+  commanded, ``trialJ_applied_inputs`` (K, 4), ``trialJ_disturbances`` (K, 6),
+  ``trialJ_measurements`` (K, 12) what the controller received, ``trialJ_rotor_states``
+  (K+1, 4) and ``trialJ_plant_states`` (K+1, P) the plant's own state; SI units;
 - the figures (PNG) and, after ``quadilc report``, ``report.html``;
 - ``manifest.json``: every file above with its size and SHA-256.
 
@@ -493,6 +495,9 @@ def _stage_results(tmp: Path, result: ExperimentResult, wall_time: float) -> Non
             arrays[f"trial{j}_inputs"] = t.inputs
             arrays[f"trial{j}_applied_inputs"] = t.applied_inputs
             arrays[f"trial{j}_disturbances"] = t.disturbances
+            arrays[f"trial{j}_measurements"] = t.measurements
+            arrays[f"trial{j}_rotor_states"] = t.rotor_states
+            arrays[f"trial{j}_plant_states"] = t.plant_states
         np.savez_compressed(tmp / "logs" / f"{name}.npz", **arrays)  # type: ignore[arg-type]
 
 
@@ -544,7 +549,8 @@ def load_results(directory: str | Path) -> ExperimentResult:
             with np.load(path) as npz:
                 logs = {k: npz[k] for k in npz.files}  # read whole: a damaged member fails here
             trials = []
-            for j, t in enumerate(info["trials"]):
+            for t in info["trials"]:
+                j = int(t["iteration"]) - 1  # trials of a continued run number on
                 states = logs[f"trial{j}_states"]
                 status = ExitStatus(ExitKind(t["status"]), t["status_time"], t["reason"])
                 stored = t.get("diagnostics", t)
@@ -557,7 +563,10 @@ def load_results(directory: str | Path) -> ExperimentResult:
                     reference_yaw=logs[f"trial{j}_reference_yaw"], inputs=inputs,
                     applied_inputs=logs[f"trial{j}_applied_inputs"],
                     disturbances=logs[f"trial{j}_disturbances"], status=status, trial=j,
-                    diagnostics=diag, events=tuple(t.get("events", ()))))
+                    diagnostics=diag, events=tuple(t.get("events", ())),
+                    measurements=logs[f"trial{j}_measurements"],
+                    rotor_states=logs[f"trial{j}_rotor_states"],
+                    plant_states=logs[f"trial{j}_plant_states"]))
             result.runs[name] = ControllerRun(name, trials, float(info["wall_time_s"]))
     except ResultsDirError:
         raise
