@@ -103,7 +103,7 @@ def test_killed_dask_sweep_resumes_to_the_uninterrupted_rows(tiny, tmp_path):
     cmd = [sys.executable, "-m", "quadilc", "sweep", str(tiny), "--out", str(out)]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
+    deadline = time.time() + 600  # a cold cache compiles in every worker first
     while time.time() < deadline and not list((out / "tasks").glob("*.json")):
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
