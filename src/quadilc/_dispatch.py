@@ -20,13 +20,20 @@ from numba import types
 from numba.extending import overload
 
 
-def implements(stub: Callable[..., Any], bundle: type) -> Callable[[Callable[..., Any]], Any]:
+def implements(stub: Callable[..., Any], bundle: type, *, nrt: bool = True
+               ) -> Callable[[Callable[..., Any]], Any]:
     """Register the decorated function as ``stub``'s implementation for ``bundle`` arguments.
 
     ``stub`` is a plain function that documents the generic signature; its first argument
     selects the implementation. The decorated function keeps the same signature and is
     compiled by numba when a kernel calls ``stub`` with a ``bundle`` instance first.
+
+    ``nrt=False`` compiles it without numba's reference counting: for an implementation that
+    allocates nothing. Every read of a nested bundle field (``law.mpc``) otherwise costs an
+    atomic increment and decrement per array inside it, which measured about half of a full
+    control step (docs/architecture.md).
     """
+    options: dict[str, Any] = {"cache": True} if nrt else {"cache": True, "_nrt": False}
 
     def register(impl: Callable[..., Any]) -> Callable[..., Any]:
         def typer(*args: Any) -> Callable[..., Any] | None:
@@ -37,7 +44,7 @@ def implements(stub: Callable[..., Any], bundle: type) -> Callable[[Callable[...
             return None
 
         typer.__signature__ = inspect.signature(impl)  # type: ignore[attr-defined]
-        overload(stub, jit_options={"cache": True}, strict=False)(typer)  # type: ignore[typeddict-unknown-key]
+        overload(stub, jit_options=options, strict=False)(typer)  # type: ignore[typeddict-unknown-key]
         return impl
 
     return register

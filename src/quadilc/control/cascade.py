@@ -118,6 +118,8 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     # the vehicle did says nothing about the disturbance, so the estimates hold
     correct = started and cs[CS_SATURATED] == 0.0
     pos_lim, att_lim = c.position_limits, c.attitude_limits
+    # each read of a nested bundle costs a reference-count update per array inside it
+    pos_law, att_law = c.position, c.attitude
 
     # ---- position loop -> thrust acceleration (world frame)
     a_cmd = np.empty(3)
@@ -126,8 +128,8 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         err = x[ax] - tb.position[k, ax]
         err_rate = x[6 + ax] - tb.velocity[k, ax]
         if correct:
-            law_estimate(c.position, cs, base, x[ax], x[6 + ax], pos_lim[ax])
-        a, failed = law_command(c.position, cs, base, k, err, err_rate, tb.acceleration, ax,
+            law_estimate(pos_law, cs, base, x[ax], x[6 + ax], pos_lim[ax])
+        a, failed = law_command(pos_law, cs, base, k, err, err_rate, tb.acceleration, ax,
                                 pos_lim[ax])
         if failed:
             flags |= FLAG_QP_FAILED
@@ -159,8 +161,8 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         err = _wrap(ang - angle_cmd[ax])
         err_rate = rate - tb.attitude[k, 3 + ax]
         if correct:
-            law_estimate(c.attitude, cs, base, ang, rate, att_lim[ax])
-        al, failed = law_command(c.attitude, cs, base, k, err, err_rate, tb.attitude, 6 + ax,
+            law_estimate(att_law, cs, base, ang, rate, att_lim[ax])
+        al, failed = law_command(att_law, cs, base, k, err, err_rate, tb.attitude, 6 + ax,
                                  att_lim[ax])
         if failed:
             flags |= FLAG_QP_FAILED
@@ -182,13 +184,13 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     scale = u_out[0] / thrust
     for ax in range(3):
         a_applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0)
-        law_predict(c.position, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
+        law_predict(pos_law, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
     applied = np.empty(3)
     applied[0] = (u_out[1] * arm + (iy - iz) * q_r * r_r) / ix
     applied[1] = (u_out[2] * arm + (iz - ix) * p_r * r_r) / iy
     applied[2] = (u_out[3] + (ix - iy) * q_r * p_r) / iz
     for ax in range(3):
-        law_predict(c.attitude, cs, CS_ATT + AXIS_SLOTS * ax, x[3 + ax], x[9 + ax],
+        law_predict(att_law, cs, CS_ATT + AXIS_SLOTS * ax, x[3 + ax], x[9 + ax],
                     applied[ax])
     cs[CS_STARTED] = 1.0
     cs[CS_SATURATED] = 1.0 if flags & FLAG_SATURATED else 0.0

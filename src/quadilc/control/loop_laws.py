@@ -116,12 +116,12 @@ class PIDLaw(NamedTuple):
     dt: float  # s, the integration step (every × control period)
 
 
-@implements(law_estimate, PIDLaw)
+@implements(law_estimate, PIDLaw, nrt=False)
 def _pid_estimate(law, cs, base, pos, rate, lim):  # type: ignore[no-untyped-def]
     pass
 
 
-@implements(law_command, PIDLaw)
+@implements(law_command, PIDLaw, nrt=False)
 def _pid_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ignore[no-untyped-def]
     if k % law.every == 0:
         e, ed = -err, -err_rate
@@ -132,7 +132,7 @@ def _pid_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ign
     return table[k, col] + cs[base + 3], False
 
 
-@implements(law_predict, PIDLaw)
+@implements(law_predict, PIDLaw, nrt=False)
 def _pid_predict(law, cs, base, pos, rate, applied):  # type: ignore[no-untyped-def]
     pass
 
@@ -177,12 +177,12 @@ class SMCLaw(NamedTuple):
     every: int
 
 
-@implements(law_estimate, SMCLaw)
+@implements(law_estimate, SMCLaw, nrt=False)
 def _smc_estimate(law, cs, base, pos, rate, lim):  # type: ignore[no-untyped-def]
     pass
 
 
-@implements(law_command, SMCLaw)
+@implements(law_command, SMCLaw, nrt=False)
 def _smc_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ignore[no-untyped-def]
     if k % law.every == 0:
         e, ed = -err, -err_rate
@@ -191,7 +191,7 @@ def _smc_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ign
     return table[k, col] + cs[base + 3], False
 
 
-@implements(law_predict, SMCLaw)
+@implements(law_predict, SMCLaw, nrt=False)
 def _smc_predict(law, cs, base, pos, rate, applied):  # type: ignore[no-untyped-def]
     pass
 
