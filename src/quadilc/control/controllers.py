@@ -162,6 +162,8 @@ class FeedbackController:
         self.feedforward_size = built.feedforward_size
         self._state_size = built.state_size
         self._zero_ff = np.zeros(self.feedforward_size)
+        self._entry: Callable[..., Any] | None = None
+        self._entry_bundle: object = None
         self._clock = TrialClock(control_period, self.steps)
         self._state = self.new_state()
         self._diag = ControlDiagnostics()
@@ -183,12 +185,40 @@ class FeedbackController:
                                  feedforward: np.ndarray | None) -> np.ndarray:
         """:meth:`compute` with a feedforward input (F,) (m/s² for the cascade)."""
         k = self._clock.period(t)
-        meas = measured_state(state)
-        ff = self._zero_ff if feedforward is None else feedforward
+        meas = np.ascontiguousarray(measured_state(state))
+        if feedforward is None:
+            ff = self._zero_ff
+        else:
+            ff = np.ascontiguousarray(feedforward, dtype=float)
+            if ff.shape != (self.feedforward_size,):
+                raise ValueError(f"feedforward: expected shape ({self.feedforward_size},), "
+                                 f"got {ff.shape}")
         u = np.empty(4)
-        flags = step_controller(self.bundle, k, meas, self._state, ff, u)
+        flags = self._step(meas, ff)(self.bundle, k, meas, self._state, ff, u)
         self._diag.count(int(flags))
         return u
+
+    def _step(self, meas: np.ndarray, ff: np.ndarray) -> Callable[..., Any]:
+        """The compiled step for these arguments: its entry point when every argument has
+        the types it was compiled for, else the dispatcher.
+
+        numba's dispatcher types every argument at every call; for a cascade bundle (about
+        fifty arrays in nested tuples) that alone took ~9 µs of a ~20 µs ``compute``. The
+        entry point skips it but trusts the types blindly, hence the exact checks.
+        """
+        cs = self._state
+        if not all(a.flags.writeable and a.flags.aligned and a.flags.c_contiguous
+                   and a.dtype == np.float64 and a.ndim == 1 for a in (meas, ff, cs)):
+            return step_controller
+        if self._entry is None or self._entry_bundle is not self.bundle:
+            u = np.empty(4)
+            sig = tuple(step_controller.typeof_pyval(a)
+                        for a in (self.bundle, 0, meas, cs, ff, u))
+            step_controller.compile(sig)
+            cres = step_controller.overloads.get(sig)
+            self._entry = getattr(cres, "entry_point", None) or step_controller
+            self._entry_bundle = self.bundle
+        return self._entry
 
     def end_trial(self) -> None:
         self._clock.end()
