@@ -14,14 +14,18 @@ parallelism is across processes, each building its own controllers, never thread
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
-from quadilc.control.base import Controller
+import numpy as np
+
+from quadilc.control.base import CompiledController, Controller
+from quadilc.sim import loop
 from quadilc.sim.result import TrialResult
-from quadilc.sim.runner import Scenario, run_trial
+from quadilc.sim.runner import Scenario, prepare, run_trial
 
 __all__ = ["BatchJob", "simulate_batch"]
 
@@ -79,5 +83,27 @@ def simulate_batch(jobs: Sequence[BatchJob], workers: int = 1, *,
     if workers == 1 or len(todo) == 1:
         return [fly_job(j) for j in todo]
     ctx = multiprocessing.get_context(start_method)
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
-        return list(pool.map(fly_job, todo))
+    if ctx.get_start_method() == "fork":
+        # forked workers inherit the kernels this process has loaded; else each one loads
+        # them again from numba's cache (about a second of CPU per worker and kernel)
+        _load_kernels(todo[0])
+    # objects this process already holds stay out of the workers' garbage collections, whose
+    # traversal would otherwise copy every inherited page (fork's copy-on-write)
+    gc.freeze()
+    try:
+        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+            return list(pool.map(fly_job, todo))
+    finally:
+        gc.unfreeze()
+
+
+def _load_kernels(job: BatchJob) -> None:
+    """Compile or load the closed-loop kernels ``job`` flies, by flying zero periods."""
+    controller = job.controller()
+    if not isinstance(controller, CompiledController):
+        return
+    prep = prepare(job.scenario, job.trials[0] if job.trials else 0)
+    spec = controller.kernel_spec()
+    loop.fly(prep.steps, prep.data, spec.bundle, spec.state.copy(),
+             np.ascontiguousarray(spec.feedforward, dtype=float), prep.new_state(),
+             prep.new_log(spec.state.shape[0]))
