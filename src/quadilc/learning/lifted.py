@@ -18,6 +18,8 @@ Rogers 1996): O(N n³) time, O(N n²) memory, no N×N matrix.
 
 from __future__ import annotations
 
+import copy
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numba
@@ -61,9 +63,16 @@ def _forward(a, b, delta):  # type: ignore[no-untyped-def]
     return out
 
 
-@numba.njit(cache=True)
-def _linearize(states, cstates, ffs, carried, ctrl, plant, ceiling, dt, n_sub, a_out, b_out):  # type: ignore[no-untyped-def]
-    n_steps = states.shape[0]
+#: Fewer samples than this per thread are linearized in the calling thread alone.
+_SAMPLES_PER_THREAD = 100
+
+
+@numba.njit(cache=True, nogil=True)
+def _linearize_range(lo, hi, states, cstates, ffs, carried, ctrl, plant, ceiling, dt, n_sub,  # type: ignore[no-untyped-def]
+                     a_out, b_out):
+    """The Jacobians of samples ``lo .. hi − 1`` into ``a_out``, ``b_out`` (without the GIL:
+    threads take disjoint ranges, each with its own ``ctrl``, whose work arrays every step
+    overwrites)."""
     nc = carried.shape[0]
     n = 12 + nc
     m = ffs.shape[1]
@@ -73,7 +82,7 @@ def _linearize(states, cstates, ffs, carried, ctrl, plant, ceiling, dt, n_sub, a
     rotor = np.empty(4)
     base_next = np.empty(n)
     pert_next = np.empty(n)
-    for k in range(n_steps):
+    for k in range(lo, hi):
         for j in range(n + m + 1):  # the unperturbed step, then n states and m inputs
             x = states[k].copy()
             cs = cstates[k].copy()
@@ -128,9 +137,21 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     a = np.zeros((n_steps, n, n))
     b = np.zeros((n_steps, n, m))
     dt = controller.control_period / plant_substeps
-    _linearize(np.ascontiguousarray(states), np.ascontiguousarray(cstates),
-               np.ascontiguousarray(feedforward), carried, controller.bundle,
-               paper_plant(model), float(model.max_rotor_thrust), dt, plant_substeps, a, b)
+    args = (np.ascontiguousarray(states), np.ascontiguousarray(cstates),
+            np.ascontiguousarray(feedforward), carried)
+    tail = (paper_plant(model), float(model.max_rotor_thrust), dt, plant_substeps, a, b)
+    # the samples are independent: threads (numba's count) take contiguous shares
+    parts = max(1, min(numba.get_num_threads(), n_steps // _SAMPLES_PER_THREAD))
+    if parts == 1:
+        _linearize_range(0, n_steps, *args, controller.bundle, *tail)
+        return LTVModel(a, b)
+    bounds = [i * n_steps // parts for i in range(parts + 1)]
+    bundles = [controller.bundle, *(copy.deepcopy(controller.bundle) for _ in range(parts - 1))]
+    with ThreadPoolExecutor(parts) as pool:
+        done = [pool.submit(_linearize_range, bounds[i], bounds[i + 1], *args, bundles[i], *tail)
+                for i in range(parts)]
+        for f in done:
+            f.result()
     return LTVModel(a, b)
 
 
