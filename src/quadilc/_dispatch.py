@@ -44,7 +44,22 @@ def implements(stub: Callable[..., Any], bundle: type, *, nrt: bool = True
             return None
 
         typer.__signature__ = inspect.signature(impl)  # type: ignore[attr-defined]
-        overload(stub, jit_options=options, strict=False)(typer)  # type: ignore[typeddict-unknown-key]
+        overload(stub, jit_options=options, strict=False)(typer)  # type: ignore[arg-type]
         return impl
 
     return register
+
+
+def entry_point(dispatcher: Any, *args: Any) -> Callable[..., Any]:
+    """``dispatcher``'s compiled entry point for the types of ``args`` (compiled or loaded
+    from the cache now), or ``dispatcher`` itself when numba offers none.
+
+    Calling the entry point skips numba's typing of every argument at every call, which for
+    the nested bundles of the closed loop costs several µs a call from Python. It trusts
+    the types blindly: the caller must pass arguments of exactly the types of ``args``.
+    """
+    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    dispatcher.compile(sig)
+    compiled = dispatcher.overloads.get(sig)
+    entry = getattr(compiled, "entry_point", None)
+    return entry if entry is not None else dispatcher  # type: ignore[no-any-return]

@@ -15,6 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from quadilc._dispatch import entry_point
 from quadilc._validate import positive
 from quadilc.control.base import (
     FLAG_BAD_MEASUREMENT,
@@ -214,12 +215,7 @@ class FeedbackController:
                    and a.dtype == np.float64 and a.ndim == 1 for a in (meas, ff, cs)):
             return step_controller
         if self._entry is None or self._entry_bundle is not self.bundle:
-            u = np.empty(4)
-            sig = tuple(step_controller.typeof_pyval(a)
-                        for a in (self.bundle, 0, meas, cs, ff, u))
-            step_controller.compile(sig)
-            cres = step_controller.overloads.get(sig)
-            self._entry = getattr(cres, "entry_point", None) or step_controller
+            self._entry = entry_point(step_controller, self.bundle, 0, meas, cs, ff, np.empty(4))
             self._entry_bundle = self.bundle
         return self._entry
 

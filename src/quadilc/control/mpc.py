@@ -149,7 +149,7 @@ def build_axis_mpc(s: MPCSettings, control_period: float) -> AxisMPCData:
         free=np.zeros(2 * p), ff_acc=np.zeros(p))
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def solve_axis_mpc(data, err_pos, err_rate, ff_acc, dhat, u_min, u_max):  # type: ignore[no-untyped-def]
     """First move δ_0 of one axis and the QP status.
 

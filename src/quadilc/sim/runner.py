@@ -14,6 +14,7 @@ from typing import Literal
 
 import numpy as np
 
+from quadilc._dispatch import entry_point
 from quadilc.control.base import CompiledController, CompiledFlight, Controller
 from quadilc.disturbances import Disturbance, MeasurementNoise, Zero
 from quadilc.plant.flatness import thrust_and_attitude
@@ -251,14 +252,19 @@ def _fly_python(prep: PreparedTrial, controller: Controller, log: loop.TrialLog
     data, st = prep.data, prep.new_state()
     times = np.arange(prep.steps + 1) * (data.plant_dt * data.substeps)
     meas = np.empty(12)
+    held = np.empty(4)  # the command, copied into an array of one fixed type
+    # entry points: the same argument types every period, so numba's typing is done once
+    sense = entry_point(loop.sense_period, 0, data, st, meas)
+    actuate = entry_point(loop.actuate_period, 0, data, st, held, log)
     for k in range(prep.steps):
-        loop.sense_period(k, data, st, meas)
+        sense(k, data, st, meas)
         log.measurements[k] = meas
         u = np.asarray(controller.compute(float(times[k]), meas.copy()), dtype=float)
         if u.shape != (4,) or not np.all(np.isfinite(u)):
             log.inputs[k] = u if u.shape == (4,) else np.nan
             return loop.BAD_COMMAND, k
-        code = loop.actuate_period(k, data, st, np.ascontiguousarray(u), log)
+        held[:] = u
+        code = actuate(k, data, st, held, log)
         if code != loop.GO:
             return code, k
     return loop.GO, prep.steps
