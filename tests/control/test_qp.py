@@ -203,7 +203,9 @@ def test_warm_start_matches_cold_and_saves_iterations() -> None:
         b = b0 + 0.2 * np.sin(0.02 * t + np.arange(b0.size))
         sc, sw = cold.solve(f, b), warm.solve(f, b)
         assert sc.status == sw.status == QP_SOLVED
-        np.testing.assert_allclose(sw.z, sc.z, rtol=0, atol=1e-12 * (1 + np.abs(sc.z).max()))
+        # the same optimal set gives the same bits, whatever the solver's history
+        np.testing.assert_array_equal(sw.z, sc.z)
+        np.testing.assert_array_equal(sw.lam, sc.lam)
         np.testing.assert_array_equal(sw.active, sc.active)
         _assert_kkt(H, f, A, b, sw.z, sw.lam)
         it_cold += sc.iterations

@@ -144,7 +144,8 @@ def build_axis_mpc(s: MPCSettings, control_period: float) -> AxisMPCData:
         q_diag=q_diag,
         scalars=np.array([s.alpha, s.error_bound, s.correction_gain, s.period]),
         est_a=ea, est_b=eb, est_bpinv=eb / float(eb @ eb),
-        qp=setup_qp(h, constraints),
+        # warm start: consecutive steps mostly share their active set (same bits as cold)
+        qp=setup_qp(h, constraints, warm_start=True),
         f=np.zeros(m + 1), b=np.zeros(constraints.shape[0]), z=np.zeros(m + 1),
         free=np.zeros(2 * p), ff_acc=np.zeros(p))
 

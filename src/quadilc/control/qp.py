@@ -57,6 +57,11 @@ the previous solve are reused (they depend only on ``H``, ``A`` and the set, not
 the same iteration runs.  In receding-horizon MPC the previous active set is usually
 optimal again and a solve costs one equality-QP solve plus one feasibility check.
 
+Every solve that finds the optimum ends by recomputing it from a factorisation of the optimal
+working set rebuilt in ascending row order, so the result depends on that set alone: warm and
+cold starts give the same bits (the controllers' results do not depend on the solver's
+history, which is what lets the learning layer linearize a step from any starting point).
+
 Multipliers follow the usual sign convention
 :math:`H z + f + A^\top \lambda = 0,\ \lambda \ge 0,\ \lambda_i (a_i^\top z - b_i) = 0`.
 
@@ -699,6 +704,8 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
                 u[j] = 0.0
         p = _most_violated(At, b, z, row_inv_norm, active, tol, slack)
 
+    if status == QP_SOLVED:
+        _canonical_solution(data, f, b, q)
     for i in range(n):
         if not np.isfinite(z[i]):
             status = QP_NONFINITE  # overflow: never hand out inf/NaN
@@ -715,8 +722,47 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
     info[0] = it
     info[1] = q
     info[2] = status
-    info[3] += it
+    info[3] = 0 if status == QP_SOLVED else info[3] + it
     return status
+
+
+@numba.njit(**_HELPER_OPTS)
+def _canonical_solution(data: QPData, f: np.ndarray, b: np.ndarray, q: int) -> None:
+    """Recompute the optimum from a factorisation of the optimal working set rebuilt in
+    ascending row order, into ``data.work[0]`` (z) and ``data.work[4]`` (multipliers).
+
+    The factorisation a solve ends with depends on the order rows entered and left the
+    working set, so a warm and a cold start (or two warm starts from different histories)
+    would round differently; rebuilt canonically, the result depends on the optimal set
+    alone: bit for bit the same however it was found. Costs one Givens sweep per active row.
+    """
+    JT, R, wset, work = data.JT, data.R, data.wset, data.work
+    z, d, u, tmp = work[0], work[1], work[4], work[5]
+    n = JT.shape[0]
+    if q == 0:
+        for i in range(n):  # the unconstrained minimiser, as the fast path computes it
+            s = 0.0
+            for j in range(n):
+                s += data.Hinv[i, j] * f[j]
+            z[i] = -s
+        return
+    for i in range(1, q):  # insertion sort of the working set (q <= n is small)
+        v = wset[i]
+        j = i - 1
+        while j >= 0 and wset[j] > v:
+            wset[j + 1] = wset[j]
+            j -= 1
+        wset[j + 1] = v
+    for i in range(n):
+        for j in range(n):
+            JT[i, j] = data.RinvT[i, j]
+    for k in range(q):
+        _row_in_basis(JT, data.At, wset[k], k, tmp, d)
+        _add_constraint(JT, R, d, k)
+    _eqp_solution(JT, R, wset, q, f, b, z, u, d, tmp)
+    for j in range(q):
+        if u[j] < 0.0:
+            u[j] = 0.0
 
 
 # --------------------------------------------------------------------------------------
