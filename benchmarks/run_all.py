@@ -1,10 +1,45 @@
-"""Run every quadilc benchmark: ``python benchmarks/run_all.py [--json PATH]``."""
+"""Run every quadilc benchmark in turn: ``python benchmarks/run_all.py [--json DIR]``.
+
+Each benchmark prints its figures with its peer's, measured in the same run; with ``--json
+DIR`` each also writes ``DIR/<name>.json`` (DIR is created; existing files are not
+overwritten). Takes several minutes (the 200,000-sample learning update alone takes minutes).
+"""
 
 from __future__ import annotations
 
+import argparse
+import importlib
 import sys
+from pathlib import Path
 
-from quadilc.bench import main
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+#: The benchmarks, in the order they run: name -> module in this directory.
+BENCHMARKS = {"sim": "bench_sim", "mpc": "bench_mpc", "step": "bench_step",
+              "learning": "bench_learning", "batch": "bench_batch"}
+
+
+def run(name: str, argv: list[str]) -> int:
+    """Run one benchmark by its name with its own command-line arguments."""
+    module = importlib.import_module(BENCHMARKS[name])
+    return int(module.main(argv))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--json", metavar="DIR", default=None, help="write DIR/<name>.json")
+    args = p.parse_args(argv)
+    out = None
+    if args.json is not None:
+        out = Path(args.json)
+        out.mkdir(parents=True, exist_ok=True)
+    code = 0
+    for name in BENCHMARKS:
+        extra = [] if out is None else ["--json", str(out / f"{name}.json")]
+        code = max(code, run(name, extra))
+        print()
+    return code
+
 
 if __name__ == "__main__":
-    raise SystemExit(main(["all", *sys.argv[1:]]))
+    sys.exit(main())

@@ -176,9 +176,20 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from quadilc import bench  # type: ignore[attr-defined]
+    # the benchmarks live beside the package in a source checkout (they use the public API
+    # only, like a user's script); a wheel install has none
+    bench_dir = Path(__file__).resolve().parents[2] / "benchmarks"
+    if not (bench_dir / "run_all.py").is_file():
+        print("quadilc: error: bench: no benchmarks/ directory beside this installation; "
+              "run it from a source checkout (git clone, then pip install -e '.[bench]')",
+              file=sys.stderr)
+        return 2
+    sys.path.insert(0, str(bench_dir))
+    import run_all  # type: ignore[import-not-found]
 
-    return int(bench.main(args.rest))
+    if args.which == "all":
+        return int(run_all.main(args.rest))
+    return int(run_all.run(args.which, args.rest))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -212,8 +223,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of a Dask scheduler")
     p.add_argument("--sequential", action="store_true", help="run in this process, no Dask")
     p.set_defaults(func=_cmd_sweep)
-    p = sub.add_parser("bench", help="benchmarks: sim | mpc | learning | all [--json PATH]")
-    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p = sub.add_parser("bench", help="benchmarks against their peers (source checkout only)")
+    p.add_argument("which", choices=("sim", "mpc", "step", "learning", "batch", "all"))
+    p.add_argument("rest", nargs=argparse.REMAINDER,
+                   help="the benchmark's own options, e.g. --repeats N --json PATH")
     p.set_defaults(func=_cmd_bench)
     return parser
 

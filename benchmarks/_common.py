@@ -1,0 +1,118 @@
+"""What every benchmark shares: interleaved repeats, medians with their spread, the JSON file.
+
+The machines these run on are shared and noisy, so a figure is never one run: quadilc and its
+peer are timed in turn, ``repeats`` times (after a warm-up of each), and each is reported as
+the median with the range beside it; a ratio is the median of the per-repeat ratios (the two
+runs of one repeat saw the same machine state), with its range too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Wall times of one thing over the repeats, s."""
+
+    name: str
+    runs: tuple[float, ...]
+
+    @property
+    def median(self) -> float:
+        return statistics.median(self.runs)
+
+    def text(self, scale: float = 1e3, unit: str = "ms", digits: int = 2) -> str:
+        """``median [min–max] unit``."""
+        lo, hi = min(self.runs), max(self.runs)
+        return (f"{self.median * scale:.{digits}f} {unit} "
+                f"[{lo * scale:.{digits}f}–{hi * scale:.{digits}f}]")
+
+    def summary(self, scale: float = 1.0) -> dict[str, float]:
+        return {"median": self.median * scale, "min": min(self.runs) * scale,
+                "max": max(self.runs) * scale, "repeats": len(self.runs)}
+
+
+@dataclass(frozen=True)
+class Ratio:
+    """Per-repeat ratios ``peer / quadilc`` (> 1: quadilc is faster)."""
+
+    runs: tuple[float, ...]
+
+    @property
+    def median(self) -> float:
+        return statistics.median(self.runs)
+
+    def text(self) -> str:
+        return f"{self.median:.2f}x [{min(self.runs):.2f}–{max(self.runs):.2f}]"
+
+    def summary(self) -> dict[str, float]:
+        return {"median": self.median, "min": min(self.runs), "max": max(self.runs)}
+
+
+def ratio(peer: Timing, ours: Timing) -> Ratio:
+    """``peer / ours`` repeat by repeat."""
+    return Ratio(tuple(p / q if q > 0 else float("inf")
+                       for p, q in zip(peer.runs, ours.runs, strict=True)))
+
+
+def interleaved(fns: dict[str, Callable[[], Any]], repeats: int, warmup: int = 1
+                ) -> dict[str, Timing]:
+    """Time each function ``repeats`` times, in turn (a, b, a, b, ...), after ``warmup`` calls."""
+    for fn in fns.values():
+        for _ in range(warmup):
+            fn()
+    runs: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            runs[name].append(time.perf_counter() - t0)
+    return {name: Timing(name, tuple(r)) for name, r in runs.items()}
+
+
+def machine() -> str:
+    """One line on the machine and how busy it is (the load average, 1 min)."""
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return f"{os.cpu_count()} CPUs, load average {load:.1f}"
+
+
+def parser(description: str, repeats: int) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--repeats", type=int, default=repeats,
+                   help=f"interleaved repeats per figure (default {repeats})")
+    p.add_argument("--json", metavar="PATH", default=None, help="also write the figures here")
+    return p
+
+
+def positive_repeats(n: int) -> int:
+    if n < 1:
+        raise SystemExit(f"--repeats: expected a positive integer, got {n}")
+    return n
+
+
+def write_json(path: str | None, payload: dict[str, Any]) -> None:
+    """Write ``payload`` to ``path`` (nothing when None); refuses to overwrite a file."""
+    if path is None:
+        return
+    dest = Path(path)
+    if dest.exists():
+        raise SystemExit(f"--json: {dest} exists; not overwriting it")
+    dest.write_text(json.dumps(payload, indent=2, default=_plain), encoding="utf-8")
+    print(f"wrote {dest}")
+
+
+def _plain(obj: object) -> object:
+    if isinstance(obj, Timing | Ratio):
+        return asdict(obj)
+    if hasattr(obj, "item"):
+        return obj.item()  # type: ignore[attr-defined]
+    raise TypeError(f"not JSON: {type(obj).__name__}")

@@ -1,0 +1,22 @@
+"""``quadilc bench`` runs the benchmarks of a source checkout, and says so when there are none."""
+
+from pathlib import Path
+
+from quadilc import cli
+
+
+def test_bench_without_a_benchmarks_directory_says_so_in_one_line(tmp_path, monkeypatch, capsys):
+    fake = tmp_path / "site-packages" / "quadilc" / "cli.py"  # as in a wheel install
+    monkeypatch.setattr(cli, "__file__", str(fake))
+    assert cli.main(["bench", "sim"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("quadilc: error: bench:") and "\n" not in err
+
+
+def test_bench_names_every_benchmark_of_the_checkout():
+    root = Path(cli.__file__).resolve().parents[2] / "benchmarks"
+    names = {p.stem for p in root.glob("bench_*.py")}
+    assert names == {"bench_sim", "bench_mpc", "bench_step", "bench_learning", "bench_batch"}
+    parser = cli.build_parser()
+    for which in ("sim", "mpc", "step", "learning", "batch", "all"):
+        assert parser.parse_args(["bench", which]).which == which
