@@ -27,9 +27,9 @@ def _flown_record():
 def test_threaded_linearization_is_the_serial_one_bit_for_bit(monkeypatch):
     ctl, rec = _flown_record()
     n = rec.steps
-    monkeypatch.setattr(lifted.numba, "get_num_threads", lambda: 3)  # three uneven shares
+    monkeypatch.setattr(lifted, "_threads", lambda: 3)  # three uneven shares
     threaded = ctl.linearize(rec)
-    monkeypatch.setattr(lifted.numba, "get_num_threads", lambda: 1)
+    monkeypatch.setattr(lifted, "_threads", lambda: 1)
     serial = ctl.linearize(rec)
     assert threaded.a.shape == (n, serial.a.shape[1], serial.a.shape[1])
     assert np.abs(serial.a).max() > 0.0 and np.abs(serial.b).max() > 0.0

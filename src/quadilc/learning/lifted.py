@@ -19,6 +19,7 @@ Rogers 1996): O(N n³) time, O(N n²) memory, no N×N matrix.
 from __future__ import annotations
 
 import copy
+import multiprocessing
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
@@ -65,6 +66,14 @@ def _forward(a, b, delta):  # type: ignore[no-untyped-def]
 
 #: Fewer samples than this per thread are linearized in the calling thread alone.
 _SAMPLES_PER_THREAD = 100
+
+
+def _threads() -> int:
+    """Threads for the linearization: numba's setting (``NUMBA_NUM_THREADS``, default the
+    CPU count), or one in a worker process of a pool, which is itself one of many."""
+    if multiprocessing.parent_process() is not None:
+        return 1
+    return max(1, int(numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -140,8 +149,8 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     args = (np.ascontiguousarray(states), np.ascontiguousarray(cstates),
             np.ascontiguousarray(feedforward), carried)
     tail = (paper_plant(model), float(model.max_rotor_thrust), dt, plant_substeps, a, b)
-    # the samples are independent: threads (numba's count) take contiguous shares
-    parts = max(1, min(numba.get_num_threads(), n_steps // _SAMPLES_PER_THREAD))
+    # the samples are independent: threads take contiguous shares
+    parts = max(1, min(_threads(), n_steps // _SAMPLES_PER_THREAD))
     if parts == 1:
         _linearize_range(0, n_steps, *args, controller.bundle, *tail)
         return LTVModel(a, b)
