@@ -726,7 +726,8 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
     return status
 
 
-@numba.njit(**_HELPER_OPTS)
+# Not inlined: inlined into the kernel it made every cold solve ~70 % slower (measured).
+@numba.njit(**_KERNEL_OPTS)
 def _canonical_solution(data: QPData, f: np.ndarray, b: np.ndarray, q: int) -> None:
     """Recompute the optimum from a factorisation of the optimal working set rebuilt in
     ascending row order, into ``data.work[0]`` (z) and ``data.work[4]`` (multipliers).
