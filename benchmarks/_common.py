@@ -116,3 +116,43 @@ def _plain(obj: object) -> object:
     if hasattr(obj, "item"):
         return obj.item()  # type: ignore[attr-defined]
     raise TypeError(f"not JSON: {type(obj).__name__}")
+
+
+# ---- a clock inside compiled code: the CPU's cycle counter, calibrated against perf_counter
+from llvmlite import ir  # noqa: E402
+from numba import njit, types  # noqa: E402
+from numba.core import cgutils  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
+
+
+@intrinsic
+def cycles(typingctx):  # type: ignore[no-untyped-def]
+    """The CPU's cycle counter (``llvm.readcyclecounter``), callable from compiled code: times
+    one call inside a compiled loop, without the call from Python around it."""
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+
+    return types.int64(), codegen
+
+
+@njit(cache=True)
+def _spin(n):  # type: ignore[no-untyped-def]
+    c0 = cycles()
+    x = 0.0
+    for i in range(n):
+        x += 1e-9 * i
+    return cycles() - c0, x
+
+
+def cycles_per_second() -> float:
+    """Cycle-counter ticks per second: the best of a few 20 ms calibrations (the counter of
+    current x86 CPUs ticks at a constant rate)."""
+    _spin(10)
+    best = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        ticks, _ = _spin(5_000_000)
+        best.append(ticks / (time.perf_counter() - t0))
+    return float(max(best))

@@ -7,10 +7,12 @@ order a receding-horizon controller solves them in), and its data ``(f, b)`` kep
 unbounded, none of these QPs has an active bound, so the loosest symmetric acceleration bound
 from a ladder that activates bounds on >= 25 % of them is used.
 
-Timed, interleaved: ``solve_qp_kernel`` over the sequence from a compiled loop, cold and warm
-started; DAQP's own C ``solve_time`` (summed over the sequence; its Python wrapper time is
-printed too, for the README's older comparison) and OSQP's. Exactness: the worst KKT residual
-of every solution, and the largest difference from DAQP's.
+Timed, interleaved, each solve on its own: ``solve_qp_kernel`` from a compiled loop, cold and
+warm started (the CPU's cycle counter around each call); DAQP's own C ``solve_time`` of each
+solve (its Python wrapper's wall time is printed too) and OSQP's. A figure is the mean time per
+QP over the sequence without its slowest 1 % (preemptions: the same rule for every solver),
+median and range over the repeats. Exactness: the worst KKT residual of every solution, and
+the largest difference from DAQP's.
 
 ``python benchmarks/bench_mpc.py [--repeats N] [--json PATH]``; DAQP and OSQP are the
 ``bench`` extra (``pip install quadilc[bench]``), skipped when missing.
@@ -26,7 +28,16 @@ from collections.abc import Iterator
 
 import numba
 import numpy as np
-from _common import Timing, machine, parser, positive_repeats, ratio, write_json
+from _common import (
+    Timing,
+    cycles,
+    cycles_per_second,
+    machine,
+    parser,
+    positive_repeats,
+    ratio,
+    write_json,
+)
 
 from quadilc.control.cascade import CS_POS
 from quadilc.control.loop_laws import AXIS_SLOTS
@@ -44,13 +55,22 @@ PAPER_GAINS = (0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011)
 
 
 @numba.njit(cache=True)
-def solve_sequence(qp, fs, bs, zs, lams, statuses):  # type: ignore[no-untyped-def]
-    """Solve QP i with data (fs[i], bs[i]) for every i, in order."""
+def solve_sequence(qp, fs, bs, zs, lams, statuses, ticks):  # type: ignore[no-untyped-def]
+    """Solve QP i with data (fs[i], bs[i]) for every i, in order; ticks[i]: its cycles."""
     z = np.zeros(fs.shape[1])
     for i in range(fs.shape[0]):
+        c0 = cycles()
         statuses[i] = solve_qp_kernel(qp, fs[i], bs[i], z)
+        ticks[i] = cycles() - c0
         zs[i] = z
         lams[i] = qp.lam
+
+
+def per_qp(seconds: np.ndarray) -> float:
+    """Mean time per QP of one pass, without its slowest 1 % (preemptions on a shared
+    machine; the same rule for every solver)."""
+    keep = np.sort(seconds)[: max(1, int(0.99 * seconds.size))]
+    return float(np.mean(keep))
 
 
 def record_qps(bound: float | None) -> tuple[QPData, np.ndarray, np.ndarray, float]:
@@ -129,12 +149,14 @@ def main(argv: list[str] | None = None) -> int:
                   np.zeros(count, dtype=np.int64)) for name in ("cold", "warm")}
     solvers = {"cold": cold, "warm": warm}
 
+    ticks = np.zeros(count, dtype=np.int64)
+    hz = cycles_per_second()
+
     def ours(name: str) -> float:
         s = solvers[name]
         s.info[:] = 0  # each pass starts without a previous working set
-        t0 = time.perf_counter()
-        solve_sequence(s, fs, bs, *out[name])
-        return time.perf_counter() - t0
+        solve_sequence(s, fs, bs, *out[name], ticks)
+        return per_qp(ticks / hz)
 
     peers: dict[str, object] = {}
     try:
@@ -149,15 +171,15 @@ def main(argv: list[str] | None = None) -> int:
         wall = [0.0]
 
         def daqp_c() -> float:
-            total = 0.0
+            own = np.empty(count)
             t0 = time.perf_counter()
             for i in range(count):
                 model.update(f=fs[i], bupper=bs[i])
                 x, _, _, info = model.solve()
                 zd[i], ld[i] = x, info["lam"]
-                total += info["solve_time"]
+                own[i] = info["solve_time"]
             wall[0] = time.perf_counter() - t0
-            return total
+            return per_qp(own)
 
         peers["daqp"] = (daqp_c, wall, zd, ld)
     try:
@@ -174,14 +196,14 @@ def main(argv: list[str] | None = None) -> int:
         zo = np.zeros((count, nz))
 
         def osqp_c() -> float:
-            total = 0.0
+            own = np.empty(count)
             with quiet_stdout():
                 for i in range(count):
                     prob.update(q=fs[i], u=bs[i])
                     res = prob.solve()
                     zo[i] = res.x
-                    total += res.info.solve_time
-            return total
+                    own[i] = res.info.solve_time
+            return per_qp(own)
 
         peers["osqp"] = (osqp_c, [0.0], zo, None)
 
@@ -197,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
             runs[name].append(fn())
             if name == "daqp":
                 wall_runs.append(wall[0])
-    t = {name: Timing(name, tuple(r / count for r in rs)) for name, rs in runs.items()}
+    t = {name: Timing(name, tuple(rs)) for name, rs in runs.items()}
     zc, lc, sc_ = out["cold"]
     zw, lw, sw = out["warm"]
     res = {"qps": count, "variables": nz, "rows": int(a_mat.shape[0]), "input_bound": bound,

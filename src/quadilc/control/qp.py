@@ -565,11 +565,14 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
 
     q = 0
     it = 0
+    # a solved solve leaves the canonical factorisation of its set (_canonical_solution)
+    canonical = warm
     if warm:
         # J and R depend only on the working set (H, A are fixed), so the factorisation
         # left by the previous solve is valid as is.  It is rebuilt from scratch every
         # _REFACTOR_EVERY updates so rounding from the rotations cannot accumulate.
         if info[3] >= _REFACTOR_EVERY:
+            canonical = False
             for i in range(n):
                 for j in range(n):
                     JT[i, j] = RinvT[i, j]
@@ -704,7 +707,9 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
                 u[j] = 0.0
         p = _most_violated(At, b, z, row_inv_norm, active, tol, slack)
 
-    if status == QP_SOLVED:
+    if status == QP_SOLVED and not (canonical and it == 0):
+        # (a warm start that kept its set unchanged already solved with the canonical
+        # factorisation, left by the previous solve: the same bits without the rebuild)
         _canonical_solution(data, f, b, q)
     for i in range(n):
         if not np.isfinite(z[i]):
