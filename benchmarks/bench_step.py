@@ -5,8 +5,8 @@ Python MPC step that uses DAQP (the floor of any Python implementation of this c
 The steps replay a flown 20 s lemniscate trial (paper disturbance): before each step the
 controller state is reset to the one recorded there, so every step sees what it saw in flight.
 
-* compiled loop: blocks of 200 consecutive steps from a compiled loop (the block's time / 200;
-  one Python call per block), the median over blocks;
+* compiled loop: each step timed inside the compiled loop by the CPU's cycle counter, the
+  median over the trial;
 * ``compute()`` from Python: the median of single calls, timed around each call, over the trial;
 * peer: six QPs of the same shape (the flight's own position-MPC QPs, in flight order) solved
   by DAQP from Python (``update`` + ``solve``), per step: the QP part alone of a Python step.
@@ -21,7 +21,16 @@ import time
 
 import numba
 import numpy as np
-from _common import Timing, machine, parser, positive_repeats, ratio, write_json
+from _common import (
+    Timing,
+    cycles,
+    cycles_per_second,
+    machine,
+    parser,
+    positive_repeats,
+    ratio,
+    write_json,
+)
 
 from quadilc.control.base import controller_step
 from quadilc.disturbances import PaperDisturbance
@@ -33,17 +42,18 @@ from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import Scenario, run_trial
 
 PAPER_GAINS = (0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011)
-BLOCK = 200
 
 
 @numba.njit(cache=True)
-def replay(bundle, k0, k1, states, cstates, ffs, cs, u):  # type: ignore[no-untyped-def]
-    """Steps k0 .. k1 − 1, each from its recorded controller state."""
+def replay(bundle, states, cstates, ffs, cs, u, ticks):  # type: ignore[no-untyped-def]
+    """Every step from its recorded controller state; ticks[k]: the cycles of step k."""
     flags = 0
-    for k in range(k0, k1):
+    for k in range(states.shape[0]):
         for i in range(cs.shape[0]):
             cs[i] = cstates[k, i]
+        c0 = cycles()
         flags |= controller_step(bundle, k, states[k], cs, ffs[k], u)
+        ticks[k] = cycles() - c0
     return flags
 
 
@@ -62,16 +72,13 @@ def main(argv: list[str] | None = None) -> int:
     states = np.ascontiguousarray(rec.states)
     cstates = np.ascontiguousarray(rec.controller_states)
     ffs = np.zeros((n, ctrl.feedforward_size))
-    cs, u = ctrl.new_state(), np.empty(4)
-    replay(ctrl.bundle, 0, n, states, cstates, ffs, cs, u)  # compile or load
+    cs, u, ticks = ctrl.new_state(), np.empty(4), np.zeros(n, dtype=np.int64)
+    replay(ctrl.bundle, states, cstates, ffs, cs, u, ticks)  # compile or load
+    hz = cycles_per_second()
 
     def compiled() -> list[float]:
-        out = []
-        for k0 in range(0, n - BLOCK + 1, BLOCK):
-            t0 = time.perf_counter()
-            replay(ctrl.bundle, k0, k0 + BLOCK, states, cstates, ffs, cs, u)
-            out.append((time.perf_counter() - t0) / BLOCK)
-        return out
+        replay(ctrl.bundle, states, cstates, ffs, cs, u, ticks)
+        return list(ticks / hz)
 
     def from_python() -> list[float]:
         out = []
@@ -123,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     t = {k: Timing(k, tuple(v)) for k, v in runs.items() if v}
     print("== control step: 'mpc' (3 position + 3 attitude MPCs, inversion, allocation), "
           "replayed on a flown 20 s lemniscate ==")
-    print(f"  compiled loop (median of {BLOCK}-step blocks)  {t['compiled'].text(1e6, 'us')}"
+    print(f"  compiled loop (median step)               {t['compiled'].text(1e6, 'us')}"
           "  (target <= 5 us)")
     print(f"  compute() from Python                     {t['python'].text(1e6, 'us')}"
           "  (target <= 15 us)")
