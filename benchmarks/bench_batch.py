@@ -6,13 +6,16 @@ jobs of 10 trials (each job builds its own controller in its worker) on ``--work
 processes; the wall time includes starting the workers and collecting every result. The
 peer, interleaved: the same kind of jobs flown in this process (``workers=1``), on a quarter of
 the rollouts, scaled to the full count. Parallel efficiency = serial time / (workers × parallel
-time). One result is checked bit for bit against ``run_trial``.
+time); the CPU time of all processes beside it (serial CPU / parallel CPU bounds the efficiency
+the pool's own overhead allows on idle cores). One result is checked bit for bit against
+``run_trial``.
 
 ``python benchmarks/bench_batch.py [--rollouts N] [--workers W] [--repeats N] [--json PATH]``
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -58,15 +61,20 @@ def main(argv: list[str] | None = None) -> int:
     quarter = jobs_for(scenario, factory, range(args.rollouts // 4))
     scale = args.rollouts / (args.rollouts // 4)
     simulate_batch(quarter[:1])  # compile or load the kernels here
-    par, ser = [], []
+    par, ser, cpu_par, cpu_ser = [], [], [], []
     results = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = os.times(), time.perf_counter()
         results = [r for rs in simulate_batch(full, workers=args.workers) for r in rs]
         par.append(time.perf_counter() - t0)
+        c1 = os.times()
+        cpu_par.append(c1.user + c1.system + c1.children_user + c1.children_system
+                       - (c0.user + c0.system + c0.children_user + c0.children_system))
         t0 = time.perf_counter()
         simulate_batch(quarter, workers=1)
         ser.append(scale * (time.perf_counter() - t0))
+        c2 = os.times()
+        cpu_ser.append(scale * (c2.user + c2.system - c1.user - c1.system))
     tp, ts = Timing("parallel", tuple(par)), Timing("serial", tuple(ser))
     eff = [s / (args.workers * q) for s, q in zip(ser, par, strict=True)]
     completed = sum(r.status.ok for r in results)
@@ -81,6 +89,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.rollouts / ts.median:.1f} rollouts/s)")
     print(f"  parallel efficiency {100 * float(np.median(eff)):.0f} % "
           f"[{100 * min(eff):.0f}–{100 * max(eff):.0f}] (target >= 85 %)")
+    cpu_eff = [s / q for s, q in zip(cpu_ser, cpu_par, strict=True)]
+    print(f"  CPU time: parallel {np.median(cpu_par):.1f} s (all processes), serial "
+          f"{np.median(cpu_ser):.1f} s -> the pool's own overhead leaves at most "
+          f"{100 * float(np.median(cpu_eff)):.0f} % efficiency on idle cores")
     print(f"  completed {completed}/{args.rollouts}; 3-D RMSE median "
           f"{1e3 * float(np.median(rmse)):.2f} mm; trial 0 bit-identical to run_trial: "
           f"{identical}")
@@ -88,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                            "parallel_s": tp.summary(), "serial_s": ts.summary(),
                            "efficiency": {"median": float(np.median(eff)), "min": min(eff),
                                           "max": max(eff)},
+                           "cpu_parallel_s": cpu_par, "cpu_serial_s": cpu_ser,
                            "completed": completed, "bit_identical": identical})
     return 0
 
