@@ -344,9 +344,27 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _bench(argv: list[str]) -> int:
-    from quadilc import bench  # type: ignore[attr-defined]
+    """``quadilc bench NAME [options]``: the benchmark's own parser reads the options."""
+    # the benchmarks live beside the package in a source checkout (they use the public API
+    # only, like a user's script); a wheel install has none
+    bench_dir = Path(__file__).resolve().parents[2] / "benchmarks"
+    if not (bench_dir / "run_all.py").is_file():
+        print("quadilc: error: bench: no benchmarks/ directory beside this installation; "
+              "run it from a source checkout (git clone, then pip install -e '.[bench]')",
+              file=sys.stderr)
+        return 2
+    sys.path.insert(0, str(bench_dir))
+    import run_all  # type: ignore[import-not-found]
 
-    return int(bench.main(argv))
+    names = (*run_all.BENCHMARKS, "all")
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in names:
+        print("usage: quadilc bench {" + ",".join(names) + "} [the benchmark's options]\n"
+              "  e.g. quadilc bench sim --help; quadilc bench all --json DIR\n"
+              "  figures with their peers measured in the same run (benchmarks/README.md)")
+        return 0 if argv[:1] in (["-h"], ["--help"]) else 2
+    if argv[0] == "all":
+        return int(run_all.main(argv[1:]))
+    return int(run_all.run(argv[0], argv[1:]))
 
 
 _EXAMPLES = """\
@@ -471,8 +489,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--worker-timeout", type=float, default=60.0, metavar="S",
                    help="seconds the cluster may have no worker while tasks wait (default 60)")
     p.set_defaults(func=_cmd_sweep)
-    # listed here for the overview; its arguments are the benchmark runner's own
-    _sub(sub, "bench", "benchmarks: sim | mpc | learning | batch | all [--json PATH]",
+    # listed here for the overview; its arguments are the benchmark's own
+    _sub(sub, "bench", "benchmarks: sim | mpc | step | learning | batch | all",
          "quadilc bench sim --json bench.json")
     return parser
 

@@ -129,6 +129,8 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     # the vehicle did says nothing about the disturbance, so the estimates hold
     correct = started and cs[CS_SATURATED] == 0.0
     pos_lim, att_lim = c.position_limits, c.attitude_limits
+    # each read of a nested bundle costs a reference-count update per array inside it
+    pos_law, att_law = c.position, c.attitude
 
     # ---- position loop -> thrust acceleration (world frame)
     a_cmd = np.empty(3)
@@ -137,8 +139,8 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         err = x[ax] - tb.position[k, ax]
         err_rate = x[6 + ax] - tb.velocity[k, ax]
         if correct:
-            law_estimate(c.position, cs, base, x[ax], x[6 + ax], pos_lim[ax])
-        a, law_flags = law_command(c.position, cs, base, k, err, err_rate, tb.acceleration, ax,
+            law_estimate(pos_law, cs, base, x[ax], x[6 + ax], pos_lim[ax])
+        a, law_flags = law_command(pos_law, cs, base, k, err, err_rate, tb.acceleration, ax,
                                    pos_lim[ax])
         flags |= law_flags
         a = a + ff[ax]
@@ -161,7 +163,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     angle_cmd[2] = psi_d
     if c.output != OUTPUT_MOMENTS:
         _setpoints(c, k, x, angle_cmd, thrust, u_out)
-        _predict_position(c, cs, x, a_cmd, u_out[0] / thrust)
+        _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust)
         cs[CS_STARTED] = 1.0
         cs[CS_SATURATED] = 0.0
         return flags
@@ -175,8 +177,8 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         err = _wrap(ang - angle_cmd[ax])
         err_rate = rate - tb.attitude[k, 3 + ax]
         if correct:
-            law_estimate(c.attitude, cs, base, ang, rate, att_lim[ax])
-        al, law_flags = law_command(c.attitude, cs, base, k, err, err_rate, tb.attitude,
+            law_estimate(att_law, cs, base, ang, rate, att_lim[ax])
+        al, law_flags = law_command(att_law, cs, base, k, err, err_rate, tb.attitude,
                                     6 + ax, att_lim[ax])
         flags |= law_flags
         alpha[ax] = min(att_lim[ax, 1], max(att_lim[ax, 0], al))
@@ -194,13 +196,13 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         flags |= FLAG_SATURATED
 
     # ---- one-step predictions for the next correction, with what was actually commanded
-    _predict_position(c, cs, x, a_cmd, u_out[0] / thrust)
+    _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust)
     applied = np.empty(3)
     applied[0] = (u_out[1] * arm + (iy - iz) * q_r * r_r) / ix
     applied[1] = (u_out[2] * arm + (iz - ix) * p_r * r_r) / iy
     applied[2] = (u_out[3] + (ix - iy) * q_r * p_r) / iz
     for ax in range(3):
-        law_predict(c.attitude, cs, CS_ATT + AXIS_SLOTS * ax, x[3 + ax], x[9 + ax],
+        law_predict(att_law, cs, CS_ATT + AXIS_SLOTS * ax, x[3 + ax], x[9 + ax],
                     applied[ax])
     cs[CS_STARTED] = 1.0
     cs[CS_SATURATED] = 1.0 if flags & FLAG_SATURATED else 0.0
@@ -208,11 +210,11 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True, inline="always")
-def _predict_position(c, cs, x, a_cmd, scale):  # type: ignore[no-untyped-def]
+def _predict_position(pos_law, g, cs, x, a_cmd, scale):  # type: ignore[no-untyped-def]
     # the thrust actually commanded, after the limits, scales the whole force
     for ax in range(3):
-        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * c.gravity if ax == 2 else 0.0)
-        law_predict(c.position, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
+        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0)
+        law_predict(pos_law, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
 
 
 @numba.njit(cache=True)
