@@ -297,9 +297,10 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         raise ConfigError(f"--window: must cover at least two control periods, got {args.window}")
     _compile_notice(cfg.controllers)
     print(f"Convergence of the learning laws at their first update, lifted model of the closed "
-          f"loop flown in trial 1 ({args.window} s window)")
+          f"loop flown in trial 1 ({args.window} s window); the last column applies the same "
+          f"update to the loop of a vehicle whose mass or inertia differs by 20 %")
     print(f"{'controller':<22}{'law':<18}{'rho(Q(I-LP))':>14}{'||Q(I-LP)||2':>14}"
-          f"{'||I-PL||2':>11}")
+          f"{'||I-PL||2':>11}{'worst ||.||2, model error':>32}")
     for name in cfg.controllers:
         ctl = cfg.controller(name)
         if not isinstance(ctl, LearningController):
@@ -311,8 +312,12 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         a = analyze_learning(ctl, ctl.last_record, window)
         f = a.figures
         err = "-" if np.isnan(a.error_norm) else f"{a.error_norm:.4f}"
+        worst = "-"
+        if a.robust:
+            label, c = max(a.robust, key=lambda r: r[1].norm)
+            worst = f"{c.norm:.4f} ({label})"
         print(f"{name:<22}{a.law:<18}{f.spectral_radius:14.4f}{f.norm:14.4f}{err:>11}"
-              f"{'  (' + a.note + ')' if a.note else ''}")
+              f"{worst:>32}{'  (' + a.note + ')' if a.note else ''}")
     return 0
 
 

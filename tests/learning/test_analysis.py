@@ -33,3 +33,17 @@ def test_the_norm_optimal_map_shrinks_what_the_model_reaches():
     run_trial(sc, ctl)
     a = analyze_learning(ctl, ctl.last_record, 50)
     assert a.error_norm <= 1.0 + 1e-6  # non-expansive on reachable errors (to rounding)
+
+
+def test_the_update_map_is_also_judged_on_vehicles_the_model_does_not_describe():
+    sc = Scenario(P, Lemniscate(), grid=TimeGrid(1.0, 0.01, 10))
+    ctl = make_controller("mpc-ilc", sc.reference, P, duration=1.0)
+    run_trial(sc, ctl)
+    a = analyze_learning(ctl, ctl.last_record, 50)
+    assert [label for label, _ in a.robust] == ["mass -20 %", "mass +20 %", "inertia -20 %",
+                                                 "inertia +20 %"]
+    # the nominal loop is the model itself; another vehicle's loop is not
+    assert all(c.norm != a.figures.norm for _, c in a.robust)
+    # with no model error the map is the nominal one exactly
+    same = analyze_learning(ctl, ctl.last_record, 50, (("none", 1.0, 1.0),))
+    assert same.robust[0][1] == same.figures

@@ -27,6 +27,7 @@ from scipy import sparse
 from quadilc._validate import positive, vector
 from quadilc.learning.laws import LawMemory, LawUpdate, LearningStep, TrialRecord
 from quadilc.learning.lifted import LTVModel
+from quadilc.learning.maps import LiftedLaw
 
 
 @numba.njit(cache=True)
@@ -99,8 +100,8 @@ class ConstrainedNormOptimalLaw:
         new, activity = self.solve(model, record, ff, step.gain_scale)
         return LawUpdate(new, LawMemory(model, step.memory.estimate), activity)
 
-    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
-                   later: bool = False) -> tuple[np.ndarray, str]:
+    def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+               later: bool = False) -> LiftedLaw:
         """The unconstrained update in the hat-function basis: exact while no limit is
         active (``constraint_activity`` 0), the linear part of the map otherwise."""
         w = pos.shape[1] // 3
@@ -111,7 +112,8 @@ class ConstrainedNormOptimalLaw:
         d = np.kron(np.eye(w) - np.eye(w, k=-1), np.eye(3)) @ bmat
         hess = (g.T @ g + self.regularization * bmat.T @ bmat + self.smoothness * d.T @ d)
         lmat = bmat @ np.linalg.solve(hess, g.T)
-        return np.eye(pos.shape[1]) - lmat @ pos, "unconstrained part (limits inactive)"
+        return LiftedLaw(np.eye(pos.shape[1]), lmat, np.zeros_like(lmat),
+                         "unconstrained part (limits inactive)")
 
     def solve(self, model: LTVModel, record: TrialRecord, ff: np.ndarray,
               gain: float = 1.0) -> tuple[np.ndarray, float | None]:

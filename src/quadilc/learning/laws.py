@@ -6,8 +6,8 @@ command, and the tracking error ``e = reference − measured`` (m) and its rate 
 from the record. The :class:`LearningStep` carries what crosses trials besides the
 feedforward (the previous record, the safety monitor's gain scale, the law's own memory) and
 how to linearize the flown closed loop; the law returns its next memory and its figures in a
-:class:`LawUpdate` instead of mutating anything. Each law also gives its lifted update map
-(:meth:`update_map`) for the convergence analysis (:mod:`quadilc.learning.analysis`).
+:class:`LawUpdate` instead of mutating anything. Each law also gives its lifted form
+(:meth:`lifted`) for the convergence analysis (:mod:`quadilc.learning.analysis`).
 """
 
 from __future__ import annotations
@@ -174,9 +174,10 @@ class LearningLaw(Protocol):
         """The next trial's feedforward from this one's."""
         ...
 
-    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
-                   later: bool = False) -> tuple[np.ndarray, str]:
-        """``Q (I − L_e P − L_v P_v)`` on a window (:mod:`quadilc.learning.analysis`)."""
+    def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+               later: bool = False) -> maps.LiftedLaw:
+        """The law on a window as ``Q (u + L_e e + L_v ė)`` with ``pos``, ``vel`` (3w × 3w)
+        the lifted model it learns on (:mod:`quadilc.learning.analysis`)."""
         ...
 
 
@@ -234,8 +235,8 @@ class PaperTanhLaw:
         change = self.kp * _mu_tanh(self.mu, de) * e + self.kd * _mu_tanh(self.mu, ded) * ed
         return LawUpdate(ff + step.gain_scale * change, step.memory)
 
-    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
-                   later: bool = False) -> tuple[np.ndarray, str]:
+    def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+               later: bool = False) -> maps.LiftedLaw:
         """At the first update (Δe = e of the recorded trial), where the gains are frozen."""
         w = pos.shape[1] // 3
         e = record.error[1:w + 1]
@@ -248,8 +249,8 @@ class PaperTanhLaw:
         s = maps.shift(w, 1)
         le = s @ np.diag(self.kp * self.mu * np.tanh(de).reshape(-1))
         lv = s @ np.diag(self.kd * self.mu * np.tanh(ded).reshape(-1))
-        return (maps.pd_map(pos, vel, le, lv, None, record.control_period),
-                "gains frozen at the first update; they change sign")
+        return maps.pd_law(w, le, lv, None, record.control_period,
+                           "gains frozen at the first update; they change sign")
 
 
 @dataclass(frozen=True)
@@ -286,8 +287,8 @@ class SignSafeTanhLaw:
         return LawUpdate(_filtered(self.qfilter, ff + step.gain_scale * change,
                                    record.control_period), step.memory)
 
-    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
-                   later: bool = False) -> tuple[np.ndarray, str]:
+    def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+               later: bool = False) -> maps.LiftedLaw:
         """At the first update (Δe = e of the recorded trial), where the gains are frozen."""
         w = pos.shape[1] // 3
         dt = record.control_period
@@ -296,7 +297,7 @@ class SignSafeTanhLaw:
         ed = record.error_rate[1:w + 1].reshape(-1)
         le = s @ np.diag(self.kp * (1 + self.mu * np.tanh(np.abs(e))))
         lv = s @ np.diag(self.kd * (1 + self.mu * np.tanh(np.abs(ed))))
-        return maps.pd_map(pos, vel, le, lv, self.qfilter, dt), "gains frozen at the first update"
+        return maps.pd_law(w, le, lv, self.qfilter, dt, "gains frozen at the first update")
 
 
 @dataclass(frozen=True)
@@ -323,12 +324,12 @@ class PDLeadLaw:
                                                                          + self.kd * ed),
                                    record.control_period), step.memory)
 
-    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
-                   later: bool = False) -> tuple[np.ndarray, str]:
+    def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+               later: bool = False) -> maps.LiftedLaw:
         w = pos.shape[1] // 3
         dt = record.control_period
         s = maps.shift(w, int(round(self.lead_time / dt)))
-        return maps.pd_map(pos, vel, self.kp * s, self.kd * s, self.qfilter, dt), ""
+        return maps.pd_law(w, self.kp * s, self.kd * s, self.qfilter, dt)
 
 
 @dataclass(frozen=True)
@@ -385,14 +386,14 @@ class NormOptimalLaw:
         return LawUpdate(_filtered(self.qfilter, ff + delta, record.control_period),
                          LawMemory(model, estimate))
 
-    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
-                   later: bool = False) -> tuple[np.ndarray, str]:
+    def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+               later: bool = False) -> maps.LiftedLaw:
         """Exactly; ``later`` uses the step of updates after the first (``later_gain``)."""
         lmat = maps.norm_optimal_matrix(pos, self.regularization, self.smoothness)
         gain = self.later_gain if later else 1.0
         w = pos.shape[1] // 3
         q = maps.qfilter_matrix(self.qfilter, w, record.control_period)
-        return q @ (np.eye(pos.shape[1]) - gain * lmat @ pos), ""
+        return maps.LiftedLaw(q, gain * lmat, np.zeros_like(lmat))
 
 
 @dataclass(frozen=True)
@@ -422,13 +423,12 @@ class SMCILCLaw:
         return LawUpdate(_filtered(self.qfilter, ff + step.gain_scale * change,
                                    record.control_period), step.memory)
 
-    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
-                   later: bool = False) -> tuple[np.ndarray, str]:
+    def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+               later: bool = False) -> maps.LiftedLaw:
         w = pos.shape[1] // 3
         dt = record.control_period
         s = maps.shift(w, int(round(self.lead_time / dt)))
-        return maps.pd_map(pos, vel, self.gamma * self.lam * s, self.gamma * s, self.qfilter,
-                           dt), ""
+        return maps.pd_law(w, self.gamma * self.lam * s, self.gamma * s, self.qfilter, dt)
 
 
 @dataclass(frozen=True)
@@ -462,9 +462,9 @@ class RobustInverseLaw:
         return LawUpdate(_filtered(self.qfilter, ff + step.gain_scale * self.beta * delta,
                                    record.control_period), replace(step.memory, model=model))
 
-    def update_map(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
-                   later: bool = False) -> tuple[np.ndarray, str]:
+    def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
+               later: bool = False) -> maps.LiftedLaw:
         lmat = maps.norm_optimal_matrix(pos, self.regularization, self.smoothness)
         w = pos.shape[1] // 3
         q = maps.qfilter_matrix(self.qfilter, w, record.control_period)
-        return q @ (np.eye(pos.shape[1]) - self.beta * lmat @ pos), ""
+        return maps.LiftedLaw(q, self.beta * lmat, np.zeros_like(lmat))

@@ -8,6 +8,8 @@ pieces each law assembles in its ``update_map``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from quadilc.learning.filters import QFilter
@@ -37,8 +39,26 @@ def norm_optimal_matrix(p: np.ndarray, regularization: float, smoothness: float
     return np.linalg.solve(p.T @ p + regularization * np.eye(m) + smoothness * d.T @ d, p.T)
 
 
-def pd_map(pos: np.ndarray, vel: np.ndarray, le: np.ndarray, lv: np.ndarray,
-           q: QFilter | None, dt: float) -> np.ndarray:
-    """``Q (I − L_e P − L_v P_v)`` of a PD-type law."""
-    w = pos.shape[1] // 3
-    return qfilter_matrix(q, w, dt) @ (np.eye(pos.shape[1]) - le @ pos - lv @ vel)
+@dataclass(frozen=True)
+class LiftedLaw:
+    """A learning law on a window: ``u⁺ = Q (u + L_e e + L_v ė)`` as matrices (3w × 3w).
+
+    ``L_e``, ``L_v`` are what the law computes from its own model (a model-based law) or
+    gains (a model-free one); :meth:`update_map` applies them to any lifted plant, e.g. the
+    loop flown with the wrong model.
+    """
+
+    q: np.ndarray
+    le: np.ndarray
+    lv: np.ndarray
+    note: str = ""
+
+    def update_map(self, pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """``Q (I − L_e P − L_v P_v)`` on the plant with lifted maps ``pos``, ``vel``."""
+        return self.q @ (np.eye(pos.shape[1]) - self.le @ pos - self.lv @ vel)
+
+
+def pd_law(w: int, le: np.ndarray, lv: np.ndarray, q: QFilter | None, dt: float,
+           note: str = "") -> LiftedLaw:
+    """A PD-type law's lifted form."""
+    return LiftedLaw(qfilter_matrix(q, w, dt), le, lv, note)
