@@ -100,3 +100,14 @@ def test_a_controller_built_for_another_flight_is_refused():
     with pytest.raises(ValueError, match="control period"):
         run_trial(sc, make_controller("pid", Circle(), P, control_period=0.02,
                                       duration=DURATION))
+
+
+def test_counting_a_trial_at_once_equals_counting_its_steps():
+    from quadilc.control.base import ControlDiagnostics
+
+    flags = np.random.default_rng(0).integers(0, 16, size=300)
+    one, many = ControlDiagnostics(), ControlDiagnostics()
+    for f in flags:
+        one.count(int(f))
+    many.count_all(flags)
+    assert one == many and many.slack_steps > 0 and many.qp_failures > 0

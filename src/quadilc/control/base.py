@@ -58,12 +58,21 @@ class ControlDiagnostics:
     constraint_activity: float | None = None
 
     def count(self, flags: int) -> None:
-        """Count one step's FLAG_* bits."""
+        """Count one step's FLAG_* bits (the per-call path of ``compute``: no arrays)."""
         self.steps += 1
         self.qp_failures += bool(flags & FLAG_QP_FAILED)
         self.saturated_steps += bool(flags & FLAG_SATURATED)
         self.nonfinite_measurements += bool(flags & FLAG_BAD_MEASUREMENT)
         self.slack_steps += bool(flags & FLAG_SLACK)
+
+    def count_all(self, flags: np.ndarray) -> None:
+        """Count the FLAG_* bits of many steps, (K,) int64, at once."""
+        f = np.asarray(flags, dtype=np.int64)
+        self.steps += int(f.size)
+        self.qp_failures += int(np.count_nonzero(f & FLAG_QP_FAILED))
+        self.saturated_steps += int(np.count_nonzero(f & FLAG_SATURATED))
+        self.nonfinite_measurements += int(np.count_nonzero(f & FLAG_BAD_MEASUREMENT))
+        self.slack_steps += int(np.count_nonzero(f & FLAG_SLACK))
 
 
 @runtime_checkable

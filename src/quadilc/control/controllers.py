@@ -18,9 +18,6 @@ import numpy as np
 from quadilc._dispatch import entry_point
 from quadilc._validate import positive
 from quadilc.control.base import (
-    FLAG_BAD_MEASUREMENT,
-    FLAG_QP_FAILED,
-    FLAG_SATURATED,
     CompiledFlight,
     ControlDiagnostics,
     KernelSpec,
@@ -255,14 +252,7 @@ class FeedbackController:
                           np.zeros((self.steps, self.feedforward_size)))
 
     def absorb(self, flight: CompiledFlight) -> None:
-        # what ControlDiagnostics.count does per step, for the whole trial at once (a Python
-        # loop over 2,000 flags took ~3 ms, a tenth of a trial)
-        flags = np.asarray(flight.flags, dtype=np.int64)
-        d = self._diag
-        d.steps += int(flags.size)
-        d.qp_failures += int(np.count_nonzero(flags & FLAG_QP_FAILED))
-        d.saturated_steps += int(np.count_nonzero(flags & FLAG_SATURATED))
-        d.nonfinite_measurements += int(np.count_nonzero(flags & FLAG_BAD_MEASUREMENT))
+        self._diag.count_all(flight.flags)  # a Python loop over 2,000 flags took ~3 ms
 
 
 def command_limits(model: QuadrotorParams, s: CascadeSettings
