@@ -17,6 +17,6 @@ def test_bench_names_every_benchmark_of_the_checkout():
     root = Path(cli.__file__).resolve().parents[2] / "benchmarks"
     names = {p.stem for p in root.glob("bench_*.py")}
     assert names == {"bench_sim", "bench_mpc", "bench_step", "bench_learning", "bench_batch"}
-    parser = cli.build_parser()
+    parser = cli.bench_parser()
     for which in ("sim", "mpc", "step", "learning", "batch", "all"):
-        assert parser.parse_args(["bench", which]).which == which
+        assert parser.parse_args([which]).which == which

@@ -348,8 +348,26 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+BENCHMARKS = ("sim", "mpc", "step", "learning", "batch", "all")
+
+
+def bench_parser() -> argparse.ArgumentParser:
+    """``quadilc bench``'s own parser: the benchmark's name; its options go on to it."""
+    p = argparse.ArgumentParser(
+        prog="quadilc bench", formatter_class=_formatter,
+        description="Benchmarks against their peers, measured in the same run (source "
+                    "checkout only; benchmarks/README.md). Options after the name are the "
+                    "benchmark's own, e.g. --repeats N, --json PATH (all: --json DIR).",
+        epilog="example:\n  quadilc bench sim --json bench.json\n  quadilc bench mpc --help")
+    p.add_argument("which", choices=BENCHMARKS, metavar="{" + ",".join(BENCHMARKS) + "}",
+                   help="which benchmark (all: every one in turn)")
+    return p
+
+
 def _bench(argv: list[str]) -> int:
     """``quadilc bench NAME [options]``: the benchmark's own parser reads the options."""
+    args, rest = bench_parser().parse_known_args(argv[:1])
+    rest = argv[1:]
     # the benchmarks live beside the package in a source checkout (they use the public API
     # only, like a user's script); a wheel install has none
     bench_dir = Path(__file__).resolve().parents[2] / "benchmarks"
@@ -361,15 +379,9 @@ def _bench(argv: list[str]) -> int:
     sys.path.insert(0, str(bench_dir))
     import run_all  # type: ignore[import-not-found]
 
-    names = (*run_all.BENCHMARKS, "all")
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in names:
-        print("usage: quadilc bench {" + ",".join(names) + "} [the benchmark's options]\n"
-              "  e.g. quadilc bench sim --help; quadilc bench all --json DIR\n"
-              "  figures with their peers measured in the same run (benchmarks/README.md)")
-        return 0 if argv[:1] in (["-h"], ["--help"]) else 2
-    if argv[0] == "all":
-        return int(run_all.main(argv[1:]))
-    return int(run_all.run(argv[0], argv[1:]))
+    if args.which == "all":
+        return int(run_all.main(rest))
+    return int(run_all.run(args.which, rest))
 
 
 _EXAMPLES = """\

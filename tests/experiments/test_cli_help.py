@@ -1,6 +1,7 @@
 """What a newcomer meets on the command line: accurate help with examples, --version, progress
 that shows through a pipe, a notice while kernels compile, one line on Ctrl-C (issue 17)."""
 
+import re
 import shlex
 
 import pytest
@@ -8,7 +9,8 @@ import pytest
 import quadilc
 from quadilc.cli import build_parser, main
 
-COMMANDS = {"reproduce", "run", "check", "plot", "report", "analyze", "sweep", "bench"}
+COMMANDS = {"reproduce", "run", "check", "plot", "report", "analyze", "sweep", "bench",
+            "replay", "review"}
 
 
 def _help(capsys, argv):
@@ -38,7 +40,7 @@ def test_every_command_has_a_working_example(capsys, name):
 
 
 def test_positional_arguments_are_documented(capsys):
-    assert "SCENARIO.toml  scenario file" in _help(capsys, ["run", "--help"])
+    assert re.search(r"SCENARIO\.toml\s+scenario file", _help(capsys, ["run", "--help"]))
     assert "--out DIR" in _help(capsys, ["run", "--help"])
     assert "scenario file, or a sweep file" in _help(capsys, ["check", "--help"])
 

@@ -79,6 +79,8 @@ def test_rotorpy_is_an_external_plant_with_its_own_inner_loop():
     raw = tomllib.loads((CONFIGS / "rotorpy.toml").read_text())
     raw["autopilot"] = {"mode": "rates"}
     assert parse_config(raw).scenario.params.command == "rates"
-    raw["autopilot"] = {"mode": "rates", "rate_gain": 5.0}
-    with pytest.raises(ConfigError, match="^autopilot.rate_gain: RotorPy"):
+    raw["autopilot"] = {"mode": "rates", "rate_gain": 7.0}  # RotorPy's cmd_ctbr gain k_w
+    assert parse_config(raw).scenario.params.plant.quad_params["k_w"] == 7.0
+    raw["autopilot"] = {"mode": "rates", "rate_integral": 5.0}
+    with pytest.raises(ConfigError, match="^autopilot.rate_integral: RotorPy"):
         parse_config(raw)

@@ -240,9 +240,11 @@ def vehicle_from(table: dict[str, Any]) -> QuadrotorParams:
 PLANTS = ("paper", "rigid-body", "rotorpy")
 
 
-def plant_from(table: dict[str, Any], params: QuadrotorParams, command: str) -> Any:
+def plant_from(table: dict[str, Any], params: QuadrotorParams, command: str,
+               rate_gain: float = AutopilotSettings.rate_gain) -> Any:
     """The flown plant of ``[vehicle]``: the paper model itself, the compiled rigid body built
-    from it, or RotorPy's (an external plant flown through ``command``)."""
+    from it, or RotorPy's (an external plant flown through ``command``; its own rate loop,
+    ``cmd_ctbr``, with the gain ``rate_gain``, 1/s)."""
     plant = table.get("plant", "paper")
     if plant not in PLANTS:
         raise ConfigError(f"vehicle.plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
@@ -272,7 +274,9 @@ def plant_from(table: dict[str, Any], params: QuadrotorParams, command: str) -> 
     if not rotorpy_available():
         raise ConfigError("vehicle.plant: 'rotorpy' needs RotorPy (pip install "
                           "'quadilc[rotorpy]')")
-    return ExternalPlant(RotorPyPlant(rb, aero=aero), command, params.mass, params.gravity)
+    return ExternalPlant(RotorPyPlant(rb.to_rotorpy(k_w=rate_gain), aero=aero,
+                                      input_arm_length=rb.input_arm_length, gravity=rb.gravity),
+                         command, params.mass, params.gravity)
 
 
 def _settings(raw: dict[str, Any], key: str, cls: type, seed: int | None = None) -> Any:
@@ -373,12 +377,14 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
         raise ConfigError(str(exc)) from None
     autopilot = _settings(raw, "autopilot", AutopilotSettings)
     output = autopilot.mode if autopilot is not None else "moments"
-    plant = plant_from(_table(raw, "vehicle"), params, output)
+    plant = plant_from(_table(raw, "vehicle"), params, output,
+                       autopilot.rate_gain if autopilot is not None else
+                       AutopilotSettings.rate_gain)
     if isinstance(plant, ExternalPlant) and autopilot is not None:
-        extra = set(_table(raw, "autopilot")) - {"mode"}
+        extra = set(_table(raw, "autopilot")) - {"mode", "rate_gain"}
         if extra:
             raise ConfigError(f"autopilot.{sorted(extra)[0]}: RotorPy's plant runs its own "
-                              "inner loop; only autopilot.mode applies")
+                              "inner loop; only autopilot.mode and its rate_gain apply")
         autopilot = None  # the plant's own
     elif autopilot is not None:
         try:
