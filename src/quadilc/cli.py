@@ -30,6 +30,7 @@ from quadilc.experiments.config import (
 )
 from quadilc.sim.result import TrialResult
 
+LITERAL_CONFIG = Path(__file__).resolve().parent / "configs" / "paper-literal.toml"
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.toml"
 
 #: Seconds to compile the kernels on a cold cache (measured on an idle laptop core): the
@@ -113,7 +114,7 @@ def _fly(cfg: ExperimentConfig, out: Path | None, review: bool = False,
     from quadilc.experiments.runner import run_experiment
     from quadilc.report.plots import plot_all
     from quadilc.report.store import reserve
-    from quadilc.report.tables import convergence_table, rmse_table
+    from quadilc.report.tables import convergence_table, peaks_table, rmse_table
 
     memories = _memories(resume, cfg)
     # everything about --out is checked (and its staging directory made) before flying
@@ -142,6 +143,8 @@ def _fly(cfg: ExperimentConfig, out: Path | None, review: bool = False,
         print(rmse_table(result))
         print()
         print(convergence_table(result))
+        print()
+        print(peaks_table(result.runs))
         figures = None
         if review:
             from quadilc.analysis.review import format_review, review_config
@@ -176,7 +179,7 @@ def _fly(cfg: ExperimentConfig, out: Path | None, review: bool = False,
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)
+    cfg = load_config(LITERAL_CONFIG if args.literal else args.config)
     if args.iterations is not None:
         if args.iterations < 1:
             raise ConfigError(f"--iterations: must be >= 1, got {args.iterations}")
@@ -442,6 +445,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", metavar="DIR",
                    help=out_help + " (default: results)")
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help=argparse.SUPPRESS)
+    p.add_argument("--literal", action="store_true",
+                   help="the paper's own setting instead (configs/paper-literal.toml: D at "
+                        "gain 1 on every channel, unbounded rotors that may push; physically "
+                        "unrealizable, the like-for-like comparison with the paper's table)")
     p.add_argument("--review", action="store_true", help=review_help)
     p.set_defaults(func=_cmd_reproduce)
     p = _sub(sub, "run", "fly any scenario file",

@@ -145,6 +145,7 @@ def test_one_colour_per_controller_in_every_figure_and_the_html_page():
     @dataclass
     class Named(Result):
         name: str = "t"
+        raw_config: dict = field(default_factory=dict)
 
     page = report_html(Named(result.runs))
     import json

@@ -21,7 +21,7 @@ def test_rmse_table_marks_a_diverged_lasttrial():
     ilc = next(line for line in lines if line.startswith("mpc-ilc "))
     assert "completed" in pid and "(" not in pid
     assert "diverged at 0.05 s" in ilc and ilc.count(")d") == 3
-    assert "flown part only" in lines[-1]
+    assert "flown part only" in lines[-2] and lines[-1].startswith("setting: ")
 
 
 def test_convergence_table_marks_each_trial_that_did_not_complete():
@@ -42,3 +42,35 @@ def test_report_store_and_tables_import_nothing_from_experiments():
             "assert not bad, bad")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_the_setting_line_says_how_the_run_compares_with_the_papers():
+    from quadilc.report.tables import setting
+
+    literal = {"vehicle": {"preset": "paper-literal"},
+               "disturbance": {"type": "paper", "gains": [1, 1, 1, 1, 1, 1]}}
+    assert "paper's own" in setting(literal) and "unrealizable" in setting(literal)
+    scaled = {"vehicle": {"preset": "paper"},
+              "disturbance": {"type": "sum", "parts": [
+                  {"type": "paper", "gains": [0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011]},
+                  {"type": "dryden", "intensity": 1.0}]}}
+    line = setting(scaled)
+    assert "scaled per channel by [0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011]" in line
+    assert "not this one" in line and "rotors bounded" in line
+
+
+def test_the_peaks_table_shows_tilt_thrust_sign_and_moments():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from quadilc.report.tables import peaks_table
+
+    states = np.zeros((3, 12))
+    states[1, 4] = np.radians(80.0)
+    inputs = np.array([[5.0, 1.0, -300.0, 0.1], [-2.5, 2.0, 3.0, -0.2]])
+    run = SimpleNamespace(trials=[SimpleNamespace(states=states, applied_inputs=inputs)])
+    row = peaks_table({"mpc-ilc": run}).splitlines()[2].split()
+    assert row[0] == "mpc-ilc" and float(row[1]) == 80.0
+    assert (float(row[2]), float(row[3])) == (-2.5, 5.0) and row[-3:] == ["thrust", "<", "0"]
+    assert float(row[5]) == 300.0

@@ -12,12 +12,12 @@ from __future__ import annotations
 import html
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from quadilc.report.palette import DESIRED_COLOR, FIRST_TRIAL_COLOR, controller_colors
-from quadilc.report.tables import PAPER_TABLE
+from quadilc.report.tables import PAPER_TABLE, peaks_table, setting
 
 if TYPE_CHECKING:
     from quadilc.report.plots import Result
@@ -28,6 +28,9 @@ if TYPE_CHECKING:
 
         @property
         def name(self) -> str: ...
+
+        @property
+        def raw_config(self) -> dict[str, Any]: ...
 
 _SCRIPT = (Path(__file__).with_name("report.js")).read_text()
 
@@ -85,6 +88,9 @@ td:first-child{{text-align:left}}canvas{{border:1px solid #ddd;cursor:grab}}
 <h2>RMSE at trial {n} (m)</h2>
 <table><tr><th>controller</th><th>x</th><th>y</th><th>z</th><th>status</th>
 <th>paper x</th><th>paper y</th><th>paper z</th></tr>{"".join(rows)}</table>
+<p id="setting">{html.escape(setting(result.raw_config))}</p>
+<h2>Peaks over all trials</h2>
+<pre id="peaks">{html.escape(peaks_table(result.runs))}</pre>
 <h2>Paths (drag to rotate, wheel to zoom)</h2>
 <select id="controller"></select><div class="key" id="path-key"></div>
 <canvas id="path3d" width="720" height="520"></canvas>
