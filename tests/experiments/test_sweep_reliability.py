@@ -198,7 +198,7 @@ def test_ctrl_c_prints_one_line_and_leaves_the_store_consistent(tiny, tmp_path):
     # a session of its own, signalled as a terminal does: the whole process group
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
+    deadline = time.time() + 600  # a cold cache compiles in every worker first
     while time.time() < deadline and not list((out / "tasks").glob("*.json")):
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)

@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from quadilc._files import write_atomic
 from quadilc.experiments.config import ConfigError, parse_config, read_toml
 from quadilc.experiments.registry import CONTROLLERS
 from quadilc.experiments.runner import run_experiment
@@ -239,20 +240,6 @@ def run_task(base: dict[str, Any], task: Task, threshold: float) -> dict[str, An
 
 # ---- the durable store
 
-def _atomic_write(path: Path, text: str) -> None:
-    """Replace ``path`` by ``text`` in one rename (the new file's mode follows the umask)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "x") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 #: A temporary file of :func:`_atomic_write` (or a figure being saved): ``.NAME.PID-HEX.tmp``.
 _TEMPORARY = re.compile(r"^\..+\.(\d+)-[0-9a-f]{8}\.tmp(\.png)?$")
 
@@ -313,7 +300,7 @@ class SweepStore:
             self._write_manifest()
 
     def _write_manifest(self) -> None:
-        _atomic_write(self.dir / "sweep.json", json.dumps(
+        write_atomic(self.dir / "sweep.json", json.dumps(
             {"name": self.spec.name, "digest": self.spec.digest, "tasks": len(self.spec.tasks),
              "files": {k: asdict(v) for k, v in sorted(self.files.items())}}, indent=2))
 
@@ -333,7 +320,7 @@ class SweepStore:
 
     def _write(self, name: str, text: str) -> Path:
         tmp = self.dir / f".{name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
-        _atomic_write(tmp, text)
+        write_atomic(tmp, text)
         return self._install(tmp, name)
 
     def done(self) -> dict[str, dict[str, Any]]:
@@ -353,7 +340,7 @@ class SweepStore:
         return out
 
     def save(self, row: dict[str, Any]) -> None:
-        _atomic_write(self.dir / "tasks" / f"{row['task_id']}.json", json.dumps(row))
+        write_atomic(self.dir / "tasks" / f"{row['task_id']}.json", json.dumps(row))
 
     def write_tables(self) -> list[dict[str, Any]]:
         """Rebuild results.csv, summary.csv and the figures from the stored tasks."""

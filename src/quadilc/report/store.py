@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from quadilc import __version__
+from quadilc._files import write_atomic
 from quadilc.results import ControllerRun, ExperimentResult
 
 MANIFEST = "manifest.json"
@@ -119,20 +120,6 @@ class Manifest:
         if all(r.size != size for r in recs):
             return False
         return FileRecord.of(path) in recs
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    """Replace ``path`` by ``text`` in one rename (the temporary file follows the umask)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "x") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def _pid_alive(pid: int) -> bool:
@@ -340,7 +327,7 @@ def commit(staging: Path, dest: Path, replace: bool, label: str) -> None:
     new = _staged_files(staging)
     if not dest.exists():
         # a fresh directory appears complete or not at all: one rename
-        _write_atomic(staging / MANIFEST, Manifest({p: (r,) for p, r in new.items()}).to_json())
+        write_atomic(staging / MANIFEST, Manifest({p: (r,) for p, r in new.items()}).to_json())
         try:
             staging.rename(dest)
         except OSError:
@@ -372,7 +359,7 @@ def commit(staging: Path, dest: Path, replace: bool, label: str) -> None:
     #    file present is listed (the directory stays quadilc's), and it reads as incomplete
     union = {p: tuple(dict.fromkeys((*old_files.get(p, ()), *((new[p],) if p in new else ()))))
              for p in set(old_files) | set(new)}
-    _write_atomic(dest / MANIFEST, Manifest(union, complete=False).to_json())
+    write_atomic(dest / MANIFEST, Manifest(union, complete=False).to_json())
     # 2. the new files, one rename each
     for rel in sorted(new):
         target = dest / rel
@@ -391,7 +378,7 @@ def commit(staging: Path, dest: Path, replace: bool, label: str) -> None:
         for rel, recs in old_files.items():
             if rel not in new and (dest / rel).is_file():
                 final[rel] = recs
-    _write_atomic(dest / MANIFEST, Manifest(final).to_json())
+    write_atomic(dest / MANIFEST, Manifest(final).to_json())
     shutil.rmtree(staging, ignore_errors=True)
 
 
