@@ -1,0 +1,47 @@
+"""The cascade tracks equally well at any reference yaw: the exact inversion of the force
+equations turns the commanded acceleration into roll and pitch at the reference's heading."""
+
+import math
+
+import numpy as np
+import pytest
+
+from quadilc.experiments.registry import make_controller
+from quadilc.plant.params import QuadrotorParams
+from quadilc.references import Circle
+from quadilc.references.base import YawSpec
+from quadilc.sim.grid import TimeGrid
+from quadilc.sim.runner import Scenario, run_trial
+
+P = QuadrotorParams.paper()
+DURATION = 3.0
+
+
+def _position_rmse(yaw: YawSpec, controller: str = "mpc") -> float:
+    ref = Circle(radius=1.0, omega=math.pi / 2, altitude=1.0, yaw=yaw)
+    sc = Scenario(params=P, reference=ref, grid=TimeGrid(DURATION, 0.01, 10))
+    res = run_trial(sc, make_controller(controller, ref, P, duration=DURATION))
+    assert res.status.ok, res.status
+    desired = ref.evaluate(res.times).position
+    return float(np.sqrt(np.mean(np.sum((res.states[:, :3] - desired) ** 2, axis=1))))
+
+
+@pytest.fixture(scope="module")
+def level_rmse():
+    rmse = {name: _position_rmse(YawSpec.constant(0.0), name) for name in ("mpc", "pid")}
+    assert rmse["mpc"] < 0.02  # the circle at yaw 0 is tracked to centimetres
+    return rmse
+
+
+@pytest.mark.parametrize("controller", ["mpc", "pid"])
+@pytest.mark.parametrize("yaw", [0.5, 1.0, -1.0, 2.5, -math.pi / 2])
+def test_a_constant_reference_yaw_tracks_as_well_as_yaw_zero(level_rmse, controller, yaw):
+    # a circle seen from a turned heading is the same problem: the same accuracy
+    rmse = _position_rmse(YawSpec.constant(yaw), controller)
+    assert rmse <= 1.25 * level_rmse[controller] + 1e-3, (rmse, level_rmse[controller])
+
+
+@pytest.mark.parametrize("controller", ["mpc", "pid"])
+def test_tangent_yaw_tracks_as_well_as_yaw_zero(level_rmse, controller):
+    rmse = _position_rmse(YawSpec("tangent"), controller)
+    assert rmse <= 1.5 * level_rmse[controller] + 2e-3, (rmse, level_rmse[controller])
