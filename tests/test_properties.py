@@ -124,10 +124,15 @@ junk = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.text(max_siz
                         ("experiment", "trials"), ("disturbance", "gains"),
                         ("grid", "initial"), ("bounds", "max_tilt"),
                         ("bounds", "stop_distance"), ("limits", "max_steps"),
-                        ("limits", "max_memory_gb"), ("experiment", "seed")]), junk)
+                        ("limits", "max_memory_gb"), ("experiment", "seed"),
+                        ("autopilot", "rate_hz")]), junk)
 # duration / period overflows to inf: once an OverflowError from TimeGrid (issue 18)
 @example(("grid", "duration"), 1.797693134862316e306)
+@example(("grid", "duration"), float("inf"))
 @example(("grid", "control_period"), 5e-324)
+# the autopilot's period 1 / (rate plant_dt): once ZeroDivisionError, then OverflowError
+@example(("autopilot", "rate_hz"), 5e-324)
+@example(("autopilot", "rate_hz"), 1e-310)
 def test_config_loader_only_ever_raises_config_errors(key, value):
     doc = copy.deepcopy(RAW)
     doc.setdefault(key[0], {})[key[1]] = value

@@ -391,6 +391,9 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
             autopilot.bundle(plant, grid.plant_dt)
         except ValueError as exc:
             raise ConfigError(f"autopilot.{exc}") from None
+        except ArithmeticError:  # a rate so small that its period overflows (or is 1/0)
+            raise ConfigError(f"autopilot.rate_hz: {autopilot.rate_hz} Hz does not divide the "
+                              f"plant rate {1.0 / grid.plant_dt:g} Hz") from None
     latency = _settings(raw, "latency", Latency, _derive_seed(seed, 101))
     estimator = _settings(raw, "estimator", StateEstimator, _derive_seed(seed, 102))
     variation = _settings(raw, "variation", TrialVariation, _derive_seed(seed, 103))

@@ -1,0 +1,71 @@
+"""Each value a config cannot fly is refused by a one-line ConfigError that names its field."""
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from quadilc.experiments.config import ConfigError, parse_config
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+RAW = tomllib.loads((CONFIGS / "paper.toml").read_text())
+
+
+def _with(section, key, value, base=RAW):
+    doc = copy.deepcopy(base)
+    doc.setdefault(section, {})[key] = value
+    return doc
+
+
+def _refused(doc, field):
+    with pytest.raises(ConfigError) as info:
+        parse_config(doc)
+    msg = str(info.value)
+    # a non-finite number anywhere in the document is found first, by its path from the root
+    assert "\n" not in msg and msg.removeprefix("config.").startswith(f"{field}: "), msg
+    return msg
+
+
+@pytest.mark.parametrize("value", [0, 0.0, -0.5, math.nan, math.inf, "1"])
+def test_a_stop_distance_that_is_not_a_positive_distance_is_refused(value):
+    _refused(_with("bounds", "stop_distance", value), "bounds.stop_distance")
+
+
+def test_a_positive_stop_distance_is_the_scenario_s():
+    cfg = parse_config(_with("bounds", "stop_distance", 0.25))
+    assert cfg.scenario.bounds.stop_distance == 0.25
+    assert parse_config(RAW).scenario.bounds.stop_distance is None
+
+
+@pytest.mark.parametrize("section,key", [("grid", "duration"), ("grid", "control_period"),
+                                         ("bounds", "max_position_error"),
+                                         ("bounds", "max_tilt"), ("bounds", "floor"),
+                                         ("model", "mass_scale"), ("model", "inertia_scale"),
+                                         ("vehicle", "thrust_to_weight"),
+                                         ("limits", "max_memory_gb")])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_number_is_refused_naming_its_field(section, key, value):
+    _refused(_with(section, key, value), f"{section}.{key}")
+
+
+@pytest.mark.parametrize("value", [1.797693134862316e306, 1.7976931348623157e308, 1e300])
+def test_a_huge_duration_is_refused_naming_grid_duration(value):
+    msg = _refused(_with("grid", "duration", value), "grid.duration")
+    assert "max_steps" in msg
+
+
+@pytest.mark.parametrize("value", [5e-324, 1e-310, 0.0, -500.0, 7.0])
+def test_an_autopilot_rate_that_does_not_divide_the_plant_rate_is_refused(value):
+    # 5e-324 Hz once raised ZeroDivisionError, 1e-310 Hz OverflowError
+    doc = _with("autopilot", "rate_hz", value)
+    doc["autopilot"]["mode"] = "rates"
+    _refused(doc, "autopilot.rate_hz")
+
+
+def test_an_autopilot_rate_that_divides_the_plant_rate_is_accepted():
+    doc = _with("autopilot", "rate_hz", 500.0)
+    doc["autopilot"]["mode"] = "rates"
+    doc["experiment"]["controllers"] = ["pid"]
+    assert parse_config(doc).scenario.autopilot.rate_hz == 500.0
