@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= results
 
-.PHONY: reproduce test lint bench clean docs
+.PHONY: reproduce test lint bench clean docs mutation
 
 $(BIN)/quadilc: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,4 +32,15 @@ docs: $(BIN)/sphinx-build
 
 $(BIN)/sphinx-build: $(BIN)/quadilc
 	$(BIN)/pip install --quiet -e ".[docs]"
+	@touch $@
+
+# Mutation testing with cosmic-ray over the modules of tests/mutation/modules.toml, each
+# against its own tests (slow: not part of CI; docs/testing.md). Passes MUTATION_ARGS on,
+# e.g. make mutation MUTATION_ARGS="--modules plant/mixer.py --sample 20".
+MUTATION_ARGS ?=
+mutation: $(BIN)/cosmic-ray
+	$(BIN)/python tests/mutation/run.py $(MUTATION_ARGS)
+
+$(BIN)/cosmic-ray: $(BIN)/quadilc
+	$(BIN)/pip install --quiet -e ".[test,mutation]"
 	@touch $@
