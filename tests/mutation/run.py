@@ -24,6 +24,7 @@ import os
 import random
 import re
 import shutil
+import sqlite3
 import subprocess
 import sys
 import time
@@ -63,6 +64,13 @@ def _copy_tree(dest: Path) -> None:
             shutil.copytree(ROOT / name, dest / name, ignore=ignore)
     for name in ("pyproject.toml",):
         shutil.copy2(ROOT / name, dest / name)
+
+
+def _refresh_tests(dest: Path) -> None:
+    """The checkout's tests into a work directory (the mutated source stays as it is)."""
+    shutil.rmtree(dest / "tests")
+    shutil.copytree(ROOT / "tests", dest / "tests",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", ".hypothesis"))
 
 
 def _slug(module: str) -> str:
@@ -129,12 +137,17 @@ def _summary(session: Path) -> dict:
 
 
 def run_module(module: str, tests: list[str], args: argparse.Namespace) -> dict:
-    work = Path(args.workdir) / _slug(module)
+    work = Path(args.workdir).resolve() / _slug(module)
     session = work / "session.sqlite"
     log = work.parent / f"{_slug(module)}.log"
     env = dict(os.environ, NUMBA_CACHE_DIR=str(work / ".numba"),
                PYTHONPATH=str(work / "src"), PYTHONDONTWRITEBYTECODE="1")
-    if not (args.resume and session.exists()):
+    if args.retest_survivors and session.exists():
+        _refresh_tests(work)
+        _config(work, module, tests, args.timeout)
+        with sqlite3.connect(session) as db:
+            db.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED'")
+    elif not (args.resume and session.exists()):
         _copy_tree(work)
         cfg = _config(work, module, tests, args.timeout)
         subprocess.run([str(BIN / "cosmic-ray"), "init", str(cfg), str(session)], cwd=work,
@@ -170,6 +183,25 @@ def _print_module(s: dict) -> None:
         print(f"  survived: line {sv['line']} {sv['operator']} in {sv['function']}")
 
 
+def _report(workdir: Path, modules: list[str]) -> int:
+    killed = done = 0
+    for m in modules:
+        work = workdir / _slug(m)
+        if not (work / "session.sqlite").exists():
+            continue
+        s = _summary(work / "session.sqlite")
+        s.update(json.loads((work / "selection.json").read_text()), module=m, seconds="-")
+        _print_module(s)
+        for sv in s["survivors"]:
+            print("\n".join("      " + line for line in (sv["diff"] or "").splitlines()
+                            if line.startswith(("-", "+")) and not line.startswith(("---", "+++"))))
+        killed += s["killed"]
+        done += s["killed"] + s["survived"]
+    if done:
+        print(f"overall: killed {killed} / {done} ({100 * killed / done:.1f} %)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     spec = tomllib.loads((HERE / "modules.toml").read_text())["modules"]
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -183,11 +215,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workdir", default=str(ROOT / "build" / "mutation"))
     ap.add_argument("--resume", action="store_true",
                     help="continue the sessions already in --workdir")
+    ap.add_argument("--retest-survivors", action="store_true",
+                    help="run the survivors of the sessions in --workdir again, against the "
+                         "checkout's current tests (after adding tests that should kill them)")
+    ap.add_argument("--report", action="store_true",
+                    help="only report the sessions in --workdir (with survivors' diffs)")
     args = ap.parse_args(argv)
     modules = [m.strip() for m in args.modules.split(",") if m.strip()]
     for m in modules:
         if m not in spec:
             ap.error(f"--modules: {m} is not in tests/mutation/modules.toml")
+    if args.report:
+        return _report(Path(args.workdir).resolve(), modules)
     Path(args.workdir).mkdir(parents=True, exist_ok=True)
     with ThreadPoolExecutor(args.jobs) as pool:
         results = list(pool.map(lambda m: run_module(m, spec[m]["tests"], args), modules))
