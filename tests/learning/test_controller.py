@@ -1,0 +1,75 @@
+"""The learning controller's bookkeeping: which memory it keeps, what it reports, and what it
+learns from a trial with gaps or a trial too short to learn from."""
+
+import numpy as np
+import pytest
+
+from quadilc.disturbances import PaperDisturbance
+from quadilc.experiments.registry import make_controller
+from quadilc.learning.controller import LearningController, SafetySettings
+from quadilc.learning.laws import PaperTanhLaw
+from quadilc.plant.params import QuadrotorParams
+from quadilc.references import Circle
+from quadilc.sim.faults import MeasurementDropout
+from quadilc.sim.grid import TimeGrid
+from quadilc.sim.runner import SafetyBounds, Scenario, run_trial
+
+P = QuadrotorParams.paper()
+REF = Circle()
+DIST = PaperDisturbance(gains=(0.02,) * 3 + (0,) * 3)
+SCENARIO = Scenario(params=P, reference=REF, grid=TimeGrid(3.0, 0.01, 10), disturbance=DIST)
+
+
+def _diverging(safety):
+    fb = make_controller("mpc", REF, P, duration=3.0)
+    return LearningController(fb, PaperTanhLaw(reading="trial"), fb.steps, safety=safety)
+
+
+def test_a_rollback_restores_the_best_trial_s_memory():
+    # the second trial is worse than the first but within the limit, the third beyond it
+    ctl = _diverging(SafetySettings(growth_limit=2.5))
+    results = [run_trial(SCENARIO, ctl, trial=j) for j in range(6)]
+    r3 = np.array([r.rmse_3d() for r in results])
+    rolled = [r.diagnostics.rolled_back for r in results]
+    assert any(rolled), r3
+    j = rolled.index(True)
+    assert j >= 2 and r3[1] > r3[0], r3  # a worse trial was learned from before it
+    # the deterministic disturbance: the best memory flies the best trial again, exactly
+    assert r3[j + 1] == pytest.approx(r3[:j].min(), rel=1e-9), r3
+    assert results[j + 1].diagnostics.learning_gain == 0.5
+
+
+def test_trials_and_events_are_counted_in_order():
+    ctl = make_controller("mpc-ilc", REF, P, duration=3.0)
+    for j in range(3):
+        run_trial(SCENARIO, ctl, trial=j)
+        assert ctl.trials_done == j + 1
+    assert [e.trial for e in ctl.events] == [0, 1, 2]
+    assert all(not e.rolled_back and e.gain_scale == 1.0 for e in ctl.events)
+    assert [e.rmse for e in ctl.events] == sorted((e.rmse for e in ctl.events), reverse=True)
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_a_trial_too_short_to_learn_from_changes_nothing_and_is_no_rollback(enabled):
+    short = Scenario(params=P, reference=REF, grid=TimeGrid(3.0, 0.01, 10), initial="rest",
+                     bounds=SafetyBounds(stop_distance=0.002))
+    ctl = make_controller("mpc-ilc", REF, P, duration=3.0)
+    ctl.safety = SafetySettings(enabled=enabled)
+    res = run_trial(short, ctl)
+    assert len(res.times) < 10  # stopped within a few periods
+    assert ctl.last_record is None
+    assert not res.diagnostics.rolled_back and res.diagnostics.learning_gain == 1.0
+    assert not ctl.events[0].rolled_back
+    assert np.all(ctl.feedforward == 0.0)
+
+
+def test_a_sensor_dropout_is_bridged_and_learning_goes_on():
+    sc = Scenario(params=P, reference=REF, grid=TimeGrid(3.0, 0.01, 10), disturbance=DIST,
+                  faults=(MeasurementDropout(start=1.0, end=1.1, mode="nan"),))
+    ctl = make_controller("mpc-ilc", REF, P, duration=3.0)
+    r3 = []
+    for j in range(3):
+        r3.append(run_trial(sc, ctl, trial=j).rmse_3d())
+        assert np.all(np.isfinite(ctl.feedforward))
+        assert np.all(np.isfinite(ctl.last_record.states))
+    assert r3[2] < 0.5 * r3[0], r3
