@@ -73,3 +73,42 @@ def test_a_sensor_dropout_is_bridged_and_learning_goes_on():
         assert np.all(np.isfinite(ctl.feedforward))
         assert np.all(np.isfinite(ctl.last_record.states))
     assert r3[2] < 0.5 * r3[0], r3
+
+
+@pytest.mark.parametrize("learn_partial", [True, False])
+def test_a_stopped_trial_is_learned_from_over_the_part_flown_only_if_asked(learn_partial):
+    from quadilc.sim.faults import GustBurst
+
+    sc = Scenario(params=P, reference=REF, grid=TimeGrid(3.0, 0.01, 10),
+                  faults=(GustBurst(start=1.0, end=1.5, force=(3.0, 0.0, 0.0)),),
+                  bounds=SafetyBounds(stop_distance=0.1))
+    ctl = make_controller("mpc-ilc", REF, P, duration=3.0)
+    ctl.safety = SafetySettings(learn_partial=learn_partial)
+    first = run_trial(sc, ctl, trial=0)
+    flown = len(first.times) - 1
+    assert first.status.kind.value == "stopped" and 10 < flown < ctl.steps
+    if not learn_partial:
+        assert ctl.last_record is None and np.all(ctl.feedforward == 0.0)
+        return
+    rec = ctl.last_record
+    assert rec.steps == flown - 1 or rec.steps == flown
+    changed = np.flatnonzero(np.any(ctl.feedforward != 0.0, axis=1))
+    assert changed.size and changed.max() < rec.steps  # nothing past the part flown
+    horizons = [flown] + [len(run_trial(sc, ctl, trial=j).times) - 1 for j in (1, 2)]
+    assert horizons[2] > horizons[0], horizons  # the usable horizon grows
+
+
+def test_the_record_s_last_error_repeats_the_last_measured_one():
+    ctl = make_controller("mpc-ilc", REF, P, duration=3.0)
+    run_trial(SCENARIO, ctl)
+    rec = ctl.last_record
+    assert rec.error.shape == (ctl.steps + 1, 3)
+    assert np.array_equal(rec.error[-1], rec.error[-2])
+    assert np.array_equal(rec.error_rate[-1], rec.error_rate[-2])
+
+
+@pytest.mark.parametrize("delta", [-1, 1])
+def test_a_learning_length_other_than_the_feedback_s_is_refused(delta):
+    fb = make_controller("mpc", REF, P, duration=3.0)
+    with pytest.raises(ValueError, match="steps"):
+        LearningController(fb, PaperTanhLaw(), fb.steps + delta)

@@ -7,7 +7,7 @@ a seeded random sample of them, checks that the module's tests pass unmutated, t
 the tests against every kept mutant and reports killed / survived per module with the
 survivors' diffs.
 
-Numba: quadilc names its kernel cache after a hash of every kernel source
+Numba: kernels are compiled with bounds checks (``NUMBA_BOUNDSCHECK=1``); quadilc names its kernel cache after a hash of every kernel source
 (``quadilc/_kernel_cache.py``), so a mutant of a kernel is compiled afresh and a stale
 kernel is never loaded; the cache lives in the work directory (``NUMBA_CACHE_DIR``) and a
 mutant's compiled kernels are deleted after its run (``mutant_tests.py``).
@@ -140,7 +140,9 @@ def run_module(module: str, tests: list[str], args: argparse.Namespace) -> dict:
     work = Path(args.workdir).resolve() / _slug(module)
     session = work / "session.sqlite"
     log = work.parent / f"{_slug(module)}.log"
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(work / ".numba"),
+    # kernels compiled with bounds checks: a mutant that indexes past an array raises
+    # instead of silently writing over memory (which a test may or may not notice)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(work / ".numba"), NUMBA_BOUNDSCHECK="1",
                PYTHONPATH=str(work / "src"), PYTHONDONTWRITEBYTECODE="1")
     if args.retest_survivors and session.exists():
         _refresh_tests(work)

@@ -42,3 +42,16 @@ def test_rk4_with_motor_lag_matches_a_fine_step_reference_over_one_period():
     # RK4 at 1 ms is accurate to far better than a part in a million of what changed
     change = np.abs(x_ref - x0)
     assert np.all(np.abs(x - x_ref) <= 1e-6 * change + 1e-12), np.abs(x - x_ref) / change
+
+
+def test_reset_then_observe_gives_back_the_state_and_rotor_forces():
+    from quadilc.plant.dynamics import paper_plant
+    from quadilc.plant.integrators import observe, reset
+
+    plant = paper_plant(QuadrotorParams.paper())
+    state12 = np.arange(1.0, 13.0) / 7.0
+    forces = np.array([1.0, 2.0, 3.0, 4.0])
+    x, act, out = np.full(12, np.nan), np.full(4, np.nan), np.full(12, np.nan)
+    reset(plant, x, act, state12, forces)
+    observe(plant, x, out)
+    assert np.array_equal(out, state12) and np.array_equal(act, forces)
