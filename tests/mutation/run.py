@@ -7,10 +7,11 @@ a seeded random sample of them, checks that the module's tests pass unmutated, t
 the tests against every kept mutant and reports killed / survived per module with the
 survivors' diffs.
 
-Numba: kernels are compiled with bounds checks (``NUMBA_BOUNDSCHECK=1``); quadilc names its kernel cache after a hash of every kernel source
-(``quadilc/_kernel_cache.py``), so a mutant of a kernel is compiled afresh and a stale
-kernel is never loaded; the cache lives in the work directory (``NUMBA_CACHE_DIR``) and a
-mutant's compiled kernels are deleted after its run (``mutant_tests.py``).
+Numba: kernels are compiled with bounds checks (``NUMBA_BOUNDSCHECK=1``); quadilc names
+its kernel cache after a hash of every kernel source (``quadilc/_kernel_cache.py``), so a
+mutant of a kernel is compiled afresh and a stale kernel is never loaded; the cache lives in
+the work directory (``NUMBA_CACHE_DIR``) and a mutant's compiled kernels are deleted after
+its run (``mutant_tests.py``).
 
     python tests/mutation/run.py [--modules control/cascade.py,...] [--sample N]
                                  [--seed S] [--jobs J] [--workdir DIR]
