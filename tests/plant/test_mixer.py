@@ -12,36 +12,40 @@ from quadilc.plant.params import QuadrotorParams
 
 P = QuadrotorParams.paper()
 K, F_MIN, F_MAX = P.yaw_moment_coefficient, P.min_rotor_thrust, P.max_rotor_thrust
+#: the paper's rotors (0 to F_max) and rotors that cannot stop (a floor above 0)
+RANGES = [(F_MIN, F_MAX), (0.6, 3.5)]
 commands = arrays(float, 4, elements=st.floats(-40, 40, allow_nan=False))
 
 
-def _allocate(u):
+def _allocate(u, f_min=F_MIN, f_max=F_MAX):
     out = np.empty(4)
-    ok = allocate_with_priority(np.asarray(u, dtype=float), K, F_MIN, F_MAX, out)
+    ok = allocate_with_priority(np.asarray(u, dtype=float), K, f_min, f_max, out)
     return out, ok
 
 
-def _fits(u, tol=1e-9):
+def _fits(u, tol=1e-9, f_min=F_MIN, f_max=F_MAX):
     f = rotor_forces(u, P)
-    return bool(np.all(f >= F_MIN - tol) and np.all(f <= F_MAX + tol))
+    return bool(np.all(f >= f_min - tol) and np.all(f <= f_max + tol))
 
 
-@settings(max_examples=200, deadline=None)
-@given(commands)
-@example(np.array([8.0, 0.0, 0.0, 0.5]))  # yaw alone beyond what the rotors can give
-@example(np.array([8.0, 0.0, 0.0, -0.5]))
-@example(np.array([8.0, 0.3, -0.2, 0.4]))  # roll and pitch leave little yaw authority
-@example(np.array([15.0, 3.0, 3.0, 0.0]))  # near full thrust with large moments
-def test_allocation_fits_the_rotors_keeps_priorities_and_says_when_it_cut(u):
-    out, ok = _allocate(u)
-    assert _fits(out)
+@pytest.mark.parametrize("f_min,f_max", RANGES)
+@settings(max_examples=150, deadline=None)
+@given(u=commands)
+@example(u=np.array([8.0, 0.0, 0.0, 0.5]))  # yaw alone beyond what the rotors can give
+@example(u=np.array([8.0, 0.0, 0.0, -0.5]))
+@example(u=np.array([8.0, 0.3, -0.2, 0.4]))  # roll and pitch leave little yaw authority
+@example(u=np.array([15.0, 3.0, 3.0, 0.0]))  # near full thrust with large moments
+@example(u=np.array([1.0, 0.5, -0.5, 0.01]))  # below the rotors' floor
+def test_allocation_fits_the_rotors_keeps_priorities_and_says_when_it_cut(f_min, f_max, u):
+    out, ok = _allocate(u, f_min, f_max)
+    assert _fits(out, 1e-9, f_min, f_max)
     assert ok == np.array_equal(out, u)
-    if _fits(u, tol=-1e-9):  # well inside the rotor range: nothing to cut
+    if _fits(u, -1e-9, f_min, f_max):  # well inside the rotor range: nothing to cut
         assert ok
-    if not _fits(u, tol=1e-9):  # well outside: cut, and said so
+    if not _fits(u, 1e-9, f_min, f_max):  # well outside: cut, and said so
         assert not ok
     # thrust is clipped to what four rotors give, never traded for a moment
-    assert out[0] == np.clip(u[0], 4 * F_MIN, 4 * F_MAX)
+    assert out[0] == np.clip(u[0], 4 * f_min, 4 * f_max)
     # roll and pitch are scaled together (same direction), yaw on its own; never grown
     s = np.array([out[1] / u[1] if u[1] else np.nan, out[2] / u[2] if u[2] else np.nan])
     s = s[np.isfinite(s)]
@@ -50,20 +54,21 @@ def test_allocation_fits_the_rotors_keeps_priorities_and_says_when_it_cut(u):
     assert 0.0 <= (out[3] / u[3] if u[3] else 0.0) <= 1.0 + 1e-12
 
 
+@pytest.mark.parametrize("f_min,f_max", RANGES)
 @pytest.mark.parametrize("axis", [1, 2, 3])
 @pytest.mark.parametrize("sign", [1.0, -1.0])
-def test_a_cut_moment_uses_all_the_authority_left(axis, sign):
+def test_a_cut_moment_uses_all_the_authority_left(f_min, f_max, axis, sign):
     u = np.array([P.weight, 0.0, 0.0, 0.0])
     u[axis] = sign * 50.0  # far beyond the rotors
-    out, ok = _allocate(u)
+    out, ok = _allocate(u, f_min, f_max)
     assert not ok
     f = rotor_forces(out, P)
     # the largest feasible moment in that direction: some rotor at a bound
-    assert np.isclose(f.max(), F_MAX) or np.isclose(f.min(), F_MIN)
+    assert np.isclose(f.max(), f_max) or np.isclose(f.min(), f_min)
     assert np.sign(out[axis]) == sign and out[0] == P.weight
     bigger = out.copy()
     bigger[axis] *= 1.01
-    assert not _fits(bigger)
+    assert not _fits(bigger, 1e-9, f_min, f_max)
 
 
 def test_yaw_gets_what_roll_and_pitch_leave():
