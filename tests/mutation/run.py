@@ -68,10 +68,13 @@ def _copy_tree(dest: Path) -> None:
 
 
 def _refresh_tests(dest: Path) -> None:
-    """The checkout's tests into a work directory (the mutated source stays as it is)."""
-    shutil.rmtree(dest / "tests")
-    shutil.copytree(ROOT / "tests", dest / "tests",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", ".hypothesis"))
+    """The checkout's tests and source into a work tree (copies keep their times, so the
+    compiled kernels of the unmutated source stay valid; a mutant left by a killed run is
+    undone)."""
+    for name in ("tests", "src"):
+        shutil.rmtree(dest / name)
+        shutil.copytree(ROOT / name, dest / name,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", ".hypothesis"))
 
 
 def _slug(module: str) -> str:
@@ -138,40 +141,48 @@ def _summary(session: Path) -> dict:
 
 
 def run_module(module: str, tests: list[str], args: argparse.Namespace) -> dict:
-    work = Path(args.workdir).resolve() / _slug(module)
-    session = work / "session.sqlite"
-    log = work.parent / f"{_slug(module)}.log"
+    state = Path(args.workdir).resolve() / _slug(module)  # the session and its settings
+    # the tree mutated and tested: the module's own, or one shared by the modules of this
+    # run (run one after the other, they share the unmutated source's compiled kernels)
+    work = Path(args.tree).resolve() if args.tree else state
+    session = state / "session.sqlite"
+    log = state.parent / f"{_slug(module)}.log"
     # kernels compiled with bounds checks: a mutant that indexes past an array raises
     # instead of silently writing over memory (which a test may or may not notice)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(work / ".numba"), NUMBA_BOUNDSCHECK="1",
                PYTHONPATH=str(work / "src"), PYTHONDONTWRITEBYTECODE="1")
     if args.retest_survivors and session.exists():
         _refresh_tests(work)
-        _config(work, module, tests, args.timeout)
+        _config(state, module, tests, args.timeout)
         with sqlite3.connect(session) as db:
             db.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED'")
     elif not (args.resume and session.exists()):
-        _copy_tree(work)
-        cfg = _config(work, module, tests, args.timeout)
+        if args.tree and work.exists():
+            _refresh_tests(work)
+        else:
+            _copy_tree(work)
+        state.mkdir(parents=True, exist_ok=True)
+        session.unlink(missing_ok=True)
+        cfg = _config(state, module, tests, args.timeout)
         subprocess.run([str(BIN / "cosmic-ray"), "init", str(cfg), str(session)], cwd=work,
                        env=env, check=True, capture_output=True)
         made, kept = _select(session, args.sample, args.seed, module)
-        (work / "selection.json").write_text(json.dumps({"made": made, "kept": kept}))
+        (state / "selection.json").write_text(json.dumps({"made": made, "kept": kept}))
         # the unmutated tests must pass (and warm the numba cache of the unmutated source)
         base = subprocess.run([sys.executable, "tests/mutation/mutant_tests.py", "--baseline",
                                *tests], cwd=work, env=env, capture_output=True, text=True)
         if base.returncode != 0:
             raise SystemExit(f"{module}: its tests fail unmutated:\n{base.stdout[-3000:]}")
-    cfg = work / "cosmic-ray.toml"
+    cfg = state / "cosmic-ray.toml"
     start = time.monotonic()
     with open(log, "a") as f:
         subprocess.run([str(BIN / "cosmic-ray"), "exec", str(cfg), str(session)], cwd=work,
                        env=env, stdout=f, stderr=subprocess.STDOUT, check=False)
     summary = _summary(session)
-    summary.update(json.loads((work / "selection.json").read_text()))
+    summary.update(json.loads((state / "selection.json").read_text()))
     summary["module"] = module
     summary["seconds"] = round(time.monotonic() - start)
-    (work.parent / f"{_slug(module)}.json").write_text(json.dumps(summary, indent=2))
+    (state.parent / f"{_slug(module)}.json").write_text(json.dumps(summary, indent=2))
     _print_module(summary)
     return summary
 
@@ -216,6 +227,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="modules run side by side")
     ap.add_argument("--timeout", type=float, default=300.0, help="s per mutant")
     ap.add_argument("--workdir", default=str(ROOT / "build" / "mutation"))
+    ap.add_argument("--tree", default=None,
+                    help="one work tree for all the modules of this run (run them with "
+                         "--jobs 1): the unmutated kernels are compiled once, not per module")
     ap.add_argument("--resume", action="store_true",
                     help="continue the sessions already in --workdir")
     ap.add_argument("--retest-survivors", action="store_true",
