@@ -43,3 +43,4 @@ def test_repeat_gives_every_trial_the_seed_s_stream():
     assert not np.allclose(first, DrydenGust(intensity=1.0, seed=4, repeat=True).realize(T, 0))
     # repeating is a choice: without it the trials differ
     assert not np.allclose(first, DrydenGust(intensity=1.0, seed=3).realize(T, 1))
+

@@ -77,3 +77,22 @@ def test_below_the_floor_is_a_crash():
     res = _fly([0.5 * P.weight, 0.0, 0.0, 0.0], SafetyBounds(floor=-0.2))
     assert res.status.kind is ExitKind.CRASHED
     assert res.states[-1, 2] < -0.2 and np.all(res.states[:-1, 2] >= -0.2)
+
+
+@pytest.mark.parametrize("point", [(3.0, 0.0, 0.0), (0.0, -2.0, 0.0), (0.0, 0.0, 1.5),
+                                   (3.0, -2.0, 1.5)])
+def test_the_distance_is_measured_from_the_reference_wherever_it_is(point):
+    sc = Scenario(params=P, reference=Hover(point=point), grid=TimeGrid(1.0, 0.01, 10),
+                  bounds=SafetyBounds(max_position_error=0.5, stop_distance=0.2))
+    res = run_trial(sc, Schedule([P.weight, 0.0, 0.0, 0.0]))  # holds the hover point
+    assert res.status.ok, res.status
+    # the same hover point, left: each axis alone ends the trial
+    for axis in range(3):
+        drift = np.zeros(4)
+        drift[0] = P.weight * (1.3 if axis == 2 else 1.0)
+        if axis < 2:  # a small tilt moves it sideways
+            drift[2 - axis] = 0.01 * (1 if axis == 0 else -1)
+        moved = run_trial(Scenario(params=P, reference=Hover(point=point),
+                                   grid=TimeGrid(3.0, 0.01, 10),
+                                   bounds=SafetyBounds(stop_distance=0.2)), Schedule(drift))
+        assert moved.status.kind is ExitKind.STOPPED, (axis, moved.status)
