@@ -69,3 +69,20 @@ def test_an_autopilot_rate_that_divides_the_plant_rate_is_accepted():
     doc["autopilot"]["mode"] = "rates"
     doc["experiment"]["controllers"] = ["pid"]
     assert parse_config(doc).scenario.autopilot.rate_hz == 500.0
+
+
+def test_noise_and_a_state_estimator_together_are_refused_naming_noise():
+    doc = copy.deepcopy(RAW)
+    doc["noise"] = {"std": 0.01}
+    doc["estimator"] = {}
+    _refused(doc, "noise")
+
+
+def test_a_config_without_bounds_flies_with_the_library_s_default_bounds():
+    from quadilc.sim.runner import SafetyBounds
+
+    doc = copy.deepcopy(RAW)
+    doc.pop("bounds", None)
+    assert parse_config(doc).scenario.bounds == SafetyBounds()
+    doc["bounds"] = {}
+    assert parse_config(doc).scenario.bounds == SafetyBounds()

@@ -404,7 +404,9 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
             estimator=estimator, variation=variation, autopilot=autopilot)
     except ValueError as exc:  # a combination the scenario refuses: named by its first key
         msg = str(exc)
-        raise ConfigError(msg if msg.split(":")[0] in SCHEMA else f"vehicle.{msg}") from None
+        key = msg.split(":")[0]
+        named = key in SCHEMA or key in SCHEMA[""]  # a section of the document ("noise: ...")
+        raise ConfigError(msg if named else f"vehicle.{msg}") from None
     for c in controllers:  # what run does first: a controller that cannot fly this is refused
         try:
             make_controller(c, reference, model, grid.control_period, grid.duration, output)
