@@ -86,3 +86,15 @@ def test_a_config_without_bounds_flies_with_the_library_s_default_bounds():
     assert parse_config(doc).scenario.bounds == SafetyBounds()
     doc["bounds"] = {}
     assert parse_config(doc).scenario.bounds == SafetyBounds()
+
+
+def test_a_config_without_grid_flies_the_library_s_default_grid():
+    from quadilc.sim.grid import TimeGrid
+
+    doc = copy.deepcopy(RAW)
+    doc.pop("grid", None)
+    grid = parse_config(doc).scenario.grid
+    default = TimeGrid()
+    assert (grid.duration, grid.control_period, grid.plant_substeps) == (
+        default.duration, default.control_period, default.plant_substeps)
+
