@@ -1,11 +1,20 @@
 """What each learning law promises of its update, whatever the errors are."""
 
 import numpy as np
+import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from quadilc.learning.laws import LawMemory, LearningStep, SignSafeTanhLaw, TrialRecord
+from quadilc.learning.laws import (
+    LawMemory,
+    LearningStep,
+    PDLeadLaw,
+    QFilter,
+    SignSafeTanhLaw,
+    SMCILCLaw,
+    TrialRecord,
+)
 
 N = 12
 errors = arrays(float, (N + 1, 3), elements=st.floats(-3, 3, allow_nan=False))
@@ -54,3 +63,53 @@ def test_sign_safe_tanh_gain_grows_with_the_size_of_the_change_either_sign():
     same = _gains(law, now, now, "e")  # Δe = 0
     assert np.allclose(up, 1 + np.tanh(1.0)) and np.allclose(down, up)
     assert np.allclose(same, 1.0)
+
+
+# ---- a model-free law's lifted form (what the convergence analysis judges) is its update
+
+
+def _random_record(rng, n):
+    return TrialRecord(states=np.zeros((n, 12)), controller_states=np.zeros((n, 4)),
+                       feedforward=np.zeros((n, 3)), error=rng.normal(size=(n + 1, 3)),
+                       error_rate=rng.normal(size=(n + 1, 3)), control_period=0.01)
+
+
+@pytest.mark.parametrize("qfilter", [None, QFilter(8.0)])
+@pytest.mark.parametrize("make", [
+    lambda q: PDLeadLaw(kp=0.7, kd=0.3, lead_time=0.03, qfilter=q),
+    lambda q: SMCILCLaw(gamma=2.0, lam=1.5, lead_time=0.03, qfilter=q),
+    lambda q: SignSafeTanhLaw(kp=0.7, kd=0.3, mu=1.0, lead_time=0.03, qfilter=q),
+], ids=["pd-lead", "smc-ilc", "sign-safe-tanh"])
+def test_a_model_free_law_s_lifted_form_reproduces_its_first_update(make, qfilter):
+    law = make(qfilter)
+    rng = np.random.default_rng(4)
+    n = 40
+    rec = _random_record(rng, n)
+    ff = rng.normal(size=(n, 3))
+    lifted = law.lifted(np.zeros((3 * n, 3 * n)), np.zeros((3 * n, 3 * n)), rec)
+    e, ed = rec.error[1:n + 1].reshape(-1), rec.error_rate[1:n + 1].reshape(-1)
+    expected = (lifted.q @ (ff.reshape(-1) + lifted.le @ e + lifted.lv @ ed)).reshape(n, 3)
+    got = law.update(ff, rec, LearningStep.first()).feedforward
+    keep = n - 3  # the last samples lead past the trial's end, where each form holds its own
+    assert np.allclose(got[:keep], expected[:keep], atol=1e-9), np.abs(got - expected).max()
+
+
+def test_the_smc_law_learns_along_its_sliding_surface():
+    rng = np.random.default_rng(5)
+    rec = _random_record(rng, 20)
+    law = SMCILCLaw(gamma=2.0, lam=1.5, lead_time=0.0, qfilter=None)
+    ff = rng.normal(size=(20, 3))
+    for scale in (1.0, 0.5, 0.0):  # the safety monitor's scale on the step
+        step = LearningStep(0, scale, None, LawMemory(), LearningStep.first().linearize)
+        out = law.update(ff, rec, step).feedforward
+        surface = rec.error_rate[:-1] + 1.5 * rec.error[:-1]
+        assert np.allclose(out, ff + scale * 2.0 * surface)
+
+
+def test_a_first_step_has_the_full_gain_no_history_and_no_model():
+    step = LearningStep.first()
+    assert step.trial == 0 and step.gain_scale == 1.0 and step.previous is None
+    with pytest.raises(ValueError, match="linearize"):
+        step.linearize(_random_record(np.random.default_rng(0), 5))
+    model = object()
+    assert LearningStep.first(lambda rec: model).linearize(None) is model
