@@ -45,3 +45,22 @@ def test_a_constant_reference_yaw_tracks_as_well_as_yaw_zero(level_rmse, control
 def test_tangent_yaw_tracks_as_well_as_yaw_zero(level_rmse, controller):
     rmse = _position_rmse(YawSpec("tangent"), controller)
     assert rmse <= 1.5 * level_rmse[controller] + 2e-3, (rmse, level_rmse[controller])
+
+
+@pytest.mark.parametrize("mode", ["rates", "attitude"])
+def test_setpoints_for_an_autopilot_track_at_any_yaw(mode):
+    from quadilc.sim.autopilot import AutopilotSettings
+
+    def rmse(yaw):
+        ref = Circle(radius=1.0, omega=math.pi / 2, altitude=1.0, yaw=YawSpec.constant(yaw))
+        sc = Scenario(params=P, reference=ref, grid=TimeGrid(DURATION, 0.01, 10),
+                      autopilot=AutopilotSettings(mode=mode))
+        res = run_trial(sc, make_controller("mpc", ref, P, duration=DURATION, output=mode))
+        assert res.status.ok, res.status
+        desired = ref.evaluate(res.times).position
+        return float(np.sqrt(np.mean(np.sum((res.states[:, :3] - desired) ** 2, axis=1))))
+
+    level = rmse(0.0)
+    assert level < 0.5  # it flies the circle (the inner loop's lag costs some accuracy)
+    for yaw in (0.8, -2.0):
+        assert rmse(yaw) <= 1.25 * level + 1e-3
