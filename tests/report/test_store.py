@@ -285,3 +285,13 @@ def test_bad_out_is_refused_before_the_flight(tmp_path, monkeypatch, capsys):
             assert "--out" in err and len(err.strip().splitlines()) == 1
     assert sorted(os.listdir(tmp_path)) == ["file", "notes.txt", "small.toml"]
 
+
+
+def test_reading_a_directory_that_is_not_results_says_what_is_missing(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(ResultsDirError, match="no summary.json"):
+        load_results(empty)
+    (empty / "summary.json").write_text("{}")
+    with pytest.raises(ResultsDirError, match="no quadilc manifest"):
+        load_results(empty)
