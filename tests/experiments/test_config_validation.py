@@ -98,3 +98,9 @@ def test_a_config_without_grid_flies_the_library_s_default_grid():
     assert (grid.duration, grid.control_period, grid.plant_substeps) == (
         default.duration, default.control_period, default.plant_substeps)
 
+
+
+@pytest.mark.parametrize("duration", [0.5, 0.02])
+def test_a_short_positive_duration_is_flown_as_given(duration):
+    grid = parse_config(_with("grid", "duration", duration)).scenario.grid
+    assert grid.duration == duration
