@@ -35,7 +35,7 @@ from quadilc.control.loop_laws import (
 )
 from quadilc.control.tables import ReferenceTables
 from quadilc.plant.mixer import allocate_with_priority
-from quadilc.plant.rotations import body_rates
+from quadilc.plant.rotations import body_rates, rotation_zyx
 
 #: What the cascade emits: the paper's input, thrust + body-rate setpoints, or thrust +
 #: attitude setpoints (for an autopilot's inner loop, :mod:`quadilc.sim.autopilot`).
@@ -70,6 +70,9 @@ class CascadeData(NamedTuple):
         output: OUTPUT_MOMENTS, OUTPUT_RATES or OUTPUT_ATTITUDE.
         rate_gain: the proportional attitude gain that makes body-rate setpoints, 1/s.
         max_rate: bound on the body-rate setpoints, rad/s.
+        drag: (3,) the model's body-frame linear drag per unit mass, ``diag(d_x, d_y, d_z)``
+            in 1/s (Faessler, Franchi & Scaramuzza 2018: ``a_drag = −R D Rᵀ v``), at hover
+            thrust; zeros for no drag model (:func:`drag_compensation`).
     """
 
     position: object
@@ -90,6 +93,8 @@ class CascadeData(NamedTuple):
     output: int
     rate_gain: float
     max_rate: float
+    drag: np.ndarray
+    invert_at_measured_yaw: bool
 
 
 @numba.njit(cache=True, inline="always")
@@ -143,11 +148,15 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         a, law_flags = law_command(pos_law, cs, base, k, err, err_rate, tb.acceleration, ax,
                                    pos_lim[ax])
         flags |= law_flags
-        a = a + ff[ax]
-        a_cmd[ax] = min(pos_lim[ax, 1], max(pos_lim[ax, 0], a))
+        a_cmd[ax] = a + ff[ax]
+    drag = drag_compensation(c, k, x, a_cmd)
+    for ax in range(3):
+        a_cmd[ax] = min(pos_lim[ax, 1], max(pos_lim[ax, 0], a_cmd[ax]))
 
-    # ---- exact inversion of the force equations at the reference yaw
+    # ---- exact inversion of the force equations at the heading the vehicle has (a yaw
+    # error then rotates no thrust away from where the position loop wants it)
     psi_d = tb.attitude[k, 2]
+    psi_inv = _inversion_yaw(c, psi_d, x[5])
     fx, fy, fz = mass * a_cmd[0], mass * a_cmd[1], mass * (a_cmd[2] + g)
     thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
     if fz < 0.0 and c.min_rotor_thrust < 0.0:
@@ -155,7 +164,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         # reverse the thrust instead of flipping over
         thrust = -thrust
     nx, ny, nz = fx / thrust, fy / thrust, fz / thrust
-    sp, cp = math.sin(psi_d), math.cos(psi_d)
+    sp, cp = math.sin(psi_inv), math.cos(psi_inv)
     tilt = c.max_tilt
     angle_cmd = np.empty(3)
     angle_cmd[0] = min(tilt, max(-tilt, math.asin(min(1.0, max(-1.0, nx * sp - ny * cp)))))
@@ -163,7 +172,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     angle_cmd[2] = psi_d
     if c.output != OUTPUT_MOMENTS:
         _setpoints(c, k, x, angle_cmd, thrust, u_out)
-        _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust)
+        _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust, drag)
         cs[CS_STARTED] = 1.0
         cs[CS_SATURATED] = 0.0
         return flags
@@ -196,7 +205,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         flags |= FLAG_SATURATED
 
     # ---- one-step predictions for the next correction, with what was actually commanded
-    _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust)
+    _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust, drag)
     applied = np.empty(3)
     applied[0] = (u_out[1] * arm + (iy - iz) * q_r * r_r) / ix
     applied[1] = (u_out[2] * arm + (iz - ix) * p_r * r_r) / iy
@@ -210,10 +219,45 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True, inline="always")
-def _predict_position(pos_law, g, cs, x, a_cmd, scale):  # type: ignore[no-untyped-def]
-    # the thrust actually commanded, after the limits, scales the whole force
+def _inversion_yaw(c, psi_ref, psi_meas):  # type: ignore[no-untyped-def]
+    """The yaw at which the thrust direction is inverted into roll and pitch: the measured
+    yaw (``c.invert_at_measured_yaw``), else the reference's."""
+    return psi_meas if c.invert_at_measured_yaw else psi_ref
+
+
+@numba.njit(cache=True)
+def drag_compensation(c, k, x, a_cmd):  # type: ignore[no-untyped-def]
+    """Add to the thrust acceleration ``a_cmd`` (3,) (m/s², world) what the model's drag
+    takes away, ``R D Rᵀ v`` at the measured attitude ``R`` and the reference velocity, and
+    return that (3,).
+
+    The reference velocity, not the measured one, so that the compensation is feedforward
+    and adds no negative damping to the loop. The one-step prediction subtracts it again
+    (the model's drag), so the disturbance estimate corrects only what the model misses.
+    """
+    d = c.drag
+    out = np.zeros(3)
+    if d[0] == 0.0 and d[1] == 0.0 and d[2] == 0.0:
+        return out
+    r = np.empty((3, 3))
+    rotation_zyx(x[3], x[4], x[5], r)
+    v = c.tables.velocity[k]
+    for i in range(3):
+        vb = r[0, i] * v[0] + r[1, i] * v[1] + r[2, i] * v[2]
+        for j in range(3):
+            out[j] += r[j, i] * d[i] * vb
+    for j in range(3):
+        a_cmd[j] += out[j]
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _predict_position(pos_law, g, cs, x, a_cmd, scale, drag):  # type: ignore[no-untyped-def]
+    # the thrust actually commanded, after the limits, scales the whole force; the model's
+    # drag takes back what its compensation added (else the estimate learns the drag too
+    # and it is compensated twice)
     for ax in range(3):
-        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0)
+        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0) - drag[ax]
         law_predict(pos_law, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
 
 

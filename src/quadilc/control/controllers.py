@@ -87,6 +87,9 @@ class CascadeSettings:
             "rates" (thrust, body rates) or "attitude" (thrust, Z-Y-X angles).
         rate_gain: proportional attitude gain making the body-rate setpoints, 1/s.
         max_rate: bound on the body-rate setpoints, rad/s.
+        drag: body-frame linear drag of the vehicle per unit mass, (d_x, d_y, d_z), 1/s,
+            compensated as feedforward (zeros: none; :func:`drag_from_vehicle` reads it from
+            a rigid-body vehicle description).
     """
 
     position: LoopLaw
@@ -99,8 +102,14 @@ class CascadeSettings:
     output: str = "moments"
     rate_gain: float = 5.0
     max_rate: float = 3.0
+    drag: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    invert_at_measured_yaw: bool = False
 
     def __post_init__(self) -> None:
+        drag = np.asarray(self.drag, dtype=float)
+        if drag.shape != (3,) or not np.all(np.isfinite(drag)) or np.any(drag < 0.0):
+            raise ValueError(f"drag: expected three finite values >= 0, got {self.drag!r}")
+        object.__setattr__(self, "drag", tuple(map(float, drag)))
         if self.output not in OUTPUTS:
             raise ValueError(f"output: expected one of {', '.join(OUTPUTS)}, "
                              f"got {self.output!r}")
@@ -137,7 +146,8 @@ class CascadeSettings:
             float(model.Iz), float(model.arm_length), float(model.yaw_moment_coefficient),
             float(model.min_rotor_thrust), float(model.max_rotor_thrust),
             float(self.max_tilt), pos_lim, att_lim, tables, OUTPUTS[self.output],
-            float(self.rate_gain), float(self.max_rate))
+            float(self.rate_gain), float(self.max_rate), np.array(self.drag),
+            bool(self.invert_at_measured_yaw))
         return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE, 3)
 
 
@@ -278,3 +288,20 @@ def command_limits(model: QuadrotorParams, s: CascadeSettings
     att = np.array([[-roll / model.Ix, roll / model.Ix], [-roll / model.Iy, roll / model.Iy],
                     [-yaw, yaw]])
     return pos, att
+
+
+def drag_from_vehicle(vehicle: Any) -> tuple[float, float, float]:
+    """Body-frame linear drag per unit mass (d_x, d_y, d_z), 1/s, of a vehicle description.
+
+    For a rigid-body description (:class:`~quadilc.plant.rigid_body.RigidBodyParams`, which
+    RotorPy's vehicle files convert to): the rotor drag ``−Ω_i diag(k_d, k_d, k_z) v`` of
+    all four rotors at hover speed, ``4 Ω_hover (k_d, k_d, k_z) / m`` (the linear model of
+    Faessler, Franchi & Scaramuzza 2018). A description without drag coefficients (the paper
+    model) gives zeros.
+    """
+    k_d = float(getattr(vehicle, "rotor_drag_coefficient", 0.0))
+    k_z = float(getattr(vehicle, "induced_inflow_coefficient", 0.0))
+    if k_d == 0.0 and k_z == 0.0:
+        return (0.0, 0.0, 0.0)
+    scale = 4.0 * float(vehicle.hover_rotor_speed) / float(vehicle.mass)
+    return (scale * k_d, scale * k_d, scale * k_z)
