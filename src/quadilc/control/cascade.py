@@ -70,6 +70,11 @@ class CascadeData(NamedTuple):
         output: OUTPUT_MOMENTS, OUTPUT_RATES or OUTPUT_ATTITUDE.
         rate_gain: the proportional attitude gain that makes body-rate setpoints, 1/s.
         max_rate: bound on the body-rate setpoints, rad/s.
+        invert_at_measured_yaw: invert the thrust direction at the measured yaw (else the
+            reference's).
+        yaw_rate_budget: bound on |yaw-rate setpoint − measured body yaw rate|, rad/s
+            (rates output; inf: none).
+        attitude_lead: lead time of the attitude setpoints, s (attitude output).
         drag: (3,) the model's body-frame linear drag per unit mass, ``diag(d_x, d_y, d_z)``
             in 1/s (Faessler, Franchi & Scaramuzza 2018: ``a_drag = −R D Rᵀ v``), at hover
             thrust; zeros for no drag model (:func:`drag_compensation`).
@@ -95,6 +100,8 @@ class CascadeData(NamedTuple):
     max_rate: float
     drag: np.ndarray
     invert_at_measured_yaw: bool
+    yaw_rate_budget: float
+    attitude_lead: float
 
 
 @numba.njit(cache=True, inline="always")
@@ -266,8 +273,7 @@ def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-de
     """Thrust and attitude (or body-rate) setpoints for an autopilot's inner loop."""
     u_out[0] = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
     if c.output == OUTPUT_ATTITUDE:
-        for i in range(3):
-            u_out[1 + i] = angle_cmd[i]
+        _attitude_setpoint(c, k, angle_cmd, u_out)
         return
     # Euler-rate command: the reference's own attitude motion plus a proportional
     # correction towards the commanded angles, then in body axes
@@ -278,3 +284,38 @@ def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-de
     body_rates(x[3], x[4], rates, body)
     for i in range(3):
         u_out[1 + i] = min(c.max_rate, max(-c.max_rate, body[i]))
+    _yaw_rate_budget(c, x, u_out)
+
+
+@numba.njit(cache=True, inline="always")
+def _attitude_setpoint(c, k, angle_cmd, u_out):  # type: ignore[no-untyped-def]
+    """The attitude setpoint: the commanded angles plus ``c.attitude_lead`` s of the
+    reference's own attitude rate.
+
+    An autopilot's attitude loop follows its setpoint with a lag (about ``1/k_p``, the
+    inverse of its proportional gain); a first-order lead ``η_cmd + τ η̇_ref`` undoes that
+    lag for the reference's motion, which the setpoint alone would always trail.
+    """
+    tau = c.attitude_lead
+    for i in range(3):
+        u_out[1 + i] = angle_cmd[i] + tau * c.tables.attitude[k, 3 + i]
+
+
+@numba.njit(cache=True, inline="always")
+def _yaw_rate_budget(c, x, u_out):  # type: ignore[no-untyped-def]
+    """Keep the body yaw-rate setpoint within ``c.yaw_rate_budget`` rad/s of the measured
+    body yaw rate.
+
+    An autopilot's rate loop asks for a yaw moment in proportion to the yaw-rate error, and
+    the yaw authority (rotor drag) is a small fraction of the roll/pitch one; an autopilot
+    that clips each rotor on its own (RotorPy's ``cmd_ctbr``) then takes roll and pitch away
+    with a saturated yaw. The budget is the yaw acceleration the rotors can give
+    (``attitude_limits``) times a time (``CascadeSettings.yaw_budget_time``): a yaw-rate
+    change the vehicle can make in that time.
+    """
+    b = c.yaw_rate_budget
+    if not b < math.inf:
+        return
+    meas = np.empty(3)
+    body_rates(x[3], x[4], x[9:12], meas)
+    u_out[3] = min(meas[2] + b, max(meas[2] - b, u_out[3]))

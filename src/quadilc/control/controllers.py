@@ -87,6 +87,13 @@ class CascadeSettings:
             "rates" (thrust, body rates) or "attitude" (thrust, Z-Y-X angles).
         rate_gain: proportional attitude gain making the body-rate setpoints, 1/s.
         max_rate: bound on the body-rate setpoints, rad/s.
+        invert_at_measured_yaw: invert the thrust direction into roll and pitch at the
+            measured yaw rather than the reference's.
+        yaw_budget_time: with body-rate setpoints, keep the yaw-rate setpoint within the
+            yaw acceleration the rotors can give (``yaw_authority``) times this time (s) of
+            the measured yaw rate (0: no bound); see the cascade's ``_yaw_rate_budget``.
+        attitude_lead: with attitude setpoints, the lag (s) of the autopilot's attitude
+            loop that the setpoints lead by (the reference's attitude rate times it).
         drag: body-frame linear drag of the vehicle per unit mass, (d_x, d_y, d_z), 1/s,
             compensated as feedforward (zeros: none; :func:`drag_from_vehicle` reads it from
             a rigid-body vehicle description).
@@ -104,6 +111,8 @@ class CascadeSettings:
     max_rate: float = 3.0
     drag: tuple[float, float, float] = (0.0, 0.0, 0.0)
     invert_at_measured_yaw: bool = False
+    yaw_budget_time: float = 0.0
+    attitude_lead: float = 0.0
 
     def __post_init__(self) -> None:
         drag = np.asarray(self.drag, dtype=float)
@@ -114,6 +123,10 @@ class CascadeSettings:
             raise ValueError(f"output: expected one of {', '.join(OUTPUTS)}, "
                              f"got {self.output!r}")
         positive("rate_gain", self.rate_gain)
+        for name in ("yaw_budget_time", "attitude_lead"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
         positive("max_rate", self.max_rate)
         for name in ("position", "attitude"):
             law = getattr(self, name)
@@ -147,7 +160,9 @@ class CascadeSettings:
             float(model.min_rotor_thrust), float(model.max_rotor_thrust),
             float(self.max_tilt), pos_lim, att_lim, tables, OUTPUTS[self.output],
             float(self.rate_gain), float(self.max_rate), np.array(self.drag),
-            bool(self.invert_at_measured_yaw))
+            bool(self.invert_at_measured_yaw),
+            float(att_lim[2, 1] * self.yaw_budget_time) if self.yaw_budget_time > 0.0
+            else math.inf, float(self.attitude_lead))
         return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE, 3)
 
 

@@ -300,6 +300,59 @@ class RotorPyPlant:
         return applied
 
 
+class CompiledPeerPlant:
+    """The compiled rigid-body plant behind :class:`RotorPyPlant`'s interface, so that
+    RotorPy's SE3Control (:func:`fly_se3control`) flies the built-in higher-fidelity plant
+    exactly as it flies RotorPy's (the two plants agree to integration error, docs/plants.md).
+
+    Args:
+        params: the vehicle (:class:`RigidBodyParams`).
+        kp_att, kd_att: SE3Control's attitude gains written into :attr:`quad_params`
+            (see :data:`PAPER_KP_ATT`).
+    """
+
+    def __init__(self, params: RigidBodyParams,
+                 kp_att: float | tuple[float, float, float] = PAPER_KP_ATT,
+                 kd_att: float | tuple[float, float, float] = PAPER_KD_ATT):
+        from quadilc.plant.rigid_body import RigidBodyQuadrotor
+
+        self.params = params
+        self.quad_params = params.to_rotorpy(kp_att=kp_att, kd_att=kd_att)
+        self._plant = RigidBodyQuadrotor(params)
+        self._x: np.ndarray | None = None
+        self._psi = 0.0
+
+    def _current(self) -> np.ndarray:
+        if self._x is None:
+            raise RuntimeError("CompiledPeerPlant: call reset(state12) before flying")
+        return self._x
+
+    def reset(self, state12: np.ndarray, t: float = 0.0,
+              rotor_speeds: np.ndarray | None = None) -> None:
+        """Place the vehicle at the paper 12-state (rotors at hover speed by default)."""
+        self._x = self._plant.from_paper_state(state12, rotor_speeds)
+        self._psi = float(np.asarray(state12, dtype=float)[5])
+
+    def state12(self) -> np.ndarray:
+        """The paper 12-state, ψ kept continuous across calls."""
+        x12 = rigid_state_to_paper(self._current(), self._psi)
+        self._psi = float(x12[5])
+        return x12
+
+    def raw_state(self) -> dict[str, np.ndarray]:
+        """The state as RotorPy's dict (what SE3Control reads)."""
+        x = self._current()
+        return {"x": x[0:3].copy(), "v": x[3:6].copy(), "q": x[6:10].copy(),
+                "w": x[10:13].copy(), "wind": np.zeros(3), "rotor_speeds": x[13:17].copy()}
+
+    def advance(self, u: np.ndarray, d_half: np.ndarray | None = None, dt: float = 0.001,
+                n_sub: int = 10) -> np.ndarray:
+        """Hold the paper input ``u`` (4,) for ``n_sub`` RK4 steps of ``dt`` s; the applied
+        input at the start (4,)."""
+        self._x, applied = self._plant.advance(self._current(), u, dt, n_sub, d_half)
+        return applied
+
+
 # ---------------------------------------------------------------------- peer baseline
 class _FlatOutputs:
     """A quadilc :class:`Reference` as RotorPy's trajectory interface (``update(t)``)."""
@@ -356,7 +409,8 @@ class PeerFlight:
     rmse_3d: float
 
 
-def fly_se3control(plant: RotorPyPlant, reference: Reference, start: np.ndarray, *,
+def fly_se3control(plant: RotorPyPlant | CompiledPeerPlant, reference: Reference,
+                   start: np.ndarray, *,
                    duration: float, control_period: float = 0.01, plant_substeps: int = 10,
                    start_rotor_speeds: np.ndarray | None = None,
                    disturbance: np.ndarray | None = None,
