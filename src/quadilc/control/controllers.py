@@ -112,7 +112,7 @@ class CascadeSettings:
     drag: tuple[float, float, float] = (0.0, 0.0, 0.0)
     invert_at_measured_yaw: bool = False
     yaw_budget_time: float = 0.0
-    attitude_lead: float = 0.0
+    attitude_lead: float = 0.15
 
     def __post_init__(self) -> None:
         drag = np.asarray(self.drag, dtype=float)

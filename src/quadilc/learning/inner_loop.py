@@ -28,7 +28,7 @@ from quadilc._dispatch import implements
 from quadilc.control.cascade import OUTPUT_ATTITUDE, OUTPUT_RATES
 from quadilc.plant.dynamics import PaperPlant
 from quadilc.plant.integrators import STATE_SIZES, plant_observe, plant_period, plant_reset
-from quadilc.plant.rotations import euler_rates
+from quadilc.plant.rotations import euler_rates, rotation_zyx
 
 
 class InnerLoopModel(NamedTuple):
@@ -39,12 +39,15 @@ class InnerLoopModel(NamedTuple):
         mode: OUTPUT_RATES or OUTPUT_ATTITUDE (what the commands are).
         angle_gain: (3,) a per axis, 1/s² (attitude setpoints).
         rate_gain: (3,) c per axis, 1/s.
+        drag: (3,) body-frame linear drag per unit mass (d_x, d_y, d_z), 1/s, identified by
+            :func:`identify_drag` (``a_drag = −R diag(d) Rᵀ v``; zeros: none).
     """
 
     plant: PaperPlant
     mode: int
     angle_gain: np.ndarray
     rate_gain: np.ndarray
+    drag: np.ndarray = np.zeros(3)
 
 
 STATE_SIZES[InnerLoopModel] = (12, 4)
@@ -75,6 +78,53 @@ def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period
     return a, c
 
 
+def identify_drag(states: np.ndarray, commands: np.ndarray, mass: float, gravity: float,
+                  control_period: float) -> np.ndarray:
+    """Least-squares body-frame linear drag per unit mass (d_x = d_y, d_z), 1/s, (3,), from
+    the measured ``states`` (N, 12) and the thrust the controller commanded (``commands``
+    (N, 4), N in column 0).
+
+    The residual of the measured acceleration (velocity change over a period) after the
+    commanded thrust along the body z axis and gravity, in body axes, is regressed on the
+    body velocity: in-plane on ``v_x, v_y`` with one coefficient (a symmetric rotor), along
+    z on ``v_z``, each with an offset (a thrust-scale or constant-force error would
+    otherwise leak into the drag). Negative fits (no drag seen) give 0.
+    """
+    t = control_period
+    x = states[:-1]
+    acc = (states[1:, 6:9] - x[:, 6:9]) / t
+    rot = _rotations(x[:, 3], x[:, 4], x[:, 5])
+    thrust = commands[:-1, 0] / mass
+    resid = acc - rot[:, :, 2] * thrust[:, None]
+    resid[:, 2] += gravity
+    v_mid = 0.5 * (states[1:, 6:9] + x[:, 6:9])
+    vb = np.einsum("nji,nj->ni", rot, v_mid)
+    ab = np.einsum("nji,nj->ni", rot, resid)
+    good = np.all(np.isfinite(vb), axis=1) & np.all(np.isfinite(ab), axis=1)
+    vb, ab = vb[good], ab[good]
+    out = np.zeros(3)
+    if vb.shape[0] < 10:
+        return out
+    one = np.ones(vb.shape[0])
+    reg_xy = np.stack([np.concatenate([vb[:, 0], vb[:, 1]]),
+                       np.concatenate([one, np.zeros_like(one)]),
+                       np.concatenate([np.zeros_like(one), one])], axis=1)
+    coef_xy, *_ = np.linalg.lstsq(reg_xy, np.concatenate([ab[:, 0], ab[:, 1]]), rcond=None)
+    coef_z, *_ = np.linalg.lstsq(np.stack([vb[:, 2], one], axis=1), ab[:, 2], rcond=None)
+    out[0] = out[1] = max(-float(coef_xy[0]), 0.0)
+    out[2] = max(-float(coef_z[0]), 0.0)
+    return out
+
+
+def _rotations(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """Body-to-world ``R = Rz(ψ) Ry(θ) Rx(φ)`` for each sample, (N, 3, 3)."""
+    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    return np.stack([np.stack([ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp], -1),
+                     np.stack([ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp], -1),
+                     np.stack([-st, sf * ct, cf * ct], -1)], axis=1)
+
+
 def _euler_rate_setpoints(states: np.ndarray, commands: np.ndarray) -> np.ndarray:
     """The commanded body rates as Euler-angle rates at the measured attitude, (N, 3)."""
     phi, theta = states[:, 3], states[:, 4]
@@ -82,6 +132,19 @@ def _euler_rate_setpoints(states: np.ndarray, commands: np.ndarray) -> np.ndarra
     sf, cf, tt, ct = np.sin(phi), np.cos(phi), np.tan(theta), np.cos(theta)
     return np.stack([p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct],
                     axis=1)
+
+
+@numba.njit(cache=True, inline="always")
+def _add_drag(d, x, out):  # type: ignore[no-untyped-def]
+    # −R diag(d) Rᵀ v onto the accelerations out[6:9]
+    if d[0] == 0.0 and d[1] == 0.0 and d[2] == 0.0:
+        return
+    r = np.empty((3, 3))
+    rotation_zyx(x[3], x[4], x[5], r)
+    for i in range(3):
+        vb = r[0, i] * x[6] + r[1, i] * x[7] + r[2, i] * x[8]
+        for j in range(3):
+            out[6 + j] -= r[j, i] * d[i] * vb
 
 
 @numba.njit(cache=True, inline="always")
@@ -97,6 +160,7 @@ def _derivative(m, x, u, out):  # type: ignore[no-untyped-def]
     out[6] = (cphi * sth * cpsi + sphi * spsi) * u1 / p.mass
     out[7] = (cphi * sth * spsi - sphi * cpsi) * u1 / p.mass
     out[8] = cphi * cth * u1 / p.mass - p.gravity
+    _add_drag(m.drag, x, out)
     sp = np.empty(3)
     if m.mode == OUTPUT_RATES:
         euler_rates(phi, theta, u[1], u[2], u[3], sp)
