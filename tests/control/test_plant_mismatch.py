@@ -92,3 +92,21 @@ def test_the_drag_is_identified_from_a_flight():
     true = np.array(drag_from_vehicle(VEHICLE))
     # the fit also absorbs frame drag, translational lift and the 30 ms thrust lag
     assert np.all(np.abs(d - true) <= 0.15 * true), (d, true)
+
+
+def test_body_rate_setpoints_on_rotorpy_keep_the_yaw_within_its_budget():
+    # RotorPy's cmd_ctbr asks M = −k_w I (ω − ω_sp) and clips each rotor on its own: a
+    # yaw-rate error the yaw authority cannot serve takes roll and pitch with it. Without the
+    # cascade's yaw-rate budget mpc leaves the lemniscate within 3 s (measured: tilt beyond
+    # 90° at 2.7 s); with it the flight completes with the yaw held
+    ref = Lemniscate()
+    plant = ExternalPlant(RotorPyPlant(VEHICLE.to_rotorpy(k_w=12.0),
+                                       input_arm_length=VEHICLE.input_arm_length,
+                                       gravity=VEHICLE.gravity), "rates", P.mass, P.gravity)
+    sc = Scenario(params=plant, reference=ref, grid=TimeGrid(duration=4.0))
+    base = replace(mpc(False), output="rates")
+    held = run_trial(sc, FeedbackController(ref, P, base, 0.01, "mpc", 4.0))
+    assert held.status.ok and np.abs(held.states[:, 5]).max() < 0.2
+    lost = run_trial(sc, FeedbackController(ref, P, replace(base, yaw_budget_time=0.0), 0.01,
+                                            "mpc", 4.0))
+    assert not lost.status.ok

@@ -63,3 +63,15 @@ def test_the_inner_loop_is_identified_from_a_known_response(mode):
         np.testing.assert_allclose(a, a_true, rtol=0.02)
     else:
         assert np.all(a == 0)
+
+
+def test_mpc_ilc_learns_around_an_attitude_autopilot_every_trial():
+    # issue 15 item 1: attitude setpoints through the simulated autopilot (attitude P 5 1/s
+    # around the rate PID); the setpoints lead by the cascade's attitude_lead (0.15 s), which
+    # took trial 1 from 289 to 91 mm and removed the worse second trial (331 mm)
+    sc = Scenario(P, Lemniscate(), D, TimeGrid(20.0, 0.01, 10),
+                  autopilot=AutopilotSettings(mode="attitude"))
+    ctl = make_controller("mpc-ilc", sc.reference, P, output="attitude")
+    rmse = [run_trial(sc, ctl, j).rmse_3d() for j in range(5)]
+    assert all(b <= a for a, b in zip(rmse, rmse[1:], strict=False)), rmse  # every trial
+    assert rmse[4] <= 0.010, rmse

@@ -294,11 +294,14 @@ def _attitude_setpoint(c, k, angle_cmd, u_out):  # type: ignore[no-untyped-def]
 
     An autopilot's attitude loop follows its setpoint with a lag (about ``1/k_p``, the
     inverse of its proportional gain); a first-order lead ``η_cmd + τ η̇_ref`` undoes that
-    lag for the reference's motion, which the setpoint alone would always trail.
+    lag for the reference's motion, which the setpoint alone would always trail. Roll and
+    pitch stay within the tilt bound.
     """
     tau = c.attitude_lead
+    tilt = c.max_tilt
     for i in range(3):
-        u_out[1 + i] = angle_cmd[i] + tau * c.tables.attitude[k, 3 + i]
+        a = angle_cmd[i] + tau * c.tables.attitude[k, 3 + i]
+        u_out[1 + i] = min(tilt, max(-tilt, a)) if i < 2 else a
 
 
 @numba.njit(cache=True, inline="always")

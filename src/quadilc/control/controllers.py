@@ -92,8 +92,12 @@ class CascadeSettings:
         yaw_budget_time: with body-rate setpoints, keep the yaw-rate setpoint within the
             yaw acceleration the rotors can give (``yaw_authority``) times this time (s) of
             the measured yaw rate (0: no bound); see the cascade's ``_yaw_rate_budget``.
+            0.1 s is about the time constant of common autopilots' rate loops (P gains near
+            10 1/s), so the yaw moment they ask for stays near the rotors' yaw authority.
         attitude_lead: with attitude setpoints, the lag (s) of the autopilot's attitude
-            loop that the setpoints lead by (the reference's attitude rate times it).
+            loop that the setpoints lead by (the reference's attitude rate times it). 0.15 s:
+            common autopilots' attitude P gains are 5 to 7 1/s (PX4's default 6.5); on the
+            simulated autopilot (5 1/s) leads of 0.1 to 0.3 s all learn monotonically.
         drag: body-frame linear drag of the vehicle per unit mass, (d_x, d_y, d_z), 1/s,
             compensated as feedforward (zeros: none; :func:`drag_from_vehicle` reads it from
             a rigid-body vehicle description).
@@ -111,7 +115,7 @@ class CascadeSettings:
     max_rate: float = 3.0
     drag: tuple[float, float, float] = (0.0, 0.0, 0.0)
     invert_at_measured_yaw: bool = False
-    yaw_budget_time: float = 0.0
+    yaw_budget_time: float = 0.1
     attitude_lead: float = 0.15
 
     def __post_init__(self) -> None:
