@@ -70,6 +70,10 @@ class CascadeData(NamedTuple):
         output: OUTPUT_MOMENTS, OUTPUT_RATES or OUTPUT_ATTITUDE.
         rate_gain: the proportional attitude gain that makes body-rate setpoints, 1/s.
         max_rate: bound on the body-rate setpoints, rad/s.
+        tilt_guard_cot: cot of the tilt guard: the commanded force's vertical part is held
+            at ≥ this × its horizontal part (:func:`guarded_vertical_force`).
+        brake_angle: |φ|, |θ| the attitude loop brakes short of, rad (:func:`braking_guard`).
+        brake_gains: (ω², τ) of the braking guard: 1/s², s (the attitude loop's bandwidth).
     """
 
     position: object
@@ -90,6 +94,9 @@ class CascadeData(NamedTuple):
     output: int
     rate_gain: float
     max_rate: float
+    tilt_guard_cot: float
+    brake_angle: float
+    brake_gains: tuple[float, float]
 
 
 @numba.njit(cache=True, inline="always")
@@ -149,11 +156,13 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     # ---- exact inversion of the force equations at the reference yaw
     psi_d = tb.attitude[k, 2]
     fx, fy, fz = mass * a_cmd[0], mass * a_cmd[1], mass * (a_cmd[2] + g)
+    # the tilt guard: the body z axis stays short of horizontal, whatever the actuators
+    fz_guarded = guarded_vertical_force(fz, math.sqrt(fx * fx + fy * fy), c.tilt_guard_cot,
+                                        mass * g)
+    if fz_guarded != fz:
+        fz = fz_guarded
+        a_cmd[2] = fz / mass - g  # what is commanded, for the one-step predictions
     thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if fz < 0.0 and c.min_rotor_thrust < 0.0:
-        # rotors that can push (the paper-literal model): keep the vehicle upright and
-        # reverse the thrust instead of flipping over
-        thrust = -thrust
     nx, ny, nz = fx / thrust, fy / thrust, fz / thrust
     sp, cp = math.sin(psi_d), math.cos(psi_d)
     tilt = c.max_tilt
@@ -181,6 +190,8 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         al, law_flags = law_command(att_law, cs, base, k, err, err_rate, tb.attitude,
                                     6 + ax, att_lim[ax])
         flags |= law_flags
+        if ax < 2:
+            al = braking_guard(al, ang, rate, c.brake_angle, c.brake_gains)
         alpha[ax] = min(att_lim[ax, 1], max(att_lim[ax, 0], al))
 
     # ---- moments with the gyroscopic terms compensated, then priority allocation
@@ -207,6 +218,48 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     cs[CS_STARTED] = 1.0
     cs[CS_SATURATED] = 1.0 if flags & FLAG_SATURATED else 0.0
     return flags
+
+
+@numba.njit(cache=True, inline="always")
+def braking_guard(alpha, ang, rate, limit, gains):  # type: ignore[no-untyped-def]
+    """The angular acceleration ``alpha`` (rad/s²) with the braking guard of a roll/pitch axis.
+
+    The angle predicted one loop time constant ahead, ``ang + τ rate``, must stay within
+    ``±limit`` (rad): its excess is fed back at the loop's own stiffness ω², on top of
+    whatever the law commands (its disturbance compensation stays). An attitude command
+    swinging fast near the tilt guard (the body axis sweeps ~100° in 60 ms at the paper's
+    disturbance minima) is then followed without overshooting past π/2. Returns ``alpha``
+    itself when the prediction is inside the limit.
+    """
+    w2, tau = gains
+    pred = ang + tau * rate
+    if pred > limit:
+        return alpha - w2 * (pred - limit)
+    if pred < -limit:
+        return alpha - w2 * (pred + limit)
+    return alpha
+
+
+@numba.njit(cache=True, inline="always")
+def guarded_vertical_force(fz, fh, cot_guard, weight):  # type: ignore[no-untyped-def]
+    """The commanded vertical force (N) with the tilt guard: at least ``fh · cot_guard``.
+
+    ``fh`` is the horizontal part of the commanded force, N. A hard clip at the guard jumps
+    the attitude command at each crossing (an attitude loop fast enough to follow it swings
+    past the guard and beyond π/2); this holds ``fz`` by a smooth maximum: unchanged above
+    ``c + b`` (``c = fh cot_guard + 10⁻³ weight``, ``b = c / 2``), ``c`` below ``c − b``,
+    and a quadratic blend in between, continuous with its slope. The small floor keeps the
+    thrust direction defined when the commanded force has no horizontal part. Returns fz
+    itself (the same bits) wherever the guard is inactive.
+    """
+    c = fh * cot_guard + 1e-3 * weight
+    b = 0.5 * c
+    if fz >= c + b:
+        return fz
+    if fz <= c - b:
+        return c
+    d = fz - c + b
+    return c + d * d / (4.0 * b)
 
 
 @numba.njit(cache=True, inline="always")

@@ -25,6 +25,7 @@ from quadilc.control.base import (
     measured_state,
     step_controller,
 )
+from quadilc.control.bandwidth import bandwidth_scale, brake_gains, scaled_law
 from quadilc.control.cascade import (
     CARRIED_STATE,
     CONTROLLER_STATE_SIZE,
@@ -79,7 +80,14 @@ class CascadeSettings:
         position_period, attitude_period: how often each loop recomputes its command, s
             (multiples of the control period; the command is held in between). An MPC's own
             ``period`` is the step of its prediction model, which may be longer.
-        max_tilt: bound on the desired roll and pitch, rad.
+        max_tilt: bound on the desired roll and pitch of a vehicle whose rotors are bounded,
+            rad (without rotor limits only ``tilt_guard`` bounds the tilt).
+        tilt_guard: bound on the tilt of the commanded body z axis from the vertical, rad,
+            short of the π/2 where Z-Y-X angles are singular: the vertical part of the
+            commanded force is held (smoothly) at ≥ |horizontal part| · cot(tilt_guard), so
+            the command never reaches it, whatever the actuators (docs/paper-scenario.md).
+        adapt_bandwidth: scale both loops' bandwidths to the actuators the model gives
+            (:mod:`quadilc.control.bandwidth`; scale 1 for the bounded presets).
         attitude_authority: fraction of the roll/pitch angular acceleration the rotors can
             give at hover that the attitude loop may ask for (the rest is margin).
         yaw_authority: the same for yaw, whose authority (rotor drag) is far smaller.
@@ -94,6 +102,8 @@ class CascadeSettings:
     position_period: float = 0.01
     attitude_period: float = 0.01
     max_tilt: float = 0.6
+    tilt_guard: float = math.radians(86.0)
+    adapt_bandwidth: bool = True
     attitude_authority: float = 0.8
     yaw_authority: float = 0.5
     output: str = "moments"
@@ -116,6 +126,9 @@ class CascadeSettings:
         t = positive("max_tilt", self.max_tilt)
         if t >= 0.5 * math.pi:
             raise ValueError(f"max_tilt: must be < pi/2, got {t}")
+        guard = positive("tilt_guard", self.tilt_guard)
+        if guard >= 0.5 * math.pi:
+            raise ValueError(f"tilt_guard: must be < pi/2, got {guard}")
         for name in ("attitude_authority", "yaw_authority"):
             v = positive(name, getattr(self, name))
             if v > 1.0:
@@ -130,15 +143,32 @@ class CascadeSettings:
         periods_in("position_period", self.position_period, control_period)
         periods_in("attitude_period", self.attitude_period, control_period)
         pos_lim, att_lim = command_limits(model, self)
+        position, attitude = self.loop_laws(model, control_period)
+        tilt = min(self.max_tilt if model.has_rotor_limits else 0.5 * math.pi,
+                   self.tilt_guard)
         bundle = CascadeData(
-            _named("position", self.position.bundle, control_period, self.position_period),
-            _named("attitude", self.attitude.bundle, control_period, self.attitude_period),
+            _named("position", position.bundle, control_period, self.position_period),
+            _named("attitude", attitude.bundle, control_period, self.attitude_period),
             float(model.mass), float(model.gravity), float(model.Ix), float(model.Iy),
             float(model.Iz), float(model.arm_length), float(model.yaw_moment_coefficient),
             float(model.min_rotor_thrust), float(model.max_rotor_thrust),
-            float(self.max_tilt), pos_lim, att_lim, tables, OUTPUTS[self.output],
-            float(self.rate_gain), float(self.max_rate))
+            float(tilt), pos_lim, att_lim, tables, OUTPUTS[self.output],
+            float(self.rate_gain), float(self.max_rate),
+            float(1.0 / math.tan(self.tilt_guard)), 0.5 * (self.tilt_guard + 0.5 * math.pi),
+            brake_gains(model, control_period, self.attitude_authority
+                        if self.adapt_bandwidth else None))
         return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE, 3)
+
+
+    def loop_laws(self, model: QuadrotorParams, control_period: float
+                  ) -> tuple[LoopLaw, LoopLaw]:
+        """The position and attitude laws as flown with ``model``'s actuators: both scaled by
+        :func:`~quadilc.control.bandwidth.bandwidth_scale` when ``adapt_bandwidth``."""
+        if not self.adapt_bandwidth:
+            return self.position, self.attitude
+        s = bandwidth_scale(model, control_period, self.attitude_authority)
+        return (scaled_law(self.position, s, control_period),
+                scaled_law(self.attitude, s, control_period))
 
 
 def _named(name: str, build: Callable[..., Any], *args: Any) -> Any:
