@@ -171,6 +171,16 @@ class CascadeSettings:
                 scaled_law(self.attitude, s, control_period))
 
 
+    def command_scale(self, model: QuadrotorParams, control_period: float) -> float:
+        """How much larger than nominal the loops' commands may be with ``model``'s
+        actuators: s² for the bandwidth scale s (accelerations scale as time squared); 1
+        without ``adapt_bandwidth``. Bounds stated for the nominal loops (a learning
+        controller's feedforward bound) scale by it."""
+        if not self.adapt_bandwidth:
+            return 1.0
+        return bandwidth_scale(model, control_period, self.attitude_authority) ** 2
+
+
 def _named(name: str, build: Callable[..., Any], *args: Any) -> Any:
     """``build(*args)`` with a ValueError's field prefixed by the loop's ``name``."""
     try:

@@ -39,7 +39,9 @@ class SafetySettings:
         growth_limit: a trial whose 3-D RMSE exceeds ``growth_limit`` × the best trial's
             is rejected: the memory rolls back to the best trial's and the gain is scaled.
         gain_reduction: factor applied to the learning gain at each rollback.
-        max_feedforward: bound on each component of the learned acceleration, m/s².
+        max_feedforward: bound on each component of the learned acceleration, m/s², for
+            the nominal loops; it scales with the feedback's commands (s² for loops made s
+            times faster by unbounded actuators, :mod:`quadilc.control.bandwidth`).
         enabled: the monitor's rollback (the bound on the feedforward always applies).
         learn_partial: learn from a trial that ended early (a safety stop) over the part that
             was flown, so the usable horizon grows trial by trial (safe learning).
@@ -68,6 +70,13 @@ class LearningEvent:
     gain_scale: float
 
 
+def _command_scale(feedback: FeedbackController) -> float:
+    """The feedback's command scale for its model's actuators (1 unless its settings say:
+    :meth:`~quadilc.control.controllers.CascadeSettings.command_scale`)."""
+    scale = getattr(feedback.settings, "command_scale", None)
+    return 1.0 if scale is None else float(scale(feedback.model, feedback.control_period))
+
+
 class LearningController:
     """Iterative learning on top of a feedback controller, through the Controller contract.
 
@@ -93,6 +102,7 @@ class LearningController:
         self.control_period = feedback.control_period
         self.feedforward_size = feedback.feedforward_size
         self.safety = safety if safety is not None else SafetySettings()
+        self._feedforward_bound = self.safety.max_feedforward * _command_scale(feedback)
         self.feedforward = np.zeros((steps, self.feedforward_size))
         self.events: list[LearningEvent] = []
         self.last_record: TrialRecord | None = None  # what the last trial looked like
@@ -152,7 +162,7 @@ class LearningController:
                 step = LearningStep(trial, self._gain_scale, self._previous, self.memory,
                                     self.linearize)
                 update = self.law.update(self.feedforward[:flown], record, step)
-                lim = self.safety.max_feedforward
+                lim = self._feedforward_bound
                 self.feedforward[:flown] = np.clip(update.feedforward, -lim, lim)
                 self.memory = update.memory
                 if update.constraint_activity is not None:

@@ -1,0 +1,92 @@
+"""The paper's literal scenario: bandwidths and guards that follow the actuators (issue 14).
+
+One code path serves bounded and unbounded vehicles: the bandwidth scale is 1 for a vehicle
+with the paper preset's rotor limits (so its figures do not move) and reaches the control
+rate's bound without limits; the tilt guard and the braking guard are inactive wherever the
+command stays away from them.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from quadilc.control.bandwidth import (
+    NOMINAL_ATTITUDE_BANDWIDTH,
+    RATE_FRACTION,
+    attitude_authority,
+    bandwidth_scale,
+    scaled_law,
+)
+from quadilc.control.cascade import braking_guard, guarded_vertical_force
+from quadilc.control.loop_laws import PIDGains, SMCGains
+from quadilc.control.mpc import MPCSettings
+from quadilc.experiments.registry import FEEDBACK
+from quadilc.plant.params import QuadrotorParams
+
+DT = 0.01
+
+
+@pytest.mark.parametrize("ratio", [2.0, 2.5, 3.0])
+def test_bounded_paper_vehicles_keep_the_nominal_loops(ratio):
+    model = QuadrotorParams.paper(ratio)
+    assert bandwidth_scale(model, DT, 0.8) == 1.0
+    settings = FEEDBACK["mpc"]
+    pos, att = settings.loop_laws(model, DT)
+    assert pos is settings.position and att is settings.attitude
+    assert settings.command_scale(model, DT) == 1.0
+
+
+def test_unbounded_actuators_give_loops_at_the_control_rates_bound():
+    model = QuadrotorParams.paper_literal()
+    assert attitude_authority(model) == math.inf
+    s = bandwidth_scale(model, DT, 0.8)
+    assert s == pytest.approx(RATE_FRACTION / DT / NOMINAL_ATTITUDE_BANDWIDTH)
+    # a faster control rate allows faster loops
+    assert bandwidth_scale(model, DT / 2, 0.8) == pytest.approx(2 * s)
+
+
+def test_a_stronger_bounded_vehicle_gets_faster_loops_than_a_weaker_one():
+    weak = QuadrotorParams.paper(2.5)
+    strong = QuadrotorParams(min_rotor_thrust=0.0, max_rotor_thrust=20.0, Ix=0.004,
+                             Iy=0.004, Iz=0.008)
+    assert bandwidth_scale(strong, DT, 0.8) > bandwidth_scale(weak, DT, 0.8)
+
+
+def test_scaled_laws_run_as_if_time_ran_faster():
+    s = 3.0
+    pid = scaled_law(PIDGains(kp=2.0, kd=1.0, ki=0.5), s, DT)
+    assert (pid.kp, pid.kd, pid.ki) == pytest.approx((18.0, 3.0, 13.5))
+    smc = scaled_law(SMCGains(lam=1.5, gain=1.0, boundary=0.2, linear=1.5), s, DT)
+    assert (smc.lam, smc.gain, smc.linear, smc.boundary) == pytest.approx((4.5, 9.0, 4.5, 0.2))
+    mpc = scaled_law(MPCSettings(period=0.09, r=0.1, q_rate=0.01, correction_gain=0.02), s, DT)
+    assert mpc.period == pytest.approx(0.03)
+    assert mpc.r == pytest.approx(0.1 / s ** 4)
+    assert mpc.q_rate == pytest.approx(0.01 / s ** 2)
+    assert mpc.correction_gain == pytest.approx(0.06)
+
+
+def test_tilt_guard_is_inactive_away_from_it_and_never_passed():
+    weight = 7.84
+    cot = 1.0 / math.tan(math.radians(86.0))
+    # far from the guard: the same bits
+    for fz, fh in [(7.84, 0.0), (20.0, 5.0), (1.0, 3.0)]:
+        assert guarded_vertical_force(fz, fh, cot, weight) == fz
+    fh = 14.0
+    fz = np.linspace(-30.0, 5.0, 2001)
+    held = np.array([guarded_vertical_force(v, fh, cot, weight) for v in fz])
+    tilt = np.degrees(np.arctan2(fh, held))
+    assert tilt.max() <= 86.0 + 1e-9
+    # a smooth maximum: monotone and without jumps
+    steps = np.diff(held)
+    assert np.all(steps >= -1e-12)
+    assert np.max(steps) <= np.max(np.diff(fz)) + 1e-12
+
+
+def test_braking_guard_acts_only_when_the_predicted_angle_passes_it():
+    gains = (2500.0, 0.032)
+    limit = math.radians(88.0)
+    assert braking_guard(3.0, 0.5, 1.0, limit, gains) == 3.0
+    # heading past the limit: decelerates, whatever the law asked
+    assert braking_guard(3.0, 1.4, 10.0, limit, gains) < -100.0
+    assert braking_guard(-3.0, -1.4, -10.0, limit, gains) > 100.0
