@@ -17,6 +17,7 @@ import numpy as np
 
 from quadilc._dispatch import entry_point
 from quadilc._validate import positive
+from quadilc.control.bandwidth import bandwidth_scale, brake_gains, scaled_law
 from quadilc.control.base import (
     CompiledFlight,
     ControlDiagnostics,
@@ -25,7 +26,6 @@ from quadilc.control.base import (
     measured_state,
     step_controller,
 )
-from quadilc.control.bandwidth import bandwidth_scale, brake_gains, scaled_law
 from quadilc.control.cascade import (
     CARRIED_STATE,
     CONTROLLER_STATE_SIZE,
