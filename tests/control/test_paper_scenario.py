@@ -41,15 +41,22 @@ def test_unbounded_actuators_give_loops_at_the_control_rates_bound():
     model = QuadrotorParams.paper_literal()
     assert attitude_authority(model) == math.inf
     s = bandwidth_scale(model, DT, 0.8)
-    assert s == pytest.approx(RATE_FRACTION / DT / NOMINAL_ATTITUDE_BANDWIDTH)
+    top = RATE_FRACTION / DT / NOMINAL_ATTITUDE_BANDWIDTH
+    assert top / 2 < s <= top  # in whole octaves
     # a faster control rate allows faster loops
     assert bandwidth_scale(model, DT / 2, 0.8) == pytest.approx(2 * s)
+
+
+@pytest.mark.parametrize("mass_scale", [0.8, 1.2, 1.5])
+def test_a_model_error_of_tens_of_percent_does_not_retune_the_loops(mass_scale):
+    model = QuadrotorParams.paper().scaled(mass=mass_scale)
+    assert bandwidth_scale(model, DT, 0.8) == 1.0
 
 
 def test_a_stronger_bounded_vehicle_gets_faster_loops_than_a_weaker_one():
     weak = QuadrotorParams.paper(2.5)
     strong = QuadrotorParams(min_rotor_thrust=0.0, max_rotor_thrust=20.0, Ix=0.004,
-                             Iy=0.004, Iz=0.008)
+                             Iy=0.004, Iz=0.008)  # 10x the authority
     assert bandwidth_scale(strong, DT, 0.8) > bandwidth_scale(weak, DT, 0.8)
 
 

@@ -3,7 +3,7 @@
 The registered loop tunings (``experiments/registry.py``) are *nominal*: an attitude loop of
 about :data:`NOMINAL_ATTITUDE_BANDWIDTH` rad/s and a position loop a time-scale separation
 below it. What an attitude loop may ask for is set by the angular acceleration the rotors can
-give around hover, α_max (rad/s², :func:`attitude_authority`): a loop of natural frequency ω
+give around hover, α_max (rad/s², :func:`attitude_authority`, times the share the loop may use): a loop of natural frequency ω
 asks for about ω² θ_ref to correct an attitude error θ_ref, so the actuators allow
 
     ω_act = sqrt(α_max / θ_ref),
@@ -11,12 +11,15 @@ asks for about ω² θ_ref to correct an attitude error θ_ref, so the actuators
 and the control rate bounds any loop at ω_rate = :data:`RATE_FRACTION` / T (a discrete loop
 whose ω T approaches 1 loses its phase margin). The bandwidth scale of both loops is
 
-    s = clip(min(ω_act, ω_rate) / ω_nominal, 1, ω_rate / ω_nominal):
+    s = 2^⌊log₂ max(1, min(ω_act, ω_rate) / ω_nominal)⌋:
 
 the nominal tuning is the floor (it is what a bounded vehicle like the paper preset's has:
 ω_act ≈ 6 rad/s there, so s = 1 and nothing changes), and a vehicle whose actuators allow
 more (the paper-literal model has no limits, α_max = ∞) gets loops up to the control rate's
-bound. Both loops scale by the same s, which keeps their time-scale separation; each law
+bound. s moves in whole octaves, so that a controller model a few tens of percent off (the
+`realistic` preset's is 20 % heavier, which moves ω_act by 9 %) does not retune the loops:
+measured, retuning by that 9 % made `realistic`'s learning worse (0.051 against 0.042 m at
+trial 20). Both loops scale by the same s, which keeps their time-scale separation; each law
 scales as time does (:func:`scaled_law`): gains on e by s², on ė by s, prediction steps and
 estimator time constants by 1/s.
 """
@@ -59,8 +62,10 @@ def bandwidth_scale(model: QuadrotorParams, control_period: float,
     ``fraction`` as in :func:`attitude_authority`."""
     w_rate = RATE_FRACTION / control_period
     w_act = math.sqrt(attitude_authority(model, fraction) / REFERENCE_ATTITUDE_ERROR)
-    cap = max(1.0, w_rate / NOMINAL_ATTITUDE_BANDWIDTH)
-    return min(cap, max(1.0, min(w_act, w_rate) / NOMINAL_ATTITUDE_BANDWIDTH))
+    ratio = max(1.0, min(w_act, w_rate) / NOMINAL_ATTITUDE_BANDWIDTH)
+    # in whole octaves: a model error of tens of percent (a heavier model, a weaker
+    # rotor) never retunes the loops
+    return float(2.0 ** math.floor(math.log2(ratio)))
 
 
 def scaled_law(law: LoopLaw, scale: float, control_period: float) -> LoopLaw:
