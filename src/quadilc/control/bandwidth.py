@@ -3,8 +3,9 @@
 The registered loop tunings (``experiments/registry.py``) are *nominal*: an attitude loop of
 about :data:`NOMINAL_ATTITUDE_BANDWIDTH` rad/s and a position loop a time-scale separation
 below it. What an attitude loop may ask for is set by the angular acceleration the rotors can
-give around hover, α_max (rad/s², :func:`attitude_authority`, times the share the loop may use): a loop of natural frequency ω
-asks for about ω² θ_ref to correct an attitude error θ_ref, so the actuators allow
+give around hover, α_max (rad/s², :func:`attitude_authority`, times the share the loop may
+use): a loop of natural frequency ω asks for about ω² θ_ref to correct an attitude error
+θ_ref, so the actuators allow
 
     ω_act = sqrt(α_max / θ_ref),
 
