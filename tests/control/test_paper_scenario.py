@@ -97,3 +97,35 @@ def test_braking_guard_acts_only_when_the_predicted_angle_passes_it():
     # heading past the limit: decelerates, whatever the law asked
     assert braking_guard(3.0, 1.4, 10.0, limit, gains) < -100.0
     assert braking_guard(-3.0, -1.4, -10.0, limit, gains) > 100.0
+
+
+def test_a_disturbance_estimate_makes_pd_loops_offset_free():
+    from dataclasses import replace
+
+    from quadilc.control.controllers import FeedbackController
+    from quadilc.disturbances import Constant
+    from quadilc.references import Hover
+    from quadilc.sim.grid import TimeGrid
+    from quadilc.sim.runner import Scenario, run_trial
+
+    model = QuadrotorParams.paper()
+    ref = Hover(point=(0, 0, 1))
+    # a torque disturbance too: the attitude PD has no integral action of its own
+    dist = Constant(value=(0.5, -0.4, 1.0, 0.01, -0.01, 0.0))
+    sc = Scenario(params=model, reference=ref, disturbance=dist, grid=TimeGrid(20.0, 0.01, 10))
+    pos = PIDGains(kp=2.5, kd=1.6, correction_gain=0.02)
+    base = replace(FEEDBACK["pid"], position=pos,
+                   attitude=PIDGains(kp=36.0, kd=8.3, correction_gain=0.05))
+    res = run_trial(sc, FeedbackController(ref, model, base))
+    assert res.status.ok
+    assert np.abs(res.position_error[-100:]).max() < 1e-3
+    # without the estimates the same loops keep an offset
+    off = replace(base, position=replace(pos, correction_gain=0.0),
+                  attitude=PIDGains(kp=36.0, kd=8.3))
+    res0 = run_trial(sc, FeedbackController(ref, model, off))
+    assert np.abs(res0.position_error[-100:]).max() > 1e-2
+
+
+def test_pid_with_a_disturbance_estimate_has_no_integral_of_its_own():
+    with pytest.raises(ValueError, match="ki"):
+        PIDGains(kp=1.0, kd=1.0, ki=0.5, correction_gain=0.02)

@@ -74,10 +74,10 @@ def scaled_law(law: LoopLaw, scale: float, control_period: float) -> LoopLaw:
 
     MPC: the prediction step divided by s (to a whole number of control periods, at least
     one; the horizon keeps its number of steps), the input weight by s⁴, the rate weight by
-    s² (the same trade-off in scaled time) and the estimator's correction gain multiplied by
-    s (its time constant divided by s, at most 1). PID: kp·s², kd·s, ki·s³. Sliding mode:
-    λ·s, K·s², k_s·s. A law of another type is returned unchanged. ``scale == 1`` returns
-    ``law`` itself.
+    s² (the same trade-off in scaled time). PID: kp·s², kd·s, ki·s³. Sliding mode: λ·s,
+    K·s², k_s·s. The disturbance estimator of an MPC or PID: correction gain × s (its time constant
+    divided by s), at most 1. A law of another type is returned unchanged. ``scale == 1``
+    returns ``law`` itself.
     """
     s = float(scale)
     if s == 1.0:
@@ -88,7 +88,8 @@ def scaled_law(law: LoopLaw, scale: float, control_period: float) -> LoopLaw:
                        q_rate=law.q_rate / s ** 2,
                        correction_gain=min(1.0, law.correction_gain * s))
     if isinstance(law, PIDGains):
-        return replace(law, kp=law.kp * s * s, kd=law.kd * s, ki=law.ki * s ** 3)
+        return replace(law, kp=law.kp * s * s, kd=law.kd * s, ki=law.ki * s ** 3,
+                       correction_gain=min(1.0, law.correction_gain * s))
     if isinstance(law, SMCGains):
         return replace(law, lam=law.lam * s, gain=law.gain * s * s, linear=law.linear * s)
     return law

@@ -84,26 +84,66 @@ def _sat(x):  # type: ignore[no-untyped-def]
     return min(1.0, max(-1.0, x))
 
 
+def _check_correction(gain: float) -> None:
+    g = finite("correction_gain", gain)
+    if not 0.0 <= g <= 1.0:
+        raise ValueError(f"correction_gain: must be in [0, 1], got {g}")
+
+
+@numba.njit(cache=True, inline="always")
+def disturbance_correction(cs, base, pos, rate, lim, gain, dt):  # type: ignore[no-untyped-def]
+    """The input-disturbance estimate of a law without a model of its own (PID).
+
+    Slots ``[d̂, predicted position, predicted rate]`` from ``base``: d̂ moves by ``gain``
+    along the least-squares input that explains the one-step prediction error of a double
+    integrator over ``dt`` s, and stays within half the command range ``lim`` (2,),
+    exactly as the MPC's estimate (:mod:`quadilc.control.mpc`)."""
+    b0, b1 = 0.5 * dt * dt, dt
+    nb = b0 * b0 + b1 * b1
+    d = cs[base] + gain * (b0 * (pos - cs[base + 1]) + b1 * (rate - cs[base + 2])) / nb
+    span = 0.5 * max(abs(lim[0]), abs(lim[1]))
+    cs[base] = min(span, max(-span, d))
+
+
+@numba.njit(cache=True, inline="always")
+def disturbance_prediction(cs, base, pos, rate, applied, dt):  # type: ignore[no-untyped-def]
+    """Predict the axis one control period ahead under ``applied`` + d̂ (slots as above)."""
+    a = applied + cs[base]
+    cs[base + 1] = pos + dt * rate + 0.5 * dt * dt * a
+    cs[base + 2] = rate + dt * a
+
+
 # ---- PID
 
 @dataclass(frozen=True)
 class PIDGains:
-    """Per-axis PID: ``a = a_ref + kp e + ki ∫e + kd ė`` (e = reference − measured)."""
+    """Per-axis PID: ``a = a_ref + kp e + ki ∫e + kd ė`` (e = reference − measured).
+
+    With ``correction_gain`` K > 0 the law also estimates the axis's input disturbance d̂
+    from its one-step prediction error, as the MPC does (:func:`disturbance_correction`),
+    and commands ``a − d̂``; the estimate is then its integral action, so ``ki`` must be 0.
+    """
 
     kp: float
     kd: float
     ki: float = 0.0
     integral_limit: float = 1.0  # |∫e| bound, m s or rad s (anti-windup)
+    correction_gain: float = 0.0
 
     def __post_init__(self) -> None:
         positive("kp", self.kp)
         finite("kd", self.kd)
         finite("ki", self.ki)
         positive("integral_limit", self.integral_limit)
+        _check_correction(self.correction_gain)
+        if self.correction_gain > 0.0 and self.ki != 0.0:
+            raise ValueError("ki: must be 0 with a disturbance estimate (correction_gain > 0),"
+                             " which is the law's integral action")
 
     def bundle(self, control_period: float, period: float) -> PIDLaw:
         n = periods_in("period", period, control_period)
-        return PIDLaw(self.kp, self.ki, self.kd, self.integral_limit, n, n * control_period)
+        return PIDLaw(self.kp, self.ki, self.kd, self.integral_limit, n, n * control_period,
+                      float(self.correction_gain), float(control_period))
 
     def lookahead(self, control_period: float) -> int:
         return 0
@@ -116,27 +156,38 @@ class PIDLaw(NamedTuple):
     integral_limit: float
     every: int  # control periods between recomputations
     dt: float  # s, the integration step (every × control period)
+    correction_gain: float  # K of the disturbance estimate (0: none; slot 0 is then ∫e)
+    control_period: float  # s
 
 
 @implements(law_estimate, PIDLaw, nrt=False)
 def _pid_estimate(law, cs, base, pos, rate, lim):  # type: ignore[no-untyped-def]
-    pass
+    if law.correction_gain > 0.0:
+        disturbance_correction(cs, base, pos, rate, lim, law.correction_gain,
+                               law.control_period)
 
 
 @implements(law_command, PIDLaw, nrt=False)
 def _pid_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ignore[no-untyped-def]
+    estimated = law.correction_gain > 0.0
     if k % law.every == 0:
         e, ed = -err, -err_rate
-        integ = cs[base] + e * law.dt
-        integ = min(law.integral_limit, max(-law.integral_limit, integ))
-        cs[base] = integ
-        cs[base + 3] = law.kp * e + law.ki * integ + law.kd * ed
+        if estimated:
+            cs[base + 3] = law.kp * e + law.kd * ed
+        else:
+            integ = cs[base] + e * law.dt
+            integ = min(law.integral_limit, max(-law.integral_limit, integ))
+            cs[base] = integ
+            cs[base + 3] = law.kp * e + law.ki * integ + law.kd * ed
+    if estimated:
+        return table[k, col] + cs[base + 3] - cs[base], 0
     return table[k, col] + cs[base + 3], 0
 
 
 @implements(law_predict, PIDLaw, nrt=False)
 def _pid_predict(law, cs, base, pos, rate, applied):  # type: ignore[no-untyped-def]
-    pass
+    if law.correction_gain > 0.0:
+        disturbance_prediction(cs, base, pos, rate, applied, law.control_period)
 
 
 # ---- sliding mode
