@@ -74,6 +74,9 @@ class CascadeData(NamedTuple):
             at ≥ this × its horizontal part (:func:`guarded_vertical_force`).
         brake_angle: |φ|, |θ| the attitude loop brakes short of, rad (:func:`braking_guard`).
         brake_gains: (ω², τ) of the braking guard: 1/s², s (the attitude loop's bandwidth).
+        moment_feedforward: the feedforward has 6 channels; the last three (rad/s², roll,
+            pitch, yaw) are added to the attitude loop's command after its limits, so a
+            learner reaches the moments where the attitude loop's authority is what limits.
     """
 
     position: object
@@ -97,6 +100,7 @@ class CascadeData(NamedTuple):
     tilt_guard_cot: float
     brake_angle: float
     brake_gains: tuple[float, float]
+    moment_feedforward: bool
 
 
 @numba.njit(cache=True, inline="always")
@@ -109,7 +113,9 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     """One control period of the cascade (see :func:`quadilc.control.base.controller_step`).
 
     ``ff`` (3,) is a feedforward acceleration (m/s², world frame) added to the position
-    loop's command (the learning controllers' input).
+    loop's command (the learning controllers' input); with ``c.moment_feedforward`` it is
+    (6,), its last three an angular acceleration (rad/s²) added to the attitude loop's
+    command after that loop's limits (the allocation still keeps the rotors in range).
     """
     flags = 0
     x = cs[CS_LAST:CS_LAST + 12]
@@ -193,6 +199,8 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         if ax < 2:
             al = braking_guard(al, ang, rate, c.brake_angle, c.brake_gains)
         alpha[ax] = min(att_lim[ax, 1], max(att_lim[ax, 0], al))
+        if c.moment_feedforward:
+            alpha[ax] += ff[3 + ax]
 
     # ---- moments with the gyroscopic terms compensated, then priority allocation
     ix, iy, iz, arm = c.Ix, c.Iy, c.Iz, c.arm_length

@@ -86,6 +86,9 @@ class CascadeSettings:
             short of the π/2 where Z-Y-X angles are singular: the vertical part of the
             commanded force is held (smoothly) at ≥ |horizontal part| · cot(tilt_guard), so
             the command never reaches it, whatever the actuators (docs/paper-scenario.md).
+        moment_feedforward: a 6-channel feedforward (position loop's acceleration, then the
+            attitude loop's angular acceleration after its limits), for learners that must
+            reach the moments where the attitude loop's authority limits.
         adapt_bandwidth: scale both loops' bandwidths to the actuators the model gives
             (:mod:`quadilc.control.bandwidth`; scale 1 for the bounded presets).
         attitude_authority: fraction of the roll/pitch angular acceleration the rotors can
@@ -104,6 +107,7 @@ class CascadeSettings:
     max_tilt: float = 0.6
     tilt_guard: float = math.radians(86.0)
     adapt_bandwidth: bool = True
+    moment_feedforward: bool = False
     attitude_authority: float = 0.8
     yaw_authority: float = 0.5
     output: str = "moments"
@@ -115,6 +119,9 @@ class CascadeSettings:
             raise ValueError(f"output: expected one of {', '.join(OUTPUTS)}, "
                              f"got {self.output!r}")
         positive("rate_gain", self.rate_gain)
+        if self.moment_feedforward and self.output != "moments":
+            raise ValueError("moment_feedforward: needs output 'moments' (the setpoint outputs "
+                             "leave the moments to an inner loop)")
         positive("max_rate", self.max_rate)
         for name in ("position", "attitude"):
             law = getattr(self, name)
@@ -156,8 +163,10 @@ class CascadeSettings:
             float(self.rate_gain), float(self.max_rate),
             float(1.0 / math.tan(self.tilt_guard)), 0.5 * (self.tilt_guard + 0.5 * math.pi),
             brake_gains(model, control_period, self.attitude_authority
-                        if self.adapt_bandwidth else None))
-        return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE, 3)
+                        if self.adapt_bandwidth else None),
+            bool(self.moment_feedforward))
+        return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE,
+                           6 if self.moment_feedforward else 3)
 
 
     def loop_laws(self, model: QuadrotorParams, control_period: float
