@@ -129,3 +129,47 @@ def test_a_disturbance_estimate_makes_pd_loops_offset_free():
 def test_pid_with_a_disturbance_estimate_has_no_integral_of_its_own():
     with pytest.raises(ValueError, match="ki"):
         PIDGains(kp=1.0, kd=1.0, ki=0.5, correction_gain=0.02)
+
+
+def test_attitude_limits_at_the_hover_thrust_are_the_fixed_ones_and_grow_above_it():
+    from dataclasses import replace
+
+    from quadilc.control.cascade import attitude_limits_at
+    from quadilc.control.controllers import FeedbackController, command_limits
+    from quadilc.references import Hover
+
+    model = QuadrotorParams.paper()
+    settings = replace(FEEDBACK["mpc"], dynamic_authority=True)
+    ctl = FeedbackController(Hover(point=(0, 0, 1)), model, settings, duration=1.0)
+    _, fixed = command_limits(model, settings)
+    np.testing.assert_allclose(attitude_limits_at(ctl.bundle, model.weight), fixed)
+    above = attitude_limits_at(ctl.bundle, 1.4 * model.weight)
+    assert np.all(np.abs(above) > np.abs(fixed))
+    # at full thrust no moment is left
+    np.testing.assert_allclose(attitude_limits_at(ctl.bundle, 4 * model.max_rotor_thrust), 0.0)
+
+
+def test_moment_feedforward_reaches_the_moments_after_the_attitude_loop():
+    from dataclasses import replace
+
+    from quadilc.control.controllers import FeedbackController
+    from quadilc.references import Hover
+
+    model = QuadrotorParams.paper()
+    ref = Hover(point=(0, 0, 1))
+    plain = FeedbackController(ref, model, FEEDBACK["mpc"], duration=1.0)
+    six = FeedbackController(ref, model, replace(FEEDBACK["mpc"], moment_feedforward=True),
+                             duration=1.0)
+    assert plain.feedforward_size == 3 and six.feedforward_size == 6
+    state = np.zeros(12)
+    state[2] = 1.0
+    for c in (plain, six):
+        c.begin_trial()
+    u0 = plain.compute_with_feedforward(0.0, state, np.zeros(3))
+    ff = np.array([0.0, 0.0, 0.0, 2.0, -1.0, 0.0])  # rad/s² on roll and pitch
+    u1 = six.compute_with_feedforward(0.0, state, ff)
+    assert u1[0] == pytest.approx(u0[0])
+    assert u1[1] - u0[1] == pytest.approx(model.Ix * 2.0 / model.arm_length)
+    assert u1[2] - u0[2] == pytest.approx(-model.Iy * 1.0 / model.arm_length)
+    with pytest.raises(ValueError, match="moment_feedforward"):
+        replace(FEEDBACK["mpc"], moment_feedforward=True, output="rates")

@@ -74,6 +74,9 @@ class CascadeData(NamedTuple):
             at ≥ this × its horizontal part (:func:`guarded_vertical_force`).
         brake_angle: |φ|, |θ| the attitude loop brakes short of, rad (:func:`braking_guard`).
         brake_gains: (ω², τ) of the braking guard: 1/s², s (the attitude loop's bandwidth).
+        dynamic_authority: (roll/pitch, yaw) fractions of the authority the rotors have at
+            the commanded thrust that the attitude loop may use (:func:`attitude_limits_at`);
+            (0, 0): the fixed limits at hover (``attitude_limits``).
         moment_feedforward: the feedforward has 6 channels; the last three (rad/s², roll,
             pitch, yaw) are added to the attitude loop's command after its limits, so a
             learner reaches the moments where the attitude loop's authority is what limits.
@@ -101,6 +104,7 @@ class CascadeData(NamedTuple):
     brake_angle: float
     brake_gains: tuple[float, float]
     moment_feedforward: bool
+    dynamic_authority: tuple[float, float]
 
 
 @numba.njit(cache=True, inline="always")
@@ -185,6 +189,9 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
 
     # ---- attitude loop -> angular accelerations; the reference's own attitude motion is
     # feedforward, the commanded angles (which carry the position feedback) the set point
+    cmd_lim = att_lim
+    if c.dynamic_authority[0] > 0.0:
+        cmd_lim = attitude_limits_at(c, thrust)
     alpha = np.empty(3)
     for ax in range(3):
         base = CS_ATT + AXIS_SLOTS * ax
@@ -194,11 +201,11 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         if correct:
             law_estimate(att_law, cs, base, ang, rate, att_lim[ax])
         al, law_flags = law_command(att_law, cs, base, k, err, err_rate, tb.attitude,
-                                    6 + ax, att_lim[ax])
+                                    6 + ax, cmd_lim[ax])
         flags |= law_flags
         if ax < 2:
             al = braking_guard(al, ang, rate, c.brake_angle, c.brake_gains)
-        alpha[ax] = min(att_lim[ax, 1], max(att_lim[ax, 0], al))
+        alpha[ax] = min(cmd_lim[ax, 1], max(cmd_lim[ax, 0], al))
         if c.moment_feedforward:
             alpha[ax] += ff[3 + ax]
 
@@ -226,6 +233,27 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     cs[CS_STARTED] = 1.0
     cs[CS_SATURATED] = 1.0 if flags & FLAG_SATURATED else 0.0
     return flags
+
+
+@numba.njit(cache=True)
+def attitude_limits_at(c, thrust):  # type: ignore[no-untyped-def]
+    """Bounds (3, 2) on the angular acceleration (rad/s²) at the commanded ``thrust`` (N).
+
+    The rotors' moment authority depends on the thrust they already carry: each rotor can
+    move ``min(F_max − T/4, T/4 − F_min)`` (N) either way, so roll/pitch get
+    ``2 l · margin / I`` and yaw ``4 k · margin / I_z``, times ``c.dynamic_authority``'s
+    fractions (the rest is the allocation's margin). At the hover thrust these are the fixed
+    ``attitude_limits``; above it a vehicle fighting a downward push has more.
+    """
+    t = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
+    margin = max(0.0, min(c.max_rotor_thrust - 0.25 * t, 0.25 * t - c.min_rotor_thrust))
+    roll = c.dynamic_authority[0] * 2.0 * margin * c.arm_length
+    yaw = c.dynamic_authority[1] * 4.0 * margin * c.yaw_moment_coefficient / c.Iz
+    out = np.empty((3, 2))
+    out[0, 0], out[0, 1] = -roll / c.Ix, roll / c.Ix
+    out[1, 0], out[1, 1] = -roll / c.Iy, roll / c.Iy
+    out[2, 0], out[2, 1] = -yaw, yaw
+    return out
 
 
 @numba.njit(cache=True, inline="always")

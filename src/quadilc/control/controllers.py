@@ -86,6 +86,8 @@ class CascadeSettings:
             short of the π/2 where Z-Y-X angles are singular: the vertical part of the
             commanded force is held (smoothly) at ≥ |horizontal part| · cot(tilt_guard), so
             the command never reaches it, whatever the actuators (docs/paper-scenario.md).
+        dynamic_authority: the attitude loop's limits follow the authority the rotors have at
+            the commanded thrust (the same fractions), instead of the authority at hover.
         moment_feedforward: a 6-channel feedforward (position loop's acceleration, then the
             attitude loop's angular acceleration after its limits), for learners that must
             reach the moments where the attitude loop's authority limits.
@@ -108,6 +110,7 @@ class CascadeSettings:
     tilt_guard: float = math.radians(86.0)
     adapt_bandwidth: bool = True
     moment_feedforward: bool = False
+    dynamic_authority: bool = False
     attitude_authority: float = 0.8
     yaw_authority: float = 0.5
     output: str = "moments"
@@ -164,7 +167,9 @@ class CascadeSettings:
             float(1.0 / math.tan(self.tilt_guard)), 0.5 * (self.tilt_guard + 0.5 * math.pi),
             brake_gains(model, control_period, self.attitude_authority
                         if self.adapt_bandwidth else None),
-            bool(self.moment_feedforward))
+            bool(self.moment_feedforward),
+            (float(self.attitude_authority), float(self.yaw_authority))
+            if self.dynamic_authority and model.has_rotor_limits else (0.0, 0.0))
         return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE,
                            6 if self.moment_feedforward else 3)
 

@@ -42,6 +42,10 @@ FEEDBACK: dict[str, FeedbackLaw] = {
     "pid": CascadeSettings(position=PIDGains(kp=2.5, kd=1.6, ki=0.5), attitude=ATTITUDE_PD),
     "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=0.2, linear=1.5),
                            attitude=ATTITUDE_PD),
+    # the MPC cascade with the attitude limits at the thrust commanded and a 6-channel
+    # feedforward (moments after the attitude loop's limits), for mpc-ilc-moments
+    "mpc-moments": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC,
+                                   dynamic_authority=True, moment_feedforward=True),
     # geometric SE(3) tracking with the PID's position and attitude-PD's gains
     "se3": SE3Settings(kx=2.5, kv=1.6, kr=36.0, kw=8.3),
 }
@@ -58,6 +62,9 @@ class LearningPreset:
 LEARNING: dict[str, LearningPreset] = {
     "mpc-ilc": LearningPreset("mpc", NormOptimalLaw, SafetySettings(),
                               "MPC + norm-optimal ILC on the linearized flown closed loop"),
+    "mpc-ilc-moments": LearningPreset(
+        "mpc-moments", NormOptimalLaw, SafetySettings(),
+        "mpc-ilc learning the three moments too, where the attitude loop's authority limits"),
     "mpc-ilc-kf": LearningPreset(
         "mpc", lambda: NormOptimalLaw(kalman=TrialKalman()), SafetySettings(),
         "mpc-ilc learning from a Kalman estimate of the repeating error across trials"),
