@@ -26,6 +26,7 @@ from quadilc.learning.laws import (
     SMCILCLaw,
     TrialKalman,
 )
+from quadilc.learning.moments import AuthorityMaskedNormOptimalLaw
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference
 
@@ -63,7 +64,7 @@ LEARNING: dict[str, LearningPreset] = {
     "mpc-ilc": LearningPreset("mpc", NormOptimalLaw, SafetySettings(),
                               "MPC + norm-optimal ILC on the linearized flown closed loop"),
     "mpc-ilc-moments": LearningPreset(
-        "mpc-moments", NormOptimalLaw, SafetySettings(),
+        "mpc-moments", AuthorityMaskedNormOptimalLaw, SafetySettings(),
         "mpc-ilc learning the three moments too, where the attitude loop's authority limits"),
     "mpc-ilc-kf": LearningPreset(
         "mpc", lambda: NormOptimalLaw(kalman=TrialKalman()), SafetySettings(),
@@ -105,7 +106,8 @@ def feedback_settings(name: str, output: str = "moments") -> FeedbackLaw:
         cascades = ", ".join(n for n, s in FEEDBACK.items() if isinstance(s, CascadeSettings))
         raise ValueError(f"output: {name!r} emits moments only; the cascades ({cascades}) "
                          "also emit 'rates' and 'attitude'")
-    return replace(law, output=output)
+    # setpoint outputs leave the moments to an inner loop: no moment feedforward there
+    return replace(law, output=output, moment_feedforward=False)
 
 
 def make_controller(name: str, reference: Reference, model: QuadrotorParams,
