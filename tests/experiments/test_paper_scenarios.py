@@ -54,7 +54,7 @@ def test_mpc_ilc_converges_at_the_full_feasible_torque_disturbance(controller):
 
 @pytest.mark.xfail(strict=True, reason="issue 14 item 4 not met: paper preset mpc-ilc "
                    "1.9 / 2.3 / 1.4 mm at trial 5 and 1.37 / 1.78 / 0.94 mm at trial 10; "
-                   "mpc-ilc-moments 1.27 / 1.64 / 0.98 and 1.07 / 1.35 / 0.69 mm")
+                   "mpc-ilc-moments 1.43 / 1.86 / 1.43 and 1.07 / 1.35 / 0.69 mm")
 @pytest.mark.parametrize("controller", ["mpc-ilc", "mpc-ilc-moments"])
 def test_mpc_ilc_reaches_1_mm_on_the_paper_preset(controller):
     trials = _fly("paper.toml", controller, 10)
