@@ -70,6 +70,16 @@ class CascadeData(NamedTuple):
         output: OUTPUT_MOMENTS, OUTPUT_RATES or OUTPUT_ATTITUDE.
         rate_gain: the proportional attitude gain that makes body-rate setpoints, 1/s.
         max_rate: bound on the body-rate setpoints, rad/s.
+        tilt_guard_cot: cot of the tilt guard: the commanded force's vertical part is held
+            at ≥ this × its horizontal part (:func:`guarded_vertical_force`).
+        brake_angle: |φ|, |θ| the attitude loop brakes short of, rad (:func:`braking_guard`).
+        brake_gains: (ω², τ) of the braking guard: 1/s², s (the attitude loop's bandwidth).
+        dynamic_authority: (roll/pitch, yaw) fractions of the authority the rotors have at
+            the commanded thrust that the attitude loop may use (:func:`attitude_limits_at`);
+            (0, 0): the fixed limits at hover (``attitude_limits``).
+        moment_feedforward: the feedforward has 6 channels; the last three (rad/s², roll,
+            pitch, yaw) are added to the attitude loop's command after its limits, so a
+            learner reaches the moments where the attitude loop's authority is what limits.
     """
 
     position: object
@@ -90,6 +100,11 @@ class CascadeData(NamedTuple):
     output: int
     rate_gain: float
     max_rate: float
+    tilt_guard_cot: float
+    brake_angle: float
+    brake_gains: tuple[float, float]
+    moment_feedforward: bool
+    dynamic_authority: tuple[float, float]
 
 
 @numba.njit(cache=True, inline="always")
@@ -102,7 +117,9 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     """One control period of the cascade (see :func:`quadilc.control.base.controller_step`).
 
     ``ff`` (3,) is a feedforward acceleration (m/s², world frame) added to the position
-    loop's command (the learning controllers' input).
+    loop's command (the learning controllers' input); with ``c.moment_feedforward`` it is
+    (6,), its last three an angular acceleration (rad/s²) added to the attitude loop's
+    command after that loop's limits (the allocation still keeps the rotors in range).
     """
     flags = 0
     x = cs[CS_LAST:CS_LAST + 12]
@@ -149,11 +166,13 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     # ---- exact inversion of the force equations at the reference yaw
     psi_d = tb.attitude[k, 2]
     fx, fy, fz = mass * a_cmd[0], mass * a_cmd[1], mass * (a_cmd[2] + g)
+    # the tilt guard: the body z axis stays short of horizontal, whatever the actuators
+    fz_guarded = guarded_vertical_force(fz, math.sqrt(fx * fx + fy * fy), c.tilt_guard_cot,
+                                        mass * g)
+    if fz_guarded != fz:
+        fz = fz_guarded
+        a_cmd[2] = fz / mass - g  # what is commanded, for the one-step predictions
     thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if fz < 0.0 and c.min_rotor_thrust < 0.0:
-        # rotors that can push (the paper-literal model): keep the vehicle upright and
-        # reverse the thrust instead of flipping over
-        thrust = -thrust
     nx, ny, nz = fx / thrust, fy / thrust, fz / thrust
     sp, cp = math.sin(psi_d), math.cos(psi_d)
     tilt = c.max_tilt
@@ -170,6 +189,9 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
 
     # ---- attitude loop -> angular accelerations; the reference's own attitude motion is
     # feedforward, the commanded angles (which carry the position feedback) the set point
+    cmd_lim = att_lim
+    if c.dynamic_authority[0] > 0.0:
+        cmd_lim = attitude_limits_at(c, thrust)
     alpha = np.empty(3)
     for ax in range(3):
         base = CS_ATT + AXIS_SLOTS * ax
@@ -179,9 +201,13 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         if correct:
             law_estimate(att_law, cs, base, ang, rate, att_lim[ax])
         al, law_flags = law_command(att_law, cs, base, k, err, err_rate, tb.attitude,
-                                    6 + ax, att_lim[ax])
+                                    6 + ax, cmd_lim[ax])
         flags |= law_flags
-        alpha[ax] = min(att_lim[ax, 1], max(att_lim[ax, 0], al))
+        if ax < 2:
+            al = braking_guard(al, ang, rate, c.brake_angle, c.brake_gains)
+        alpha[ax] = min(cmd_lim[ax, 1], max(cmd_lim[ax, 0], al))
+        if c.moment_feedforward:
+            alpha[ax] += ff[3 + ax]
 
     # ---- moments with the gyroscopic terms compensated, then priority allocation
     ix, iy, iz, arm = c.Ix, c.Iy, c.Iz, c.arm_length
@@ -207,6 +233,69 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     cs[CS_STARTED] = 1.0
     cs[CS_SATURATED] = 1.0 if flags & FLAG_SATURATED else 0.0
     return flags
+
+
+@numba.njit(cache=True)
+def attitude_limits_at(c, thrust):  # type: ignore[no-untyped-def]
+    """Bounds (3, 2) on the angular acceleration (rad/s²) at the commanded ``thrust`` (N).
+
+    The rotors' moment authority depends on the thrust they already carry: each rotor can
+    move ``min(F_max − T/4, T/4 − F_min)`` (N) either way, so roll/pitch get
+    ``2 l · margin / I`` and yaw ``4 k · margin / I_z``, times ``c.dynamic_authority``'s
+    fractions (the rest is the allocation's margin). At the hover thrust these are the fixed
+    ``attitude_limits``; above it a vehicle fighting a downward push has more.
+    """
+    t = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
+    margin = max(0.0, min(c.max_rotor_thrust - 0.25 * t, 0.25 * t - c.min_rotor_thrust))
+    roll = c.dynamic_authority[0] * 2.0 * margin * c.arm_length
+    yaw = c.dynamic_authority[1] * 4.0 * margin * c.yaw_moment_coefficient / c.Iz
+    out = np.empty((3, 2))
+    out[0, 0], out[0, 1] = -roll / c.Ix, roll / c.Ix
+    out[1, 0], out[1, 1] = -roll / c.Iy, roll / c.Iy
+    out[2, 0], out[2, 1] = -yaw, yaw
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def braking_guard(alpha, ang, rate, limit, gains):  # type: ignore[no-untyped-def]
+    """The angular acceleration ``alpha`` (rad/s²) with the braking guard of a roll/pitch axis.
+
+    The angle predicted one loop time constant ahead, ``ang + τ rate``, must stay within
+    ``±limit`` (rad): its excess is fed back at the loop's own stiffness ω², on top of
+    whatever the law commands (its disturbance compensation stays). An attitude command
+    swinging fast near the tilt guard (the body axis sweeps ~100° in 60 ms at the paper's
+    disturbance minima) is then followed without overshooting past π/2. Returns ``alpha``
+    itself when the prediction is inside the limit.
+    """
+    w2, tau = gains
+    pred = ang + tau * rate
+    if pred > limit:
+        return alpha - w2 * (pred - limit)
+    if pred < -limit:
+        return alpha - w2 * (pred + limit)
+    return alpha
+
+
+@numba.njit(cache=True, inline="always")
+def guarded_vertical_force(fz, fh, cot_guard, weight):  # type: ignore[no-untyped-def]
+    """The commanded vertical force (N) with the tilt guard: at least ``fh · cot_guard``.
+
+    ``fh`` is the horizontal part of the commanded force, N. A hard clip at the guard jumps
+    the attitude command at each crossing (an attitude loop fast enough to follow it swings
+    past the guard and beyond π/2); this holds ``fz`` by a smooth maximum: unchanged above
+    ``c + b`` (``c = fh cot_guard + 10⁻³ weight``, ``b = c / 2``), ``c`` below ``c − b``,
+    and a quadratic blend in between, continuous with its slope. The small floor keeps the
+    thrust direction defined when the commanded force has no horizontal part. Returns fz
+    itself (the same bits) wherever the guard is inactive.
+    """
+    c = fh * cot_guard + 1e-3 * weight
+    b = 0.5 * c
+    if fz >= c + b:
+        return fz
+    if fz <= c - b:
+        return c
+    d = fz - c + b
+    return c + d * d / (4.0 * b)
 
 
 @numba.njit(cache=True, inline="always")

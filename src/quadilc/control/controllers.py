@@ -17,6 +17,7 @@ import numpy as np
 
 from quadilc._dispatch import entry_point
 from quadilc._validate import positive
+from quadilc.control.bandwidth import bandwidth_scale, brake_gains, scaled_law
 from quadilc.control.base import (
     CompiledFlight,
     ControlDiagnostics,
@@ -79,7 +80,19 @@ class CascadeSettings:
         position_period, attitude_period: how often each loop recomputes its command, s
             (multiples of the control period; the command is held in between). An MPC's own
             ``period`` is the step of its prediction model, which may be longer.
-        max_tilt: bound on the desired roll and pitch, rad.
+        max_tilt: bound on the desired roll and pitch of a vehicle whose rotors are bounded,
+            rad (without rotor limits only ``tilt_guard`` bounds the tilt).
+        tilt_guard: bound on the tilt of the commanded body z axis from the vertical, rad,
+            short of the π/2 where Z-Y-X angles are singular: the vertical part of the
+            commanded force is held (smoothly) at ≥ |horizontal part| · cot(tilt_guard), so
+            the command never reaches it, whatever the actuators (docs/paper-scenario.md).
+        dynamic_authority: the attitude loop's limits follow the authority the rotors have at
+            the commanded thrust (the same fractions), instead of the authority at hover.
+        moment_feedforward: a 6-channel feedforward (position loop's acceleration, then the
+            attitude loop's angular acceleration after its limits), for learners that must
+            reach the moments where the attitude loop's authority limits.
+        adapt_bandwidth: scale both loops' bandwidths to the actuators the model gives
+            (:mod:`quadilc.control.bandwidth`; scale 1 for the bounded presets).
         attitude_authority: fraction of the roll/pitch angular acceleration the rotors can
             give at hover that the attitude loop may ask for (the rest is margin).
         yaw_authority: the same for yaw, whose authority (rotor drag) is far smaller.
@@ -94,6 +107,10 @@ class CascadeSettings:
     position_period: float = 0.01
     attitude_period: float = 0.01
     max_tilt: float = 0.6
+    tilt_guard: float = math.radians(86.0)
+    adapt_bandwidth: bool = True
+    moment_feedforward: bool = False
+    dynamic_authority: bool = False
     attitude_authority: float = 0.8
     yaw_authority: float = 0.5
     output: str = "moments"
@@ -105,6 +122,9 @@ class CascadeSettings:
             raise ValueError(f"output: expected one of {', '.join(OUTPUTS)}, "
                              f"got {self.output!r}")
         positive("rate_gain", self.rate_gain)
+        if self.moment_feedforward and self.output != "moments":
+            raise ValueError("moment_feedforward: needs output 'moments' (the setpoint outputs "
+                             "leave the moments to an inner loop)")
         positive("max_rate", self.max_rate)
         for name in ("position", "attitude"):
             law = getattr(self, name)
@@ -116,6 +136,9 @@ class CascadeSettings:
         t = positive("max_tilt", self.max_tilt)
         if t >= 0.5 * math.pi:
             raise ValueError(f"max_tilt: must be < pi/2, got {t}")
+        guard = positive("tilt_guard", self.tilt_guard)
+        if guard >= 0.5 * math.pi:
+            raise ValueError(f"tilt_guard: must be < pi/2, got {guard}")
         for name in ("attitude_authority", "yaw_authority"):
             v = positive(name, getattr(self, name))
             if v > 1.0:
@@ -130,15 +153,46 @@ class CascadeSettings:
         periods_in("position_period", self.position_period, control_period)
         periods_in("attitude_period", self.attitude_period, control_period)
         pos_lim, att_lim = command_limits(model, self)
+        position, attitude = self.loop_laws(model, control_period)
+        tilt = min(self.max_tilt if model.has_rotor_limits else 0.5 * math.pi,
+                   self.tilt_guard)
         bundle = CascadeData(
-            _named("position", self.position.bundle, control_period, self.position_period),
-            _named("attitude", self.attitude.bundle, control_period, self.attitude_period),
+            _named("position", position.bundle, control_period, self.position_period),
+            _named("attitude", attitude.bundle, control_period, self.attitude_period),
             float(model.mass), float(model.gravity), float(model.Ix), float(model.Iy),
             float(model.Iz), float(model.arm_length), float(model.yaw_moment_coefficient),
             float(model.min_rotor_thrust), float(model.max_rotor_thrust),
-            float(self.max_tilt), pos_lim, att_lim, tables, OUTPUTS[self.output],
-            float(self.rate_gain), float(self.max_rate))
-        return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE, 3)
+            float(tilt), pos_lim, att_lim, tables, OUTPUTS[self.output],
+            float(self.rate_gain), float(self.max_rate),
+            float(1.0 / math.tan(self.tilt_guard)), 0.5 * (self.tilt_guard + 0.5 * math.pi),
+            brake_gains(model, control_period, self.attitude_authority
+                        if self.adapt_bandwidth else None),
+            bool(self.moment_feedforward),
+            (float(self.attitude_authority), float(self.yaw_authority))
+            if self.dynamic_authority and model.has_rotor_limits else (0.0, 0.0))
+        return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE,
+                           6 if self.moment_feedforward else 3)
+
+
+    def loop_laws(self, model: QuadrotorParams, control_period: float
+                  ) -> tuple[LoopLaw, LoopLaw]:
+        """The position and attitude laws as flown with ``model``'s actuators: both scaled by
+        :func:`~quadilc.control.bandwidth.bandwidth_scale` when ``adapt_bandwidth``."""
+        if not self.adapt_bandwidth:
+            return self.position, self.attitude
+        s = bandwidth_scale(model, control_period, self.attitude_authority)
+        return (scaled_law(self.position, s, control_period),
+                scaled_law(self.attitude, s, control_period))
+
+
+    def command_scale(self, model: QuadrotorParams, control_period: float) -> float:
+        """How much larger than nominal the loops' commands may be with ``model``'s
+        actuators: s² for the bandwidth scale s (accelerations scale as time squared); 1
+        without ``adapt_bandwidth``. Bounds stated for the nominal loops (a learning
+        controller's feedforward bound) scale by it."""
+        if not self.adapt_bandwidth:
+            return 1.0
+        return bandwidth_scale(model, control_period, self.attitude_authority) ** 2
 
 
 def _named(name: str, build: Callable[..., Any], *args: Any) -> Any:
