@@ -16,6 +16,7 @@ from quadilc.control.mpc import MPCSettings
 from quadilc.control.se3 import SE3Settings
 from quadilc.learning.constrained import ConstrainedNormOptimalLaw
 from quadilc.learning.controller import LearningController, SafetySettings
+from quadilc.learning.identification import IdentificationSettings
 from quadilc.learning.laws import (
     LearningLaw,
     NormOptimalLaw,
@@ -53,11 +54,15 @@ class LearningPreset:
     law: Callable[[], LearningLaw]
     safety: SafetySettings
     description: str
+    #: identify the vehicle between trials and learn on the identified model
+    identification: IdentificationSettings | None = None
 
 
 LEARNING: dict[str, LearningPreset] = {
     "mpc-ilc": LearningPreset("mpc", NormOptimalLaw, SafetySettings(),
-                              "MPC + norm-optimal ILC on the linearized flown closed loop"),
+                              "MPC + norm-optimal ILC on the linearized flown closed loop, "
+                              "about the vehicle identified from each trial",
+                              IdentificationSettings()),
     "mpc-ilc-kf": LearningPreset(
         "mpc", lambda: NormOptimalLaw(kalman=TrialKalman()), SafetySettings(),
         "mpc-ilc learning from a Kalman estimate of the repeating error across trials"),
@@ -118,7 +123,8 @@ def make_controller(name: str, reference: Reference, model: QuadrotorParams,
         preset = LEARNING[name]
         fb = FeedbackController(reference, model, feedback_settings(preset.feedback, output),
                                 control_period, preset.feedback, duration)
-        return LearningController(fb, preset.law(), fb.steps, name, preset.safety)
+        return LearningController(fb, preset.law(), fb.steps, name, preset.safety,
+                                  preset.identification)
     raise ValueError(f"controller: unknown name {name!r}; choose from {', '.join(CONTROLLERS)}")
 
 

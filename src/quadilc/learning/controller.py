@@ -26,6 +26,7 @@ from quadilc.control.base import (
 )
 from quadilc.control.controllers import FeedbackController
 from quadilc.learning import inner_loop
+from quadilc.learning.identification import IdentificationSettings, VehicleEstimate, identify
 from quadilc.learning.laws import LawMemory, LearningLaw, LearningStep, TrialRecord
 from quadilc.learning.lifted import LTVModel, linearize_closed_loop
 from quadilc.plant.dynamics import paper_plant
@@ -78,10 +79,14 @@ class LearningController:
             feedback controller's own length).
         name: registry name.
         safety: the safety monitor's settings.
+        identification: identify the vehicle from each trial and linearize the learning's
+            lifted model about it (:mod:`quadilc.learning.identification`); None: about
+            the feedback's own model.
     """
 
     def __init__(self, feedback: FeedbackController, law: LearningLaw, steps: int,
-                 name: str = "ilc", safety: SafetySettings | None = None):
+                 name: str = "ilc", safety: SafetySettings | None = None,
+                 identification: IdentificationSettings | None = None):
         self.feedback = feedback
         self.law = law
         self.name = name
@@ -93,6 +98,9 @@ class LearningController:
         self.control_period = feedback.control_period
         self.feedforward_size = feedback.feedforward_size
         self.safety = safety if safety is not None else SafetySettings()
+        self.identification = identification
+        #: the vehicle identified from the last trial linearized (None: none yet, or off)
+        self.identified: VehicleEstimate | None = None
         self.feedforward = np.zeros((steps, self.feedforward_size))
         self.events: list[LearningEvent] = []
         self.last_record: TrialRecord | None = None  # what the last trial looked like
@@ -210,11 +218,20 @@ class LearningController:
         """The lifted model of the feedback's closed loop along ``record``.
 
         A feedback controller commanding an autopilot's setpoints is linearized with the
-        inner loop identified from ``record`` (:mod:`quadilc.learning.inner_loop`).
+        inner loop identified from ``record`` (:mod:`quadilc.learning.inner_loop`); one
+        commanding moments, with ``identification`` set, about the vehicle identified from
+        ``record`` (:mod:`quadilc.learning.identification`).
         """
         plant = None
         mode = getattr(self.feedback.bundle, "output", 0)
-        if mode:
+        if not mode and self.identification is not None:
+            model = self.feedback.model
+            est = identify(record.states, record.commands, model, self.control_period,
+                           self.identification)
+            if est is not None:
+                self.identified = est
+                plant = paper_plant(replace(est.params(model), motor_time_constant=0.0))
+        elif mode:
             a, c = inner_loop.identify(record.states, record.commands, mode,
                                        self.control_period)
             model = replace(self.feedback.model, motor_time_constant=0.0)
