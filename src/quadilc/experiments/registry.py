@@ -26,6 +26,7 @@ from quadilc.learning.laws import (
     SignSafeTanhLaw,
     SMCILCLaw,
     TrialKalman,
+    TrustRegion,
 )
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference
@@ -59,7 +60,8 @@ class LearningPreset:
 
 
 LEARNING: dict[str, LearningPreset] = {
-    "mpc-ilc": LearningPreset("mpc", NormOptimalLaw, SafetySettings(),
+    "mpc-ilc": LearningPreset("mpc", lambda: NormOptimalLaw(trust=TrustRegion()),
+                              SafetySettings(),
                               "MPC + norm-optimal ILC on the linearized flown closed loop, "
                               "about the vehicle identified from each trial",
                               IdentificationSettings()),

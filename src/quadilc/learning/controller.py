@@ -37,13 +37,17 @@ class SafetySettings:
     """The learning safety monitor.
 
     Attributes:
-        growth_limit: a trial whose 3-D RMSE exceeds ``growth_limit`` × the best trial's
-            is rejected: the memory rolls back to the best trial's and the gain is scaled.
+        growth_limit: a trial whose 3-D RMSE exceeds ``growth_limit`` × that of the trial
+            it is compared with is rejected: the memory rolls back to that trial's and the
+            gain is scaled.
         gain_reduction: factor applied to the learning gain at each rollback.
         max_feedforward: bound on each component of the learned acceleration, m/s².
         enabled: the monitor's rollback (the bound on the feedforward always applies).
         learn_partial: learn from a trial that ended early (a safety stop) over the part that
             was flown, so the usable horizon grows trial by trial (safe learning).
+        compare: "previous": with the last accepted trial (its RMSE and feedforward), so a
+            vehicle that drifts (a sagging battery) is judged against where it was a trial
+            ago; "best": with the best trial so far (a vehicle that never changes).
     """
 
     growth_limit: float = 1.2
@@ -51,8 +55,11 @@ class SafetySettings:
     max_feedforward: float = 5.0
     enabled: bool = True
     learn_partial: bool = True
+    compare: str = "previous"
 
     def __post_init__(self) -> None:
+        if self.compare not in ("previous", "best"):
+            raise ValueError(f"compare: expected 'previous' or 'best', got {self.compare!r}")
         if positive("growth_limit", self.growth_limit) < 1.0:
             raise ValueError(f"growth_limit: must be >= 1, got {self.growth_limit}")
         g = positive("gain_reduction", self.gain_reduction)
@@ -155,7 +162,8 @@ class LearningController:
                 rolled_back = self._roll_back()
             else:
                 flown = record.steps
-                if flown == self.steps and (best is None or rmse < best[0]):
+                if flown == self.steps and (best is None or rmse < best[0]
+                                            or self.safety.compare == "previous"):
                     self._best = (rmse, self.feedforward.copy())
                 step = LearningStep(trial, self._gain_scale, self._previous, self.memory,
                                     self.linearize)
@@ -222,7 +230,7 @@ class LearningController:
         commanding moments, with ``identification`` set, about the vehicle identified from
         ``record`` (:mod:`quadilc.learning.identification`).
         """
-        plant = None
+        plant: object = None
         mode = getattr(self.feedback.bundle, "output", 0)
         if not mode and self.identification is not None:
             model = self.feedback.model

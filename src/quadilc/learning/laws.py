@@ -122,10 +122,81 @@ class LawMemory:
         model: the lifted model a law identified and keeps (None: none yet, or dropped after
             a rollback).
         estimate: a cross-trial filter's estimate of the repeating error.
+        step: a trust-region law's step state (None: none yet).
     """
 
     model: LTVModel | None = None
     estimate: TrialEstimate | None = None
+    step: StepState | None = None
+
+
+@dataclass(frozen=True)
+class StepState:
+    """What a trust-region step size carries to the next update.
+
+    Attributes:
+        gain: the fraction of the norm-optimal step taken at the last update.
+        before: Σ‖e‖² of the trial that update learned from, m².
+        predicted: Σ‖e − P Δ‖² the lifted model predicted for the next trial, m².
+    """
+
+    gain: float
+    before: float
+    predicted: float
+
+
+@dataclass(frozen=True)
+class TrustRegion:
+    """The learning step sized by how well the lifted model predicted the last one.
+
+    After each trial the achieved reduction of Σ‖e‖² is compared with the one the lifted
+    model predicted for the step taken (ρ = achieved / predicted, the trust-region ratio).
+    ρ ≥ ``good``: the model is trusted and the step grows by ``grow`` (up to 1, the full
+    norm-optimal step); ρ < ``poor``: it shrinks by ``shrink`` (down to ``floor``). Both
+    failures of the model shrink the step: a wrong model (the vehicle differs from the
+    one linearized, the step left its linear range) and an error that does not repeat
+    (gusts, noise, a scattered start): a step cannot remove what does not repeat, so near
+    the non-repeating floor the achieved reduction falls behind the predicted one and the
+    step shrinks, averaging what does not repeat over trials instead of learning each
+    trial's realization of it. ``floor`` keeps learning alive for what drifts.
+    """
+
+    initial: float = 0.5
+    grow: float = 1.5
+    shrink: float = 0.5
+    good: float = 0.75
+    poor: float = 0.5
+    floor: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("initial", "shrink", "floor"):
+            v = positive(name, getattr(self, name))
+            if v > 1.0:
+                raise ValueError(f"{name}: must be in (0, 1], got {v}")
+        if positive("grow", self.grow) < 1.0:
+            raise ValueError(f"grow: must be >= 1, got {self.grow}")
+        if not 0.0 <= finite("poor", self.poor) < finite("good", self.good) <= 1.0:
+            raise ValueError(f"poor, good: expected 0 <= poor < good <= 1, got "
+                             f"{self.poor}, {self.good}")
+
+    def ratio(self, state: StepState, achieved: float) -> float:
+        """ρ: reduction achieved over reduction predicted (Σ‖e‖², m²)."""
+        predicted = state.before - state.predicted
+        if predicted <= 0.0:
+            return 0.0
+        return (state.before - achieved) / predicted
+
+    def next_gain(self, state: StepState | None, achieved: float) -> float:
+        """The step for the next update after a trial with Σ‖e‖² = ``achieved``."""
+        if state is None:
+            return self.initial
+        rho = self.ratio(state, achieved)
+        gain = state.gain
+        if rho >= self.good:
+            gain = min(1.0, gain * self.grow)
+        elif rho < self.poor:
+            gain = max(self.floor, gain * self.shrink)
+        return gain
 
 
 @dataclass(frozen=True)
@@ -345,6 +416,9 @@ class NormOptimalLaw:
     With ``kalman``, the update learns from a cross-trial Kalman estimate of the repeating
     error (:class:`TrialKalman`) instead of the last trial's raw error.
 
+    With ``trust``, the later steps are sized by how well the lifted model predicted the
+    last one (:class:`TrustRegion`) instead of the fixed ``later_gain``.
+
     The first update takes the full step: trial 1's error is almost all repeatable. Later
     updates take ``later_gain`` of it, which averages what does not repeat (gusts, noise)
     over trials instead of learning the last trial's realization of it (a full step doubles
@@ -358,6 +432,7 @@ class NormOptimalLaw:
     relinearize: bool = True
     qfilter: QFilter | None = None
     kalman: TrialKalman | None = None
+    trust: TrustRegion | None = None
     name: str = "norm-optimal"
 
     def __post_init__(self) -> None:
@@ -379,12 +454,29 @@ class NormOptimalLaw:
             # the reduced later step does otherwise, so every step is a full one
             estimate = self.kalman.correct(estimate, record.error)
             target, gain = estimate.error, 1.0
+        trusted = self.trust is not None and self.kalman is None
+        achieved = float(np.sum(record.error ** 2))
+        if trusted and step.previous is not None:
+            assert self.trust is not None
+            prev = step.memory.step
+            if prev is not None and prev.before > 0 and step.previous.steps == record.steps:
+                gain = self.trust.next_gain(prev, achieved)
+            else:
+                gain = self.trust.initial if prev is None else prev.gain
         delta = step.gain_scale * gain * norm_optimal_step(
             model, target, self.regularization, self.smoothness)
-        if estimate is not None:
-            estimate = replace(estimate, predicted_change=model.apply(delta))
+        state = step.memory.step
+        if estimate is not None or trusted:
+            change = model.apply(delta)
+            if estimate is not None:
+                estimate = replace(estimate, predicted_change=change)
+            if trusted:
+                assert self.trust is not None
+                # the first update's full step is not where later ones start: ``initial``
+                ref = gain if step.previous is not None else self.trust.initial
+                state = StepState(ref, achieved, float(np.sum((record.error - change) ** 2)))
         return LawUpdate(_filtered(self.qfilter, ff + delta, record.control_period),
-                         LawMemory(model, estimate))
+                         LawMemory(model, estimate, state))
 
     def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
                later: bool = False) -> maps.LiftedLaw:
