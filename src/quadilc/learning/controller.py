@@ -45,9 +45,10 @@ class SafetySettings:
         enabled: the monitor's rollback (the bound on the feedforward always applies).
         learn_partial: learn from a trial that ended early (a safety stop) over the part that
             was flown, so the usable horizon grows trial by trial (safe learning).
-        compare: "previous": with the last accepted trial (its RMSE and feedforward), so a
-            vehicle that drifts (a sagging battery) is judged against where it was a trial
-            ago; "best": with the best trial so far (a vehicle that never changes).
+        compare: "previous": with the last trial flown (a rollback restores the feedforward
+            of the last accepted one), so a vehicle that drifts (a sagging battery) is
+            judged against where it was a trial ago and a lucky trial under gusts or noise
+            does not lock learning out; "best": with the best trial so far.
     """
 
     growth_limit: float = 1.2
@@ -160,6 +161,10 @@ class LearningController:
             if (self.safety.enabled and best is not None
                     and rmse > self.safety.growth_limit * best[0]):
                 rolled_back = self._roll_back()
+                if rolled_back and self.safety.compare == "previous":
+                    # the next trial is judged against this one: one lucky trial (a calm
+                    # gust, a good start) must not lock learning out for good
+                    self._best = (rmse, self._best[1]) if self._best is not None else None
             else:
                 flown = record.steps
                 if flown == self.steps and (best is None or rmse < best[0]

@@ -60,7 +60,7 @@ class IdentificationSettings:
     """
 
     cutoff: float = 0.5
-    deadband: float = 0.02
+    deadband: float = 0.03
     bounds: tuple[float, float] = (0.5, 2.0)
     inertia: bool = True
     edge: float = 0.5

@@ -166,7 +166,7 @@ class TrustRegion:
     shrink: float = 0.5
     good: float = 0.75
     poor: float = 0.5
-    floor: float = 0.1
+    floor: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("initial", "shrink", "floor"):

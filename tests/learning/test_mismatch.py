@@ -1,0 +1,72 @@
+"""Learning that holds when the model is wrong: identification, trust-region step, monitor."""
+
+import numpy as np
+import pytest
+
+from quadilc.experiments.config import load_config, parse_config, read_toml
+from quadilc.learning.controller import SafetySettings
+from quadilc.learning.identification import IdentificationSettings, identify
+from quadilc.learning.laws import StepState, TrustRegion
+from quadilc.sim.runner import run_trial
+
+
+def _short(path, seconds=6.0):
+    raw = read_toml(path)
+    raw["grid"] = {**raw.get("grid", {}), "duration": seconds}
+    return parse_config(raw, "short")
+
+
+@pytest.mark.parametrize("case,mass,ix", [("lighter", 0.64, 0.04212),
+                                          ("inertia", 0.8, 0.050544)])
+def test_identification_finds_the_vehicle_not_the_model(case, mass, ix):
+    cfg = _short(f"configs/mismatch-{case}.toml")
+    ctl = cfg.controller("mpc")
+    learner = cfg.controller("mpc-ilc")
+    run_trial(cfg.scenario, learner, trial=0)
+    rec = learner.last_record
+    est = identify(rec.states, rec.commands, learner.feedback.model, rec.control_period)
+    assert est is not None
+    assert est.mass == pytest.approx(mass, rel=0.01)
+    assert est.inertia[0] == pytest.approx(ix, rel=0.03)
+    assert learner.identified is not None and learner.identified.mass == est.mass
+    # a vehicle that matches its model keeps it exactly (the deadband)
+    nominal = _short("configs/paper.toml")
+    learner = nominal.controller("mpc-ilc")
+    run_trial(nominal.scenario, learner, trial=0)
+    rec = learner.last_record
+    est = identify(rec.states, rec.commands, learner.feedback.model, rec.control_period)
+    assert est is not None and est.mass == learner.feedback.model.mass
+    assert ctl.model == learner.feedback.model
+
+
+def test_identification_refuses_too_little_data_and_bad_settings():
+    model = load_config("configs/paper.toml").model
+    assert identify(np.zeros((40, 12)), np.zeros((40, 4)), model, 0.01) is None
+    with pytest.raises(ValueError, match="bounds"):
+        IdentificationSettings(bounds=(1.5, 2.0))
+
+
+def test_trust_region_grows_on_a_good_prediction_and_shrinks_on_a_poor_one():
+    tr = TrustRegion()
+    state = StepState(gain=0.5, before=100.0, predicted=0.0)
+    assert tr.next_gain(state, 5.0) == 0.75          # ρ = 0.95
+    assert tr.next_gain(state, 80.0) == 0.25         # ρ = 0.2
+    assert tr.next_gain(state, 40.0) == 0.5          # ρ = 0.6: kept
+    assert tr.next_gain(StepState(1.0, 100.0, 0.0), 0.0) == 1.0
+    assert tr.next_gain(StepState(0.1, 100.0, 0.0), 150.0) == tr.floor
+    assert tr.next_gain(None, 1.0) == tr.initial
+    with pytest.raises(ValueError, match="poor, good"):
+        TrustRegion(poor=0.8, good=0.5)
+    with pytest.raises(ValueError, match="compare"):
+        SafetySettings(compare="mean")
+
+
+def test_mpc_ilc_on_a_heavier_vehicle_meets_the_mismatch_targets():
+    """Issue 13, item 4: never worse than the trial before (2 %, no rollback), <= 10 mm
+    3-D at trial 5, <= 5 mm at trial 10."""
+    cfg = load_config("configs/mismatch-heavier.toml")
+    ctl = cfg.controller("mpc-ilc")
+    r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
+    assert not any(e.rolled_back for e in ctl.events)
+    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
+    assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
