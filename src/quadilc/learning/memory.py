@@ -1,10 +1,11 @@
 """Learning that persists: a learning controller's memory saved to a file and loaded back.
 
 The file (NumPy ``.npz``) holds everything that crosses trials (the learned feedforward,
-the best trial and its feedforward, the safety monitor's gain scale, the trial count, the
-last record a law compares with, and the law's own memory: its lifted model and a
-cross-trial filter's estimate) and its provenance: the quadilc version, the controller and
-law, the reference, control period and trial length, the controller's model of the vehicle,
+the trial the safety monitor compares with and its feedforward, the monitor's gain scale,
+the trial count, the last record a law compares with, the law's own memory: its lifted
+model, a cross-trial filter's estimate and a trust-region step's state; and the vehicle
+identified last) and its provenance: the quadilc version, the controller and law, the
+reference, control period and trial length, the controller's model of the vehicle,
 and a fingerprint of the reference tables and model. Loading into a controller whose
 fingerprint differs is refused with one line saying what differs, so learning is never
 continued on another flight. A file is written whole or not at all, and an existing file
@@ -22,7 +23,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from quadilc.learning.laws import LawMemory, TrialEstimate, TrialRecord
+from quadilc.learning.identification import VehicleEstimate
+from quadilc.learning.laws import LawMemory, StepState, TrialEstimate, TrialRecord
 from quadilc.learning.lifted import LTVModel
 
 if TYPE_CHECKING:
@@ -83,6 +85,12 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
         arrays["estimate_error"] = est.error
         arrays["estimate_change"] = est.predicted_change
         arrays["estimate_scalars"] = np.array([est.variance, est.gain])
+    if mem.step is not None:
+        arrays["step_state"] = np.array([mem.step.gain, mem.step.before, mem.step.predicted])
+    ident = ctl.identified
+    if ident is not None:
+        arrays["identified"] = np.array([ident.mass, *ident.inertia, ident.mass_std,
+                                         ident.residual, ident.samples])
     dest.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent)
     try:
@@ -134,5 +142,10 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
         var, gain = data["estimate_scalars"]
         estimate = TrialEstimate(data["estimate_error"], float(var), data["estimate_change"],
                                  float(gain))
-    ctl.memory = LawMemory(model, estimate)
+    step = StepState(*(float(v) for v in data["step_state"])) if "step_state" in data else None
+    ctl.memory = LawMemory(model, estimate, step)
+    ctl.identified = None
+    if "identified" in data:
+        v = [float(x) for x in data["identified"]]
+        ctl.identified = VehicleEstimate(v[0], (v[1], v[2], v[3]), v[4], v[5], int(v[6]))
     return prov
