@@ -30,6 +30,7 @@ from quadilc.learning.identification import IdentificationSettings, VehicleEstim
 from quadilc.learning.laws import LawMemory, LearningLaw, LearningStep, TrialRecord
 from quadilc.learning.lifted import LTVModel, linearize_closed_loop
 from quadilc.plant.dynamics import paper_plant
+from quadilc.plant.params import QuadrotorParams
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,9 @@ class LearningController:
                  name: str = "ilc", safety: SafetySettings | None = None,
                  identification: IdentificationSettings | None = None):
         self.feedback = feedback
+        #: the vehicle model the controller was built with (the feedback's own model may be
+        #: re-identified between trials: ``identification.feedback``)
+        self.nominal_model = feedback.model
         self.law = law
         self.name = name
         self.steps = positive_int("steps", steps)
@@ -165,6 +169,14 @@ class LearningController:
                     # the next trial is judged against this one: one lucky trial (a calm
                     # gust, a good start) must not lock learning out for good
                     self._best = (rmse, self._best[1]) if self._best is not None else None
+                if self._remodel(record):  # what the vehicle is holds, rejected or not
+                    self.memory = LawMemory()
+                    self._previous = None
+            elif self._remodel(record):
+                # the loop changed: learning starts afresh on it from the next trial
+                self._best = (rmse, self.feedforward.copy())
+                self.memory = LawMemory()
+                self._previous = None
             else:
                 flown = record.steps
                 if flown == self.steps and (best is None or rmse < best[0]
@@ -239,8 +251,8 @@ class LearningController:
         mode = getattr(self.feedback.bundle, "output", 0)
         if not mode and self.identification is not None:
             model = self.feedback.model
-            est = identify(record.states, record.commands, model, self.control_period,
-                           self.identification)
+            est = identify(record.states, record.commands, self.nominal_model,
+                           self.control_period, self.identification)
             if est is not None:
                 self.identified = est
                 plant = paper_plant(replace(est.params(model), motor_time_constant=0.0))
@@ -251,6 +263,39 @@ class LearningController:
             plant = inner_loop.InnerLoopModel(paper_plant(model), mode, a, c)
         return linearize_closed_loop(self.feedback, record.states, record.controller_states,
                                      record.feedforward, plant=plant)
+
+    def _remodel(self, record: TrialRecord) -> bool:
+        """Give the feedback the mass identified from ``record`` (``identification.
+        feedback``) and roll and pitch inertias; True when that changed one of them by more
+        than ``identification.relearn``."""
+        ident = self.identification
+        if ident is None or not ident.feedback or self._setpoints():
+            return False
+        est = identify(record.states, record.commands, self.nominal_model,
+                       self.control_period, ident)
+        current = self.feedback.model
+        if est is None:
+            return False
+        found = est.params(current)
+        # hysteresis: a parameter moves only when it moved by more than the deadband from
+        # the feedback's current value (the fit's scatter does not rebuild it every trial)
+        moved = {k: getattr(found, k) for k in ("mass", "Ix", "Iy")
+                 if abs(getattr(found, k) / getattr(current, k) - 1.0) > ident.deadband}
+        if not moved:
+            return False
+        self.set_feedback_model(replace(current, **moved))
+        return max(abs(v / getattr(current, k) - 1.0) for k, v in moved.items()) > ident.relearn
+
+    def set_feedback_model(self, model: QuadrotorParams) -> None:
+        """Rebuild the feedback controller on ``model`` (its reference, settings, grid kept)."""
+        fb = self.feedback
+        self.feedback = FeedbackController(fb.reference, model, fb.settings,
+                                           fb.control_period, fb.name,
+                                           fb.steps * fb.control_period)
+
+    def _setpoints(self) -> bool:
+        """The feedback commands an autopilot's setpoints (not the paper's inputs)."""
+        return bool(getattr(self.feedback.bundle, "output", 0))
 
     def _roll_back(self) -> bool:
         if not self.safety.enabled or self._best is None:

@@ -57,6 +57,13 @@ class IdentificationSettings:
         inertia: identify the roll and pitch inertias too (else only the mass).
         edge: s ignored at each end of a trial (the filter's edge effects, the initial
             transient).
+        feedback: give the feedback controller the identified mass and roll and pitch
+            inertias as well (its inversions then command what the vehicle needs).
+        relearn: a change of the feedback's mass by more than this fraction changes the
+            loop the feedforward was learned in: that trial is not learned from and the
+            learning starts afresh on the new loop (smaller changes keep the loop: with
+            the mass scaled as the thrust, the controller's commands reach the vehicle as
+            accelerations unchanged, so the learned feedforward still holds).
     """
 
     cutoff: float = 0.5
@@ -64,11 +71,14 @@ class IdentificationSettings:
     bounds: tuple[float, float] = (0.5, 2.0)
     inertia: bool = True
     edge: float = 0.5
+    feedback: bool = True
+    relearn: float = 0.05
 
     def __post_init__(self) -> None:
         positive("cutoff", self.cutoff)
         nonnegative("deadband", self.deadband)
         nonnegative("edge", self.edge)
+        nonnegative("relearn", self.relearn)
         lo, hi = self.bounds
         if not 0.0 < positive("bounds", lo) < 1.0 < hi:
             raise ValueError(f"bounds: expected (lo, hi) with 0 < lo < 1 < hi, got {self.bounds}")

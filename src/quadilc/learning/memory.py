@@ -18,6 +18,7 @@ import hashlib
 import json
 import os
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -41,12 +42,13 @@ def provenance(ctl: LearningController) -> dict[str, Any]:
     h = hashlib.sha256()
     for table in fb.tables:
         h.update(np.ascontiguousarray(table[:ctl.steps]).tobytes())
-    h.update(repr(fb.model).encode())
+    nominal = getattr(ctl, "nominal_model", fb.model)
+    h.update(repr(nominal).encode())
     h.update(repr(ctl.law).encode())
     return {"format": FORMAT, "quadilc": __version__, "controller": ctl.name,
             "feedback": fb.name, "law": repr(ctl.law), "reference": repr(fb.reference),
             "control_period": fb.control_period, "steps": ctl.steps,
-            "model": repr(fb.model), "fingerprint": h.hexdigest()}
+            "model": repr(nominal), "fingerprint": h.hexdigest()}
 
 
 def _is_memory(path: Path) -> bool:
@@ -68,7 +70,10 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
                                   "refusing to overwrite it")
     arrays: dict[str, Any] = {"provenance": np.array(json.dumps(provenance(ctl))),
                               "feedforward": ctl.feedforward,
-                              "scalars": np.array([ctl._gain_scale, ctl._trial])}
+                              "scalars": np.array([ctl._gain_scale, ctl._trial]),
+                              "feedback_model": np.array([ctl.feedback.model.mass,
+                                                          ctl.feedback.model.Ix,
+                                                          ctl.feedback.model.Iy])}
     if ctl._best is not None:
         arrays["best_rmse"] = np.array(ctl._best[0])
         arrays["best_feedforward"] = ctl._best[1]
@@ -125,6 +130,11 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
             raise ValueError(f"memory: {src} was learned with {key} = {prov.get(key)!r}; this "
                              f"controller has {here[key]!r}")
     ctl.feedforward = np.array(data["feedforward"], dtype=float)
+    if "feedback_model" in data:
+        mass, ix, iy = (float(v) for v in data["feedback_model"])
+        fbm = ctl.feedback.model
+        if (mass, ix, iy) != (fbm.mass, fbm.Ix, fbm.Iy):
+            ctl.set_feedback_model(replace(fbm, mass=mass, Ix=ix, Iy=iy))
     ctl._gain_scale = float(data["scalars"][0])
     ctl._trial = int(data["scalars"][1])
     ctl._best = ((float(data["best_rmse"]), np.array(data["best_feedforward"]))
