@@ -24,19 +24,20 @@ def test_identification_finds_the_vehicle_not_the_model(case, mass, ix):
     learner = cfg.controller("mpc-ilc")
     run_trial(cfg.scenario, learner, trial=0)
     rec = learner.last_record
-    est = identify(rec.states, rec.commands, learner.feedback.model, rec.control_period)
+    est = identify(rec.states, rec.commands, learner.nominal_model, rec.control_period,
+                   IdentificationSettings(inertia=True))
     assert est is not None
     assert est.mass == pytest.approx(mass, rel=0.01)
-    assert est.inertia[0] == pytest.approx(ix, rel=0.03)
+    assert est.inertia[0] == pytest.approx(ix, rel=0.03)  # on this flight (off by default)
     assert learner.identified is not None and learner.identified.mass == est.mass
     # a vehicle that matches its model keeps it exactly (the deadband)
     nominal = _short("configs/paper.toml")
     learner = nominal.controller("mpc-ilc")
     run_trial(nominal.scenario, learner, trial=0)
     rec = learner.last_record
-    est = identify(rec.states, rec.commands, learner.feedback.model, rec.control_period)
-    assert est is not None and est.mass == learner.feedback.model.mass
-    assert ctl.model == learner.feedback.model
+    est = identify(rec.states, rec.commands, learner.nominal_model, rec.control_period)
+    assert est is not None and est.mass == learner.nominal_model.mass
+    assert ctl.model == learner.feedback.model  # and the feedback keeps its model
 
 
 def test_identification_refuses_too_little_data_and_bad_settings():
@@ -70,3 +71,32 @@ def test_mpc_ilc_on_a_heavier_vehicle_meets_the_mismatch_targets():
     assert not any(e.rolled_back for e in ctl.events)
     assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
     assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
+
+
+def test_adaptive_feedback_takes_the_identified_mass_and_restarts_learning(tmp_path):
+    cfg = _short("configs/mismatch-lighter.toml")
+    ctl = cfg.controller("mpc-ilc-adaptive")
+    first = run_trial(cfg.scenario, ctl, trial=0).rmse_3d()
+    # 20 % off: the loop changed, so trial 1 is not learned from and the feedforward stays 0
+    assert ctl.feedback.model.mass == pytest.approx(0.64, rel=0.01)
+    assert ctl.nominal_model.mass == pytest.approx(0.8)
+    assert not np.any(ctl.feedforward)
+    second = run_trial(cfg.scenario, ctl, trial=1).rmse_3d()
+    assert second < 0.5 * first  # the re-modelled feedback alone
+    assert np.any(ctl.feedforward)
+    ctl.save(tmp_path / "m.npz")
+    later = cfg.controller("mpc-ilc-adaptive")
+    later.load(tmp_path / "m.npz")  # the nominal model is the fingerprint; feedback restored
+    assert later.feedback.model == ctl.feedback.model
+    assert np.array_equal(later.feedforward, ctl.feedforward)
+
+
+def test_mpc_ilc_on_a_lighter_vehicle_falls_every_trial():
+    """Issue 13, item 4, the hardest case: monotone (2 %, no rollback), <= 5 mm at trial 10
+    (trial 5 is not met: 55 mm, docs/learning.md)."""
+    cfg = load_config("configs/mismatch-lighter.toml")
+    ctl = cfg.controller("mpc-ilc")
+    r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
+    assert not any(e.rolled_back for e in ctl.events)
+    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
+    assert r3[9] <= 0.005, r3

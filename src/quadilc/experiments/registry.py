@@ -65,6 +65,10 @@ LEARNING: dict[str, LearningPreset] = {
                               "MPC + norm-optimal ILC on the linearized flown closed loop, "
                               "about the vehicle identified from each trial",
                               IdentificationSettings()),
+    "mpc-ilc-adaptive": LearningPreset(
+        "mpc", lambda: NormOptimalLaw(trust=TrustRegion()), SafetySettings(),
+        "mpc-ilc whose feedback is also given the mass identified from each trial",
+        IdentificationSettings(feedback=True)),
     "mpc-ilc-kf": LearningPreset(
         "mpc", lambda: NormOptimalLaw(kalman=TrialKalman()), SafetySettings(),
         "mpc-ilc learning from a Kalman estimate of the repeating error across trials"),

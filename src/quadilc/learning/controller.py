@@ -276,6 +276,7 @@ class LearningController:
         current = self.feedback.model
         if est is None:
             return False
+        self.identified = est
         found = est.params(current)
         # hysteresis: a parameter moves only when it moved by more than the deadband from
         # the feedback's current value (the fit's scatter does not rebuild it every trial)

@@ -69,9 +69,9 @@ class IdentificationSettings:
     cutoff: float = 0.5
     deadband: float = 0.03
     bounds: tuple[float, float] = (0.5, 2.0)
-    inertia: bool = True
+    inertia: bool = False
     edge: float = 0.5
-    feedback: bool = True
+    feedback: bool = False
     relearn: float = 0.05
 
     def __post_init__(self) -> None:
