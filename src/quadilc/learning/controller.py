@@ -100,6 +100,7 @@ class LearningController:
         #: the vehicle model the controller was built with (the feedback's own model may be
         #: re-identified between trials: ``identification.feedback``)
         self.nominal_model = feedback.model
+        self.nominal_tables = feedback.tables  # what a saved memory is fingerprinted by
         self.law = law
         self.name = name
         self.steps = positive_int("steps", steps)

@@ -40,7 +40,7 @@ def provenance(ctl: LearningController) -> dict[str, Any]:
 
     fb = ctl.feedback
     h = hashlib.sha256()
-    for table in fb.tables:
+    for table in getattr(ctl, "nominal_tables", fb.tables):
         h.update(np.ascontiguousarray(table[:ctl.steps]).tobytes())
     nominal = getattr(ctl, "nominal_model", fb.model)
     h.update(repr(nominal).encode())
