@@ -279,10 +279,10 @@ class LearningController:
             return False
         self.identified = est
         found = est.params(current)
-        # hysteresis: a parameter moves only when it moved by more than the deadband from
-        # the feedback's current value (the fit's scatter does not rebuild it every trial)
+        # a parameter moves only when it moved by more than the hysteresis from the
+        # feedback's current value (the fit's scatter does not rebuild it every trial)
         moved = {k: getattr(found, k) for k in ("mass", "Ix", "Iy")
-                 if abs(getattr(found, k) / getattr(current, k) - 1.0) > ident.deadband}
+                 if abs(getattr(found, k) / getattr(current, k) - 1.0) > ident.hysteresis}
         if not moved:
             return False
         self.set_feedback_model(replace(current, **moved))

@@ -59,6 +59,8 @@ class IdentificationSettings:
             transient).
         feedback: give the feedback controller the identified mass and roll and pitch
             inertias as well (its inversions then command what the vehicle needs).
+        hysteresis: the feedback's mass moves only when the identified one differs from it
+            by more than this fraction (the fit's scatter does not rebuild it every trial).
         relearn: a change of the feedback's mass by more than this fraction changes the
             loop the feedforward was learned in: that trial is not learned from and the
             learning starts afresh on the new loop (smaller changes keep the loop: with
@@ -72,6 +74,7 @@ class IdentificationSettings:
     inertia: bool = False
     edge: float = 0.5
     feedback: bool = False
+    hysteresis: float = 0.01
     relearn: float = 0.05
 
     def __post_init__(self) -> None:
@@ -79,6 +82,7 @@ class IdentificationSettings:
         nonnegative("deadband", self.deadband)
         nonnegative("edge", self.edge)
         nonnegative("relearn", self.relearn)
+        nonnegative("hysteresis", self.hysteresis)
         lo, hi = self.bounds
         if not 0.0 < positive("bounds", lo) < 1.0 < hi:
             raise ValueError(f"bounds: expected (lo, hi) with 0 < lo < 1 < hi, got {self.bounds}")
