@@ -46,10 +46,11 @@ class SafetySettings:
         enabled: the monitor's rollback (the bound on the feedforward always applies).
         learn_partial: learn from a trial that ended early (a safety stop) over the part that
             was flown, so the usable horizon grows trial by trial (safe learning).
-        compare: "previous": with the last trial flown (a rollback restores the feedforward
-            of the last accepted one), so a vehicle that drifts (a sagging battery) is
-            judged against where it was a trial ago and a lucky trial under gusts or noise
-            does not lock learning out; "best": with the best trial so far.
+        compare: "previous": with the last accepted trial; a rollback restores its
+            feedforward, and the trial that flies it again is learned from whatever it shows
+            (if it is no better, the vehicle changed, not the learning), so a vehicle that
+            drifts (a sagging battery) or a lucky trial under gusts or noise does not lock
+            learning out; "best": with the best trial so far, every trial.
     """
 
     growth_limit: float = 1.2
@@ -123,6 +124,7 @@ class LearningController:
         self._previous: TrialRecord | None = None
         self._constraint_activity: float | None = None
         self._best: tuple[float, np.ndarray] | None = None
+        self._retried = False  # the trial being flown retries a rolled-back feedforward
         self._diag = ControlDiagnostics()
         self._clock = TrialClock(self.control_period, self.steps)
         self._allocate()
@@ -163,13 +165,17 @@ class LearningController:
         else:
             rmse = record.rmse
             best = self._best
-            if (self.safety.enabled and best is not None
+            retried = self._retried
+            self._retried = False
+            if (self.safety.enabled and best is not None and not retried
                     and rmse > self.safety.growth_limit * best[0]):
                 rolled_back = self._roll_back()
                 if rolled_back and self.safety.compare == "previous":
-                    # the next trial is judged against this one: one lucky trial (a calm
-                    # gust, a good start) must not lock learning out for good
-                    self._best = (rmse, self._best[1]) if self._best is not None else None
+                    # the restored feedforward is flown once and that trial is learned from
+                    # whatever it shows: if it is no better, the vehicle changed (a battery
+                    # sagging), not the learning, and rolling back again would only stop
+                    # learning for good (as would one lucky trial under gusts or noise)
+                    self._retried = True
                 if self._remodel(record):  # what the vehicle is holds, rejected or not
                     self.memory = LawMemory()
                     self._previous = None

@@ -71,6 +71,7 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
     arrays: dict[str, Any] = {"provenance": np.array(json.dumps(provenance(ctl))),
                               "feedforward": ctl.feedforward,
                               "scalars": np.array([ctl._gain_scale, ctl._trial]),
+                              "retried": np.array(ctl._retried),
                               "feedback_model": np.array([ctl.feedback.model.mass,
                                                           ctl.feedback.model.Ix,
                                                           ctl.feedback.model.Iy])}
@@ -137,6 +138,7 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
             ctl.set_feedback_model(replace(fbm, mass=mass, Ix=ix, Iy=iy))
     ctl._gain_scale = float(data["scalars"][0])
     ctl._trial = int(data["scalars"][1])
+    ctl._retried = bool(data["retried"]) if "retried" in data else False
     ctl._best = ((float(data["best_rmse"]), np.array(data["best_feedforward"]))
                  if "best_rmse" in data else None)
     ctl._previous = None
