@@ -65,7 +65,6 @@ class LearningPreset:
 
 
 LEARNING: dict[str, LearningPreset] = {
-<<<<<<< HEAD
     "mpc-ilc": LearningPreset("mpc", lambda: NormOptimalLaw(trust=TrustRegion()),
                               SafetySettings(),
                               "MPC + norm-optimal ILC on the linearized flown closed loop, "
@@ -75,13 +74,9 @@ LEARNING: dict[str, LearningPreset] = {
         "mpc", lambda: NormOptimalLaw(trust=TrustRegion()), SafetySettings(),
         "mpc-ilc whose feedback is also given the mass identified from each trial",
         IdentificationSettings(feedback=True)),
-=======
-    "mpc-ilc": LearningPreset("mpc", NormOptimalLaw, SafetySettings(),
-                              "MPC + norm-optimal ILC on the linearized flown closed loop"),
     "mpc-ilc-moments": LearningPreset(
         "mpc-moments", AuthorityMaskedNormOptimalLaw, SafetySettings(),
         "mpc-ilc learning the three moments too, where the attitude loop's authority limits"),
->>>>>>> main
     "mpc-ilc-kf": LearningPreset(
         "mpc", lambda: NormOptimalLaw(kalman=TrialKalman()), SafetySettings(),
         "mpc-ilc learning from a Kalman estimate of the repeating error across trials"),

@@ -121,13 +121,10 @@ class LearningController:
         self.control_period = feedback.control_period
         self.feedforward_size = feedback.feedforward_size
         self.safety = safety if safety is not None else SafetySettings()
-<<<<<<< HEAD
         self.identification = identification
         #: the vehicle identified from the last trial linearized (None: none yet, or off)
         self.identified: VehicleEstimate | None = None
-=======
         self._feedforward_bound = self.safety.max_feedforward * _command_scale(feedback)
->>>>>>> main
         self.feedforward = np.zeros((steps, self.feedforward_size))
         self.events: list[LearningEvent] = []
         self.last_record: TrialRecord | None = None  # what the last trial looked like
@@ -313,6 +310,7 @@ class LearningController:
         self.feedback = FeedbackController(fb.reference, model, fb.settings,
                                            fb.control_period, fb.name,
                                            fb.steps * fb.control_period)
+        self._feedforward_bound = self.safety.max_feedforward * _command_scale(self.feedback)
 
     def _setpoints(self) -> bool:
         """The feedback commands an autopilot's setpoints (not the paper's inputs)."""
