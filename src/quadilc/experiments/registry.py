@@ -16,6 +16,7 @@ from quadilc.control.mpc import MPCSettings
 from quadilc.control.se3 import SE3Settings
 from quadilc.learning.constrained import ConstrainedNormOptimalLaw
 from quadilc.learning.controller import LearningController, SafetySettings
+from quadilc.learning.identification import IdentificationSettings
 from quadilc.learning.laws import (
     LearningLaw,
     NormOptimalLaw,
@@ -25,6 +26,7 @@ from quadilc.learning.laws import (
     SignSafeTanhLaw,
     SMCILCLaw,
     TrialKalman,
+    TrustRegion,
 )
 from quadilc.learning.moments import AuthorityMaskedNormOptimalLaw
 from quadilc.plant.params import QuadrotorParams
@@ -58,11 +60,20 @@ class LearningPreset:
     law: Callable[[], LearningLaw]
     safety: SafetySettings
     description: str
+    #: identify the vehicle between trials and learn on the identified model
+    identification: IdentificationSettings | None = None
 
 
 LEARNING: dict[str, LearningPreset] = {
-    "mpc-ilc": LearningPreset("mpc", NormOptimalLaw, SafetySettings(),
-                              "MPC + norm-optimal ILC on the linearized flown closed loop"),
+    "mpc-ilc": LearningPreset("mpc", lambda: NormOptimalLaw(trust=TrustRegion()),
+                              SafetySettings(),
+                              "MPC + norm-optimal ILC on the linearized flown closed loop, "
+                              "about the vehicle identified from each trial",
+                              IdentificationSettings()),
+    "mpc-ilc-adaptive": LearningPreset(
+        "mpc", lambda: NormOptimalLaw(trust=TrustRegion()), SafetySettings(),
+        "mpc-ilc whose feedback is also given the mass identified from each trial",
+        IdentificationSettings(feedback=True)),
     "mpc-ilc-moments": LearningPreset(
         "mpc-moments", AuthorityMaskedNormOptimalLaw, SafetySettings(),
         "mpc-ilc learning the three moments too, where the attitude loop's authority limits"),
@@ -127,7 +138,8 @@ def make_controller(name: str, reference: Reference, model: QuadrotorParams,
         preset = LEARNING[name]
         fb = FeedbackController(reference, model, feedback_settings(preset.feedback, output),
                                 control_period, preset.feedback, duration)
-        return LearningController(fb, preset.law(), fb.steps, name, preset.safety)
+        return LearningController(fb, preset.law(), fb.steps, name, preset.safety,
+                                  preset.identification)
     raise ValueError(f"controller: unknown name {name!r}; choose from {', '.join(CONTROLLERS)}")
 
 
