@@ -57,7 +57,7 @@ SCHEMA: dict[str, set[str]] = {
     "vehicle": {"preset", "thrust_to_weight", "motor_time_constant", "mass", "arm_length", "Ix",
                 "Iy", "Iz", "gravity", "yaw_moment_coefficient", "plant", "layout",
                 "aerodynamics", "rotor_speed_max"},
-    "model": {"mass_scale", "inertia_scale"},
+    "model": {"mass_scale", "inertia_scale", "drag"},
     "grid": {"duration", "control_period", "plant_substeps", "initial"},
     "experiment": {"trials", "controllers", "seed"},
     "bounds": {"max_position_error", "max_tilt", "floor", "stop_distance"},
@@ -108,12 +108,13 @@ class ExperimentConfig:
     raw: dict[str, Any] = field(default_factory=dict)  # the document, derived seeds filled in
     limits: Limits = field(default_factory=Limits)
     output: str = "moments"  # what the controllers command (the autopilot's setpoints)
+    drag: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the model's linear drag, 1/s
 
     def controller(self, name: str) -> FeedbackController | LearningController:
         """A fresh controller ``name`` for this experiment's flight."""
         grid = self.scenario.grid
         return make_controller(name, self.scenario.reference, self.model, grid.control_period,
-                               grid.duration, self.output)
+                               grid.duration, self.output, self.drag)
 
 
 def _check_keys(table: dict[str, Any], section: str) -> None:
@@ -279,6 +280,31 @@ def plant_from(table: dict[str, Any], params: QuadrotorParams, command: str,
                          command, params.mass, params.gravity)
 
 
+def model_drag(model_t: dict[str, Any], vehicle_t: dict[str, Any],
+               params: QuadrotorParams) -> tuple[float, float, float]:
+    """``[model] drag``: the controllers' body-frame linear drag per unit mass, 1/s.
+
+    Three numbers ``[d_x, d_y, d_z]``, or ``"vehicle"``: the linear rotor drag of the flown
+    rigid-body (or RotorPy) vehicle at hover (:func:`~quadilc.control.controllers.
+    drag_from_vehicle`), what a vehicle description gives its owner. Absent: no drag model.
+    """
+    value = model_t.get("drag", [0.0, 0.0, 0.0])
+    if value == "vehicle":
+        if vehicle_t.get("plant", "paper") == "paper":
+            raise ConfigError("model.drag: 'vehicle' needs plant = 'rigid-body' or 'rotorpy' "
+                              "(the paper plant has no drag)")
+        from quadilc.control.controllers import drag_from_vehicle
+
+        rb = plant_from({**vehicle_t, "plant": "rigid-body"}, params, "moments")
+        return drag_from_vehicle(rb)
+    if (not isinstance(value, list) or len(value) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+            or not all(math.isfinite(v) and v >= 0.0 for v in value)):
+        raise ConfigError("model.drag: expected 'vehicle' or three finite numbers >= 0 "
+                          f"(1/s), got {value!r}")
+    return (float(value[0]), float(value[1]), float(value[2]))
+
+
 def _settings(raw: dict[str, Any], key: str, cls: type, seed: int | None = None) -> Any:
     """A settings dataclass from an optional table, errors naming the key (None if absent)."""
     if key not in raw:
@@ -380,6 +406,7 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
     plant = plant_from(_table(raw, "vehicle"), params, output,
                        autopilot.rate_gain if autopilot is not None else
                        AutopilotSettings.rate_gain)
+    drag = model_drag(model_t, _table(raw, "vehicle"), params)
     if isinstance(plant, ExternalPlant) and autopilot is not None:
         extra = set(_table(raw, "autopilot")) - {"mode", "rate_gain"}
         if extra:
@@ -404,14 +431,15 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
         raise ConfigError(msg if msg.split(":")[0] in SCHEMA else f"vehicle.{msg}") from None
     for c in controllers:  # what run does first: a controller that cannot fly this is refused
         try:
-            make_controller(c, reference, model, grid.control_period, grid.duration, output)
+            make_controller(c, reference, model, grid.control_period, grid.duration, output,
+                            drag)
         except ValueError as exc:
-            field_name = "autopilot.mode" if str(exc).startswith("output") else \
-                "grid.control_period"
+            field_name = {"output": "autopilot.mode", "drag": "model.drag"}.get(
+                str(exc).split(":")[0], "grid.control_period")
             raise ConfigError(f"{field_name}: controller {c!r} cannot fly this ({exc})") from None
     return ExperimentConfig(name=str(raw.get("name", name)), scenario=scenario, model=model,
                             controllers=tuple(controllers), trials=trials, seed=seed, raw=raw,
-                            limits=limits, output=output)
+                            limits=limits, output=output, drag=drag)
 
 
 def _grid(grid_t: dict[str, Any], limits: Limits, trials: int,

@@ -107,10 +107,19 @@ LEARNING: dict[str, LearningPreset] = {
 CONTROLLERS = tuple(FEEDBACK) + tuple(LEARNING)
 
 
-def feedback_settings(name: str, output: str = "moments") -> FeedbackLaw:
+NO_DRAG = (0.0, 0.0, 0.0)
+
+
+def feedback_settings(name: str, output: str = "moments",
+                      drag: tuple[float, float, float] = NO_DRAG) -> FeedbackLaw:
     """The registered feedback law ``name`` emitting ``output`` ("moments", or "rates" /
-    "attitude" setpoints for an autopilot)."""
+    "attitude" setpoints for an autopilot), with the vehicle's body-frame linear drag per
+    unit mass ``drag`` (1/s) in its model (the cascades only)."""
     law = FEEDBACK[name]
+    if tuple(drag) != NO_DRAG:
+        if not isinstance(law, CascadeSettings):
+            raise ValueError(f"drag: {name!r} has no drag model; the cascades do")
+        law = replace(law, drag=(float(drag[0]), float(drag[1]), float(drag[2])))
     if output == "moments":
         return law
     if not isinstance(law, CascadeSettings):
@@ -123,20 +132,25 @@ def feedback_settings(name: str, output: str = "moments") -> FeedbackLaw:
 
 def make_controller(name: str, reference: Reference, model: QuadrotorParams,
                     control_period: float = 0.01, duration: float = 20.0,
-                    output: str = "moments") -> FeedbackController | LearningController:
+                    output: str = "moments", drag: tuple[float, float, float] = NO_DRAG,
+                    ) -> FeedbackController | LearningController:
     """Build a registered controller for ``reference`` with the vehicle ``model``.
 
     ``duration`` (s) is the trial length: ``compute`` accepts times in [0, duration), and a
     learning controller learns over it. ``output`` is what ``compute`` returns: the paper's
     input ("moments"), or thrust and body-rate ("rates") or attitude ("attitude") setpoints
     for an autopilot's inner loop (the learner then identifies that loop from its flights).
+    ``drag`` is the model's body-frame linear drag per unit mass (d_x, d_y, d_z), 1/s
+    (:func:`quadilc.control.controllers.drag_from_vehicle` reads it from a rigid-body
+    vehicle description), fed forward by the cascades.
     """
     if name in FEEDBACK:
-        return FeedbackController(reference, model, feedback_settings(name, output),
+        return FeedbackController(reference, model, feedback_settings(name, output, drag),
                                   control_period, name, duration)
     if name in LEARNING:
         preset = LEARNING[name]
-        fb = FeedbackController(reference, model, feedback_settings(preset.feedback, output),
+        fb = FeedbackController(reference, model,
+                                feedback_settings(preset.feedback, output, drag),
                                 control_period, preset.feedback, duration)
         return LearningController(fb, preset.law(), fb.steps, name, preset.safety,
                                   preset.identification)
@@ -153,7 +167,8 @@ class ControllerFactory:
     control_period: float = 0.01
     duration: float = 20.0
     output: str = "moments"
+    drag: tuple[float, float, float] = NO_DRAG
 
     def __call__(self) -> FeedbackController | LearningController:
         return make_controller(self.name, self.reference, self.model, self.control_period,
-                               self.duration, self.output)
+                               self.duration, self.output, self.drag)
