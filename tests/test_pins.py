@@ -18,13 +18,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "pins"))
 import pin_configs  # noqa: E402
 
 PINS = json.loads(pin_configs.PINS.read_text())
-TRIALS = 3  # the first trials of each config: feedback and two learning updates
 
 
 @pytest.mark.parametrize("config", pin_configs.shipped(), ids=lambda p: p.stem)
 def test_shipped_config_flies_to_its_pins(config):
     want = PINS[config.stem]
-    got = pin_configs.fly(config, TRIALS)
+    got = pin_configs.fly(config, pin_configs.TRIALS)
     assert set(got) == set(want)
     same_machine = PINS["machine"] == pin_configs.machine()
     rtol = 1e-9 if same_machine else 1e-6

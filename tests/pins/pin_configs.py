@@ -1,9 +1,10 @@
 """Pin the figures of every shipped scenario, so a redesign can prove it changed no result.
 
 ``python tests/pins/pin_configs.py`` flies every config in ``configs/`` (not sweeps) and
-writes ``tests/pins/pins.json``: per config, controller and trial, a SHA-256 of the logged
-states and inputs and the RMSE per axis. ``tests/test_pins.py`` flies the first trials of
-each again and compares bit for bit. A deliberate behaviour change re-pins in its own commit.
+writes ``tests/pins/pins.json``: per config, controller and trial (the first ``TRIALS``), a
+SHA-256 of the logged states and inputs and the RMSE per axis. ``tests/test_pins.py`` flies
+the same trials again and compares bit for bit. A deliberate behaviour change re-pins in its
+own commit.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from quadilc.experiments.registry import make_controller
 from quadilc.sim.runner import run_trial
 
 CONFIGS = Path(__file__).resolve().parents[2] / "src" / "quadilc" / "configs"
+TRIALS = 3  # the first trials of each config: feedback and two learning updates
 PINS = Path(__file__).resolve().parent / "pins.json"
 
 
@@ -69,7 +71,7 @@ def shipped() -> list[Path]:
 
 def main() -> int:
     pins: dict[str, object] = {"machine": machine()}
-    pins.update({p.stem: fly(p) for p in shipped()})
+    pins.update({p.stem: fly(p, TRIALS) for p in shipped()})
     PINS.write_text(json.dumps(pins, indent=1) + "\n")
     print(f"pinned {len(pins)} configs in {PINS}")
     return 0
