@@ -35,7 +35,7 @@ from quadilc.control.loop_laws import (
 )
 from quadilc.control.tables import ReferenceTables
 from quadilc.plant.mixer import allocate_with_priority
-from quadilc.plant.rotations import body_rates
+from quadilc.plant.rotations import body_rates, rotation_zyx
 
 #: What the cascade emits: the paper's input, thrust + body-rate setpoints, or thrust +
 #: attitude setpoints (for an autopilot's inner loop, :mod:`quadilc.sim.autopilot`).
@@ -70,6 +70,24 @@ class CascadeData(NamedTuple):
         output: OUTPUT_MOMENTS, OUTPUT_RATES or OUTPUT_ATTITUDE.
         rate_gain: the proportional attitude gain that makes body-rate setpoints, 1/s.
         max_rate: bound on the body-rate setpoints, rad/s.
+        tilt_guard_cot: cot of the tilt guard: the commanded force's vertical part is held
+            at ≥ this × its horizontal part (:func:`guarded_vertical_force`).
+        brake_angle: |φ|, |θ| the attitude loop brakes short of, rad (:func:`braking_guard`).
+        brake_gains: (ω², τ) of the braking guard: 1/s², s (the attitude loop's bandwidth).
+        dynamic_authority: (roll/pitch, yaw) fractions of the authority the rotors have at
+            the commanded thrust that the attitude loop may use (:func:`attitude_limits_at`);
+            (0, 0): the fixed limits at hover (``attitude_limits``).
+        moment_feedforward: the feedforward has 6 channels; the last three (rad/s², roll,
+            pitch, yaw) are added to the attitude loop's command after its limits, so a
+            learner reaches the moments where the attitude loop's authority is what limits.
+        invert_at_measured_yaw: invert the thrust direction at the measured yaw (else the
+            reference's).
+        yaw_rate_budget: bound on |yaw-rate setpoint − measured body yaw rate|, rad/s
+            (rates output; inf: none).
+        attitude_lead: lead time of the attitude setpoints, s (attitude output).
+        drag: (3,) the model's body-frame linear drag per unit mass, ``diag(d_x, d_y, d_z)``
+            in 1/s (Faessler, Franchi & Scaramuzza 2018: ``a_drag = −R D Rᵀ v``), at hover
+            thrust; zeros for no drag model (:func:`drag_compensation`).
     """
 
     position: object
@@ -90,6 +108,15 @@ class CascadeData(NamedTuple):
     output: int
     rate_gain: float
     max_rate: float
+    tilt_guard_cot: float
+    brake_angle: float
+    brake_gains: tuple[float, float]
+    moment_feedforward: bool
+    dynamic_authority: tuple[float, float]
+    drag: np.ndarray
+    invert_at_measured_yaw: bool
+    yaw_rate_budget: float
+    attitude_lead: float
 
 
 @numba.njit(cache=True, inline="always")
@@ -102,7 +129,9 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     """One control period of the cascade (see :func:`quadilc.control.base.controller_step`).
 
     ``ff`` (3,) is a feedforward acceleration (m/s², world frame) added to the position
-    loop's command (the learning controllers' input).
+    loop's command (the learning controllers' input); with ``c.moment_feedforward`` it is
+    (6,), its last three an angular acceleration (rad/s²) added to the attitude loop's
+    command after that loop's limits (the allocation still keeps the rotors in range).
     """
     flags = 0
     x = cs[CS_LAST:CS_LAST + 12]
@@ -143,19 +172,25 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         a, law_flags = law_command(pos_law, cs, base, k, err, err_rate, tb.acceleration, ax,
                                    pos_lim[ax])
         flags |= law_flags
-        a = a + ff[ax]
-        a_cmd[ax] = min(pos_lim[ax, 1], max(pos_lim[ax, 0], a))
+        a_cmd[ax] = a + ff[ax]
+    drag = drag_compensation(c, k, x, a_cmd)
+    for ax in range(3):
+        a_cmd[ax] = min(pos_lim[ax, 1], max(pos_lim[ax, 0], a_cmd[ax]))
 
-    # ---- exact inversion of the force equations at the reference yaw
+    # ---- exact inversion of the force equations at the reference yaw, or at the heading
+    # the vehicle has (then a yaw error rotates no thrust away from where it is wanted)
     psi_d = tb.attitude[k, 2]
+    psi_inv = _inversion_yaw(c, psi_d, x[5])
     fx, fy, fz = mass * a_cmd[0], mass * a_cmd[1], mass * (a_cmd[2] + g)
+    # the tilt guard: the body z axis stays short of horizontal, whatever the actuators
+    fz_guarded = guarded_vertical_force(fz, math.sqrt(fx * fx + fy * fy), c.tilt_guard_cot,
+                                        mass * g)
+    if fz_guarded != fz:
+        fz = fz_guarded
+        a_cmd[2] = fz / mass - g  # what is commanded, for the one-step predictions
     thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if fz < 0.0 and c.min_rotor_thrust < 0.0:
-        # rotors that can push (the paper-literal model): keep the vehicle upright and
-        # reverse the thrust instead of flipping over
-        thrust = -thrust
     nx, ny, nz = fx / thrust, fy / thrust, fz / thrust
-    sp, cp = math.sin(psi_d), math.cos(psi_d)
+    sp, cp = math.sin(psi_inv), math.cos(psi_inv)
     tilt = c.max_tilt
     angle_cmd = np.empty(3)
     angle_cmd[0] = min(tilt, max(-tilt, math.asin(min(1.0, max(-1.0, nx * sp - ny * cp)))))
@@ -163,13 +198,16 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     angle_cmd[2] = psi_d
     if c.output != OUTPUT_MOMENTS:
         _setpoints(c, k, x, angle_cmd, thrust, u_out)
-        _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust)
+        _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust, drag)
         cs[CS_STARTED] = 1.0
         cs[CS_SATURATED] = 0.0
         return flags
 
     # ---- attitude loop -> angular accelerations; the reference's own attitude motion is
     # feedforward, the commanded angles (which carry the position feedback) the set point
+    cmd_lim = att_lim
+    if c.dynamic_authority[0] > 0.0:
+        cmd_lim = attitude_limits_at(c, thrust)
     alpha = np.empty(3)
     for ax in range(3):
         base = CS_ATT + AXIS_SLOTS * ax
@@ -179,9 +217,13 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         if correct:
             law_estimate(att_law, cs, base, ang, rate, att_lim[ax])
         al, law_flags = law_command(att_law, cs, base, k, err, err_rate, tb.attitude,
-                                    6 + ax, att_lim[ax])
+                                    6 + ax, cmd_lim[ax])
         flags |= law_flags
-        alpha[ax] = min(att_lim[ax, 1], max(att_lim[ax, 0], al))
+        if ax < 2:
+            al = braking_guard(al, ang, rate, c.brake_angle, c.brake_gains)
+        alpha[ax] = min(cmd_lim[ax, 1], max(cmd_lim[ax, 0], al))
+        if c.moment_feedforward:
+            alpha[ax] += ff[3 + ax]
 
     # ---- moments with the gyroscopic terms compensated, then priority allocation
     ix, iy, iz, arm = c.Ix, c.Iy, c.Iz, c.arm_length
@@ -196,7 +238,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         flags |= FLAG_SATURATED
 
     # ---- one-step predictions for the next correction, with what was actually commanded
-    _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust)
+    _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust, drag)
     applied = np.empty(3)
     applied[0] = (u_out[1] * arm + (iy - iz) * q_r * r_r) / ix
     applied[1] = (u_out[2] * arm + (iz - ix) * p_r * r_r) / iy
@@ -209,11 +251,109 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     return flags
 
 
+@numba.njit(cache=True)
+def attitude_limits_at(c, thrust):  # type: ignore[no-untyped-def]
+    """Bounds (3, 2) on the angular acceleration (rad/s²) at the commanded ``thrust`` (N).
+
+    The rotors' moment authority depends on the thrust they already carry: each rotor can
+    move ``min(F_max − T/4, T/4 − F_min)`` (N) either way, so roll/pitch get
+    ``2 l · margin / I`` and yaw ``4 k · margin / I_z``, times ``c.dynamic_authority``'s
+    fractions (the rest is the allocation's margin). At the hover thrust these are the fixed
+    ``attitude_limits``; above it a vehicle fighting a downward push has more.
+    """
+    t = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
+    margin = max(0.0, min(c.max_rotor_thrust - 0.25 * t, 0.25 * t - c.min_rotor_thrust))
+    roll = c.dynamic_authority[0] * 2.0 * margin * c.arm_length
+    yaw = c.dynamic_authority[1] * 4.0 * margin * c.yaw_moment_coefficient / c.Iz
+    out = np.empty((3, 2))
+    out[0, 0], out[0, 1] = -roll / c.Ix, roll / c.Ix
+    out[1, 0], out[1, 1] = -roll / c.Iy, roll / c.Iy
+    out[2, 0], out[2, 1] = -yaw, yaw
+    return out
+
+
 @numba.njit(cache=True, inline="always")
-def _predict_position(pos_law, g, cs, x, a_cmd, scale):  # type: ignore[no-untyped-def]
-    # the thrust actually commanded, after the limits, scales the whole force
+def braking_guard(alpha, ang, rate, limit, gains):  # type: ignore[no-untyped-def]
+    """The angular acceleration ``alpha`` (rad/s²) with the braking guard of a roll/pitch axis.
+
+    The angle predicted one loop time constant ahead, ``ang + τ rate``, must stay within
+    ``±limit`` (rad): its excess is fed back at the loop's own stiffness ω², on top of
+    whatever the law commands (its disturbance compensation stays). An attitude command
+    swinging fast near the tilt guard (the body axis sweeps ~100° in 60 ms at the paper's
+    disturbance minima) is then followed without overshooting past π/2. Returns ``alpha``
+    itself when the prediction is inside the limit.
+    """
+    w2, tau = gains
+    pred = ang + tau * rate
+    if pred > limit:
+        return alpha - w2 * (pred - limit)
+    if pred < -limit:
+        return alpha - w2 * (pred + limit)
+    return alpha
+
+
+@numba.njit(cache=True, inline="always")
+def guarded_vertical_force(fz, fh, cot_guard, weight):  # type: ignore[no-untyped-def]
+    """The commanded vertical force (N) with the tilt guard: at least ``fh · cot_guard``.
+
+    ``fh`` is the horizontal part of the commanded force, N. A hard clip at the guard jumps
+    the attitude command at each crossing (an attitude loop fast enough to follow it swings
+    past the guard and beyond π/2); this holds ``fz`` by a smooth maximum: unchanged above
+    ``c + b`` (``c = fh cot_guard + 10⁻³ weight``, ``b = c / 2``), ``c`` below ``c − b``,
+    and a quadratic blend in between, continuous with its slope. The small floor keeps the
+    thrust direction defined when the commanded force has no horizontal part. Returns fz
+    itself (the same bits) wherever the guard is inactive.
+    """
+    c = fh * cot_guard + 1e-3 * weight
+    b = 0.5 * c
+    if fz >= c + b:
+        return fz
+    if fz <= c - b:
+        return c
+    d = fz - c + b
+    return c + d * d / (4.0 * b)
+
+
+@numba.njit(cache=True, inline="always")
+def _inversion_yaw(c, psi_ref, psi_meas):  # type: ignore[no-untyped-def]
+    """The yaw at which the thrust direction is inverted into roll and pitch: the measured
+    yaw (``c.invert_at_measured_yaw``), else the reference's."""
+    return psi_meas if c.invert_at_measured_yaw else psi_ref
+
+
+@numba.njit(cache=True)
+def drag_compensation(c, k, x, a_cmd):  # type: ignore[no-untyped-def]
+    """Add to the thrust acceleration ``a_cmd`` (3,) (m/s², world) what the model's drag
+    takes away, ``R D Rᵀ v`` at the measured attitude ``R`` and the reference velocity, and
+    return that (3,).
+
+    The reference velocity, not the measured one, so that the compensation is feedforward
+    and adds no negative damping to the loop. The one-step prediction subtracts it again
+    (the model's drag), so the disturbance estimate corrects only what the model misses.
+    """
+    d = c.drag
+    out = np.zeros(3)
+    if d[0] == 0.0 and d[1] == 0.0 and d[2] == 0.0:
+        return out
+    r = np.empty((3, 3))
+    rotation_zyx(x[3], x[4], x[5], r)
+    v = c.tables.velocity[k]
+    for i in range(3):
+        vb = r[0, i] * v[0] + r[1, i] * v[1] + r[2, i] * v[2]
+        for j in range(3):
+            out[j] += r[j, i] * d[i] * vb
+    for j in range(3):
+        a_cmd[j] += out[j]
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _predict_position(pos_law, g, cs, x, a_cmd, scale, drag):  # type: ignore[no-untyped-def]
+    # the thrust actually commanded, after the limits, scales the whole force; the model's
+    # drag takes back what its compensation added (else the estimate learns the drag too
+    # and it is compensated twice)
     for ax in range(3):
-        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0)
+        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0) - drag[ax]
         law_predict(pos_law, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
 
 
@@ -222,8 +362,7 @@ def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-de
     """Thrust and attitude (or body-rate) setpoints for an autopilot's inner loop."""
     u_out[0] = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
     if c.output == OUTPUT_ATTITUDE:
-        for i in range(3):
-            u_out[1 + i] = angle_cmd[i]
+        _attitude_setpoint(c, k, angle_cmd, u_out)
         return
     # Euler-rate command: the reference's own attitude motion plus a proportional
     # correction towards the commanded angles, then in body axes
@@ -234,3 +373,41 @@ def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-de
     body_rates(x[3], x[4], rates, body)
     for i in range(3):
         u_out[1 + i] = min(c.max_rate, max(-c.max_rate, body[i]))
+    _yaw_rate_budget(c, x, u_out)
+
+
+@numba.njit(cache=True, inline="always")
+def _attitude_setpoint(c, k, angle_cmd, u_out):  # type: ignore[no-untyped-def]
+    """The attitude setpoint: the commanded angles plus ``c.attitude_lead`` s of the
+    reference's own attitude rate.
+
+    An autopilot's attitude loop follows its setpoint with a lag (about ``1/k_p``, the
+    inverse of its proportional gain); a first-order lead ``η_cmd + τ η̇_ref`` undoes that
+    lag for the reference's motion, which the setpoint alone would always trail. Roll and
+    pitch stay within the tilt bound.
+    """
+    tau = c.attitude_lead
+    tilt = c.max_tilt
+    for i in range(3):
+        a = angle_cmd[i] + tau * c.tables.attitude[k, 3 + i]
+        u_out[1 + i] = min(tilt, max(-tilt, a)) if i < 2 else a
+
+
+@numba.njit(cache=True, inline="always")
+def _yaw_rate_budget(c, x, u_out):  # type: ignore[no-untyped-def]
+    """Keep the body yaw-rate setpoint within ``c.yaw_rate_budget`` rad/s of the measured
+    body yaw rate.
+
+    An autopilot's rate loop asks for a yaw moment in proportion to the yaw-rate error, and
+    the yaw authority (rotor drag) is a small fraction of the roll/pitch one; an autopilot
+    that clips each rotor on its own (RotorPy's ``cmd_ctbr``) then takes roll and pitch away
+    with a saturated yaw. The budget is the yaw acceleration the rotors can give
+    (``attitude_limits``) times a time (``CascadeSettings.yaw_budget_time``): a yaw-rate
+    change the vehicle can make in that time.
+    """
+    b = c.yaw_rate_budget
+    if not b < math.inf:
+        return
+    meas = np.empty(3)
+    body_rates(x[3], x[4], x[9:12], meas)
+    u_out[3] = min(meas[2] + b, max(meas[2] - b, u_out[3]))

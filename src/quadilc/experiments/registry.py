@@ -16,6 +16,7 @@ from quadilc.control.mpc import MPCSettings
 from quadilc.control.se3 import SE3Settings
 from quadilc.learning.constrained import ConstrainedNormOptimalLaw
 from quadilc.learning.controller import LearningController, SafetySettings
+from quadilc.learning.identification import IdentificationSettings
 from quadilc.learning.laws import (
     LearningLaw,
     NormOptimalLaw,
@@ -25,7 +26,9 @@ from quadilc.learning.laws import (
     SignSafeTanhLaw,
     SMCILCLaw,
     TrialKalman,
+    TrustRegion,
 )
+from quadilc.learning.moments import AuthorityMaskedNormOptimalLaw
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference
 
@@ -42,6 +45,10 @@ FEEDBACK: dict[str, FeedbackLaw] = {
     "pid": CascadeSettings(position=PIDGains(kp=2.5, kd=1.6, ki=0.5), attitude=ATTITUDE_PD),
     "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=0.2, linear=1.5),
                            attitude=ATTITUDE_PD),
+    # the MPC cascade with the attitude limits at the thrust commanded and a 6-channel
+    # feedforward (moments after the attitude loop's limits), for mpc-ilc-moments
+    "mpc-moments": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC,
+                                   dynamic_authority=True, moment_feedforward=True),
     # geometric SE(3) tracking with the PID's position and attitude-PD's gains
     "se3": SE3Settings(kx=2.5, kv=1.6, kr=36.0, kw=8.3),
 }
@@ -53,11 +60,23 @@ class LearningPreset:
     law: Callable[[], LearningLaw]
     safety: SafetySettings
     description: str
+    #: identify the vehicle between trials and learn on the identified model
+    identification: IdentificationSettings | None = None
 
 
 LEARNING: dict[str, LearningPreset] = {
-    "mpc-ilc": LearningPreset("mpc", NormOptimalLaw, SafetySettings(),
-                              "MPC + norm-optimal ILC on the linearized flown closed loop"),
+    "mpc-ilc": LearningPreset("mpc", lambda: NormOptimalLaw(trust=TrustRegion()),
+                              SafetySettings(),
+                              "MPC + norm-optimal ILC on the linearized flown closed loop, "
+                              "about the vehicle identified from each trial",
+                              IdentificationSettings()),
+    "mpc-ilc-adaptive": LearningPreset(
+        "mpc", lambda: NormOptimalLaw(trust=TrustRegion()), SafetySettings(),
+        "mpc-ilc whose feedback is also given the mass identified from each trial",
+        IdentificationSettings(feedback=True)),
+    "mpc-ilc-moments": LearningPreset(
+        "mpc-moments", AuthorityMaskedNormOptimalLaw, SafetySettings(),
+        "mpc-ilc learning the three moments too, where the attitude loop's authority limits"),
     "mpc-ilc-kf": LearningPreset(
         "mpc", lambda: NormOptimalLaw(kalman=TrialKalman()), SafetySettings(),
         "mpc-ilc learning from a Kalman estimate of the repeating error across trials"),
@@ -88,37 +107,53 @@ LEARNING: dict[str, LearningPreset] = {
 CONTROLLERS = tuple(FEEDBACK) + tuple(LEARNING)
 
 
-def feedback_settings(name: str, output: str = "moments") -> FeedbackLaw:
+NO_DRAG = (0.0, 0.0, 0.0)
+
+
+def feedback_settings(name: str, output: str = "moments",
+                      drag: tuple[float, float, float] = NO_DRAG) -> FeedbackLaw:
     """The registered feedback law ``name`` emitting ``output`` ("moments", or "rates" /
-    "attitude" setpoints for an autopilot)."""
+    "attitude" setpoints for an autopilot), with the vehicle's body-frame linear drag per
+    unit mass ``drag`` (1/s) in its model (the cascades only)."""
     law = FEEDBACK[name]
+    if tuple(drag) != NO_DRAG:
+        if not isinstance(law, CascadeSettings):
+            raise ValueError(f"drag: {name!r} has no drag model; the cascades do")
+        law = replace(law, drag=(float(drag[0]), float(drag[1]), float(drag[2])))
     if output == "moments":
         return law
     if not isinstance(law, CascadeSettings):
         cascades = ", ".join(n for n, s in FEEDBACK.items() if isinstance(s, CascadeSettings))
         raise ValueError(f"output: {name!r} emits moments only; the cascades ({cascades}) "
                          "also emit 'rates' and 'attitude'")
-    return replace(law, output=output)
+    # setpoint outputs leave the moments to an inner loop: no moment feedforward there
+    return replace(law, output=output, moment_feedforward=False)
 
 
 def make_controller(name: str, reference: Reference, model: QuadrotorParams,
                     control_period: float = 0.01, duration: float = 20.0,
-                    output: str = "moments") -> FeedbackController | LearningController:
+                    output: str = "moments", drag: tuple[float, float, float] = NO_DRAG,
+                    ) -> FeedbackController | LearningController:
     """Build a registered controller for ``reference`` with the vehicle ``model``.
 
     ``duration`` (s) is the trial length: ``compute`` accepts times in [0, duration), and a
     learning controller learns over it. ``output`` is what ``compute`` returns: the paper's
     input ("moments"), or thrust and body-rate ("rates") or attitude ("attitude") setpoints
     for an autopilot's inner loop (the learner then identifies that loop from its flights).
+    ``drag`` is the model's body-frame linear drag per unit mass (d_x, d_y, d_z), 1/s
+    (:func:`quadilc.control.controllers.drag_from_vehicle` reads it from a rigid-body
+    vehicle description), fed forward by the cascades.
     """
     if name in FEEDBACK:
-        return FeedbackController(reference, model, feedback_settings(name, output),
+        return FeedbackController(reference, model, feedback_settings(name, output, drag),
                                   control_period, name, duration)
     if name in LEARNING:
         preset = LEARNING[name]
-        fb = FeedbackController(reference, model, feedback_settings(preset.feedback, output),
+        fb = FeedbackController(reference, model,
+                                feedback_settings(preset.feedback, output, drag),
                                 control_period, preset.feedback, duration)
-        return LearningController(fb, preset.law(), fb.steps, name, preset.safety)
+        return LearningController(fb, preset.law(), fb.steps, name, preset.safety,
+                                  preset.identification)
     raise ValueError(f"controller: unknown name {name!r}; choose from {', '.join(CONTROLLERS)}")
 
 
@@ -132,7 +167,8 @@ class ControllerFactory:
     control_period: float = 0.01
     duration: float = 20.0
     output: str = "moments"
+    drag: tuple[float, float, float] = NO_DRAG
 
     def __call__(self) -> FeedbackController | LearningController:
         return make_controller(self.name, self.reference, self.model, self.control_period,
-                               self.duration, self.output)
+                               self.duration, self.output, self.drag)
