@@ -25,9 +25,9 @@ def _diverging(safety):
     return LearningController(fb, PaperTanhLaw(reading="trial"), fb.steps, safety=safety)
 
 
-def test_a_rollback_restores_the_best_trial_s_memory():
+def test_compared_with_the_best_a_rollback_restores_the_best_trial_s_memory():
     # the second trial is worse than the first but within the limit, the third beyond it
-    ctl = _diverging(SafetySettings(growth_limit=2.5))
+    ctl = _diverging(SafetySettings(growth_limit=2.5, compare="best"))
     results = [run_trial(SCENARIO, ctl, trial=j) for j in range(6)]
     r3 = np.array([r.rmse_3d() for r in results])
     rolled = [r.diagnostics.rolled_back for r in results]
