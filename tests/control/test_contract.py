@@ -111,3 +111,10 @@ def test_counting_a_trial_at_once_equals_counting_its_steps():
         one.count(int(f))
     many.count_all(flags)
     assert one == many and many.slack_steps > 0 and many.qp_failures > 0
+
+
+def test_a_time_so_large_its_period_overflows_is_refused_in_one_line():
+    ctl = make_controller("mpc", Lemniscate(), QuadrotorParams.paper(), 0.01, DURATION)
+    ctl.begin_trial()
+    with pytest.raises(ValueError, match="beyond the trial"):
+        ctl.compute(1.797693134862316e306, np.zeros(12))

@@ -195,7 +195,8 @@ class TrialClock:
             raise ValueError(f"t: expected a time in s, got {t!r}") from None
         if not math.isfinite(tt) or tt < -0.5 * self.control_period:
             raise ValueError(f"t: must be a finite time >= 0 s since the trial began, got {t!r}")
-        k = int(round(tt / self.control_period))
+        periods = tt / self.control_period  # may be inf for a huge t: test before int()
+        k = int(round(periods)) if periods < self.steps else self.steps
         if k >= self.steps:
             raise ValueError(f"t: {tt} s is beyond the trial ({self.steps} periods of "
                              f"{self.control_period} s); start each trial's clock at 0")
