@@ -83,13 +83,14 @@ def test_divergence_truncates_like_run_trial(bounds):
     assert_same(got[0], want)
 
 
-@pytest.mark.parametrize("start_method", [None, "spawn"])
-def test_workers_match_serial(start_method):
+@pytest.mark.parametrize("pool,start_method", [(None, None), ("processes", None),
+                                               (None, "spawn")])
+def test_workers_match_serial(pool, start_method):
     sc = scenario(grid=TimeGrid(duration=0.5, control_period=0.01, plant_substeps=10))
     jobs = [BatchJob(sc, factory(sc, "mpc"), (t,)) for t in (4, 0, 2)]
     jobs.append(BatchJob(sc, factory(sc, "mpc-ilc"), (0, 1)))
     serial = simulate_batch(jobs, workers=1)
-    parallel = simulate_batch(jobs, workers=2, start_method=start_method)
+    parallel = simulate_batch(jobs, workers=2, pool=pool, start_method=start_method)
     assert [[r.trial for r in rs] for rs in parallel] == [[4], [0], [2], [0, 1]]
     for a, b in zip(parallel, serial, strict=True):
         for x, y in zip(a, b, strict=True):
@@ -100,6 +101,21 @@ def test_rejects_bad_arguments():
     sc = scenario()
     with pytest.raises(ValueError, match="workers"):
         simulate_batch([BatchJob(sc, factory(sc, "mpc"), (0,))], workers=0)
+    with pytest.raises(ValueError, match="pool"):
+        simulate_batch([BatchJob(sc, factory(sc, "mpc"), (0,))] * 2, workers=2, pool="gpu")
     with pytest.raises(ValueError, match="trials"):
         BatchJob(sc, factory(sc, "mpc"), (-1,))
     assert simulate_batch([]) == []
+
+
+def test_a_batch_thread_linearizes_on_itself_alone():
+    from concurrent.futures import ThreadPoolExecutor
+
+    from quadilc.learning import lifted
+    from quadilc.sim import batch
+
+    assert lifted._threads() >= 1
+    with ThreadPoolExecutor(1, initializer=batch._mark_worker) as ex:
+        assert ex.submit(lifted._threads).result() == 1
+    with ThreadPoolExecutor(1) as ex:  # a user's own thread is not a batch worker
+        assert ex.submit(lifted._threads).result() == lifted._threads()

@@ -2,14 +2,21 @@
 
 The closed loop of a compiled feedback controller and the controller's own plant model is
 one map per control period, ``(x_k, c_k, f_k) → (x_{k+1}, c_{k+1})`` (plant state,
-controller state, learned feedforward). Finite-difference Jacobians of that map along the
-last trial give ``z_{k+1} = A_k z_k + B_k Δf_k`` and the position change ``Δy_k = C z_k``:
-the lifted matrix ``P`` (Δy = P Δf) without ever forming it. The map is the same compiled
-period every simulation flies (the controller's :func:`~quadilc.control.base.controller_step`
-and :func:`~quadilc.plant.integrators.plant_period`), so any compiled controller can be
-learned; attitude loop, cross-axis coupling and the time variation along the path are all
-in it (docs/learning.md: an axis-by-axis double integrator or one impulse response is not
-enough).
+controller state, learned feedforward). Its Jacobians along the last trial give
+``z_{k+1} = A_k z_k + B_k Δf_k`` and the position change ``Δy_k = C z_k``: the lifted matrix
+``P`` (Δy = P Δf) without ever forming it. The map is the same compiled period every
+simulation flies (the controller's :func:`~quadilc.control.base.controller_step` and
+:func:`~quadilc.plant.integrators.plant_period`), so any compiled controller can be learned;
+attitude loop, cross-axis coupling and the time variation along the path are all in it
+(docs/learning.md: an axis-by-axis double integrator or one impulse response is not enough).
+
+The period's Jacobian is the chain of the controller step's and the plant period's. The
+plant's is exact for the paper model (the RK4 tangent through the rotor limits; finite
+differences of the period for any other plant bundle). The cascade's is the chain over its
+blocks, each axis law, the inversion and the allocation by finite differences of their own
+few inputs, so a sample costs about a dozen axis-law evaluations instead of 34 runs of the
+whole period; any other compiled controller's step is differenced whole. Samples are
+independent and are shared between threads.
 
 The norm-optimal update ``min ‖e − P Δ‖²_Q + ‖Δ‖²_R`` is then an LQ tracking problem on that
 model, solved exactly by a backward Riccati recursion and a forward pass (Amann, Owens &
@@ -19,17 +26,33 @@ Rogers 1996): O(N n³) time, O(N n²) memory, no N×N matrix.
 from __future__ import annotations
 
 import copy
+import math
 import multiprocessing
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import overload
 
 from quadilc._validate import positive
 from quadilc.control.base import controller_step
-from quadilc.plant.dynamics import paper_plant
-from quadilc.plant.integrators import plant_period
+from quadilc.control.cascade import (
+    CARRIED_STATE,
+    CONTROLLER_STATE_SIZE,
+    CS_ATT,
+    CS_POS,
+    CS_SATURATED,
+    CS_STARTED,
+    OUTPUT_MOMENTS,
+    CascadeData,
+    _wrap,
+)
+from quadilc.control.loop_laws import AXIS_SLOTS, law_command, law_estimate, law_predict
+from quadilc.plant.dynamics import PaperPlant, paper_plant
+from quadilc.plant.integrators import _mix, plant_period
+from quadilc.plant.mixer import allocate_with_priority, clip_rotor_forces, forces_from_input
 
 
 @dataclass(frozen=True)
@@ -53,7 +76,7 @@ class LTVModel:
         return _forward(self.a, self.b, np.ascontiguousarray(delta, dtype=float))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _forward(a, b, delta):  # type: ignore[no-untyped-def]
     n_steps, n = a.shape[0], a.shape[1]
     z = np.zeros(n)
@@ -70,60 +93,652 @@ _SAMPLES_PER_THREAD = 100
 
 def _threads() -> int:
     """Threads for the linearization: numba's setting (``NUMBA_NUM_THREADS``, default the
-    CPU count), or one in a worker process of a pool, which is itself one of many."""
-    if multiprocessing.parent_process() is not None:
+    CPU count), or one in a worker process of a pool, or in a worker thread of a batch
+    (:func:`quadilc.sim.batch.simulate_batch`), which is itself one of many."""
+    if multiprocessing.parent_process() is not None or _in_batch_worker():
         return 1
     return max(1, int(numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
 
 
+def _in_batch_worker() -> bool:
+    import threading
+
+    return threading.current_thread() is not threading.main_thread() and getattr(
+        threading.current_thread(), "quadilc_batch_worker", False)
+
+
 @numba.njit(cache=True, nogil=True)
-def _linearize_range(lo, hi, states, cstates, ffs, carried, ctrl, plant, ceiling, dt, n_sub,  # type: ignore[no-untyped-def]
-                     a_out, b_out):
+def _controller_jacobian(ctrl, k, x0, cs0, ff0, carried, x, cs, ff, u, u_base, jac):  # type: ignore[no-untyped-def]
+    """Finite-difference Jacobian of the controller step at sample ``k``: the command (4) and
+    the carried controller state (C) with respect to ``z = [measured state (12), carried
+    state (C), feedforward (F)]``, into ``jac`` (4 + C, 12 + C + F). ``u_base`` receives the
+    unperturbed command; ``x``, ``cs``, ``ff``, ``u`` are work arrays."""
+    nc = carried.shape[0]
+    n = 12 + nc
+    m = ff0.shape[0]
+    base_c = np.empty(nc)
+    for j in range(n + m + 1):  # the unperturbed step, then n states and m inputs
+        for i in range(12):
+            x[i] = x0[i]
+        for i in range(cs0.shape[0]):
+            cs[i] = cs0[i]
+        for i in range(m):
+            ff[i] = ff0[i]
+        h = 0.0
+        if j > 0:
+            jj = j - 1
+            if jj < 12:
+                h = 1e-6 * max(1.0, abs(x[jj]))
+                x[jj] += h
+            elif jj < n:
+                h = 1e-6 * max(1.0, abs(cs[carried[jj - 12]]))
+                cs[carried[jj - 12]] += h
+            else:
+                h = 1e-6
+                ff[jj - n] += h
+        controller_step(ctrl, k, x, cs, ff, u)
+        if j == 0:
+            for i in range(4):
+                u_base[i] = u[i]
+            for i in range(nc):
+                base_c[i] = cs[carried[i]]
+        else:
+            jj = j - 1
+            for i in range(4):
+                jac[i, jj] = (u[i] - u_base[i]) / h
+            for i in range(nc):
+                jac[4 + i, jj] = (cs[carried[i]] - base_c[i]) / h
+
+
+@numba.njit(cache=True, nogil=True)
+def _plant_jacobian_fd(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # type: ignore[no-untyped-def]
+    """Finite-difference Jacobian (12, 16) of the model plant over one period with respect to
+    its state (12) and the command (4), for any plant bundle."""
+    healthy = np.ones(4)
+    rotor = np.empty(4)
+    x = np.empty(12)
+    u = np.empty(4)
+    base = np.empty(12)
+    for j in range(17):
+        for i in range(12):
+            x[i] = x0[i]
+        for i in range(4):
+            u[i] = u0[i]
+        h = 0.0
+        if j > 0:
+            jj = j - 1
+            if jj < 12:
+                h = 1e-6 * max(1.0, abs(x[jj]))
+                x[jj] += h
+            else:
+                h = 1e-6 * max(1.0, abs(u[jj - 12]))
+                u[jj - 12] += h
+        # rotors follow the command within the period (the model has no lag)
+        rotor[:] = 0.0
+        plant_period(plant, x, rotor, u, d_zero, dt, n_sub, ceiling, healthy)
+        if j == 0:
+            for i in range(12):
+                base[i] = x[i]
+        else:
+            for i in range(12):
+                tangent[i, j - 1] = (x[i] - base[i]) / h
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _paper_tangent_derivative(x, t, u1, u2, u3, u4, p, out, dout):  # type: ignore[no-untyped-def]
+    """The paper model's dX/dt at ``x`` (no disturbance) into ``out`` and its directional
+    derivatives along the 16 columns of ``t`` (12 state rows; columns 12..15 also carry a
+    unit change of u1..u4) into ``dout``."""
+    m, arm, ix, iy, iz, g = p.mass, p.arm_length, p.Ix, p.Iy, p.Iz, p.gravity
+    cphi, sphi = math.cos(x[3]), math.sin(x[3])
+    cth, sth = math.cos(x[4]), math.sin(x[4])
+    cpsi, spsi = math.cos(x[5]), math.sin(x[5])
+    pr, qr, rr = x[9], x[10], x[11]
+    a6 = cphi * sth * cpsi + sphi * spsi
+    a7 = cphi * sth * spsi - sphi * cpsi
+    a8 = cphi * cth
+    for i in range(6):
+        out[i] = x[6 + i]
+    out[6] = a6 * u1 / m
+    out[7] = a7 * u1 / m
+    out[8] = a8 * u1 / m - g
+    out[9] = ((iy - iz) * qr * rr + u2 * arm) / ix
+    out[10] = ((iz - ix) * pr * rr + u3 * arm) / iy
+    out[11] = ((ix - iy) * qr * pr + u4) / iz
+    um = u1 / m
+    a6p = (-sphi * sth * cpsi + cphi * spsi) * um
+    a6t = cphi * cth * cpsi * um
+    a6s = (-cphi * sth * spsi + sphi * cpsi) * um
+    a7p = (-sphi * sth * spsi - cphi * cpsi) * um
+    a7t = cphi * cth * spsi * um
+    a7s = (cphi * sth * cpsi + sphi * spsi) * um
+    a8p = -sphi * cth * um
+    a8t = -cphi * sth * um
+    cx = (iy - iz) / ix
+    cy = (iz - ix) / iy
+    cz = (ix - iy) / iz
+    for j in range(16):
+        for i in range(6):
+            dout[i, j] = t[6 + i, j]
+        dp, dt_, ds = t[3, j], t[4, j], t[5, j]
+        dout[6, j] = a6p * dp + a6t * dt_ + a6s * ds
+        dout[7, j] = a7p * dp + a7t * dt_ + a7s * ds
+        dout[8, j] = a8p * dp + a8t * dt_
+        dpr, dqr, drr = t[9, j], t[10, j], t[11, j]
+        dout[9, j] = cx * (rr * dqr + qr * drr)
+        dout[10, j] = cy * (rr * dpr + pr * drr)
+        dout[11, j] = cz * (pr * dqr + qr * dpr)
+    dout[6, 12] += a6 / m
+    dout[7, 12] += a7 / m
+    dout[8, 12] += a8 / m
+    dout[9, 13] += arm / ix
+    dout[10, 14] += arm / iy
+    dout[11, 15] += 1.0 / iz
+
+
+@numba.njit(cache=True, nogil=True)
+def _paper_jacobian(p, x0, u_cmd, ceiling, dt, n_sub, tangent):  # type: ignore[no-untyped-def]
+    """Exact Jacobian (12, 16) of the paper model without motor lag or disturbance over one
+    period (``n_sub`` RK4 steps of ``dt``) with respect to its state and the command: the RK4
+    tangent, times the rotor limits' derivative (a rotor at a limit does not follow)."""
+    k = p.yaw_moment_coefficient
+    target = np.empty(4)
+    forces_from_input(u_cmd[0], u_cmd[1], u_cmd[2], u_cmd[3], k, target)
+    free = np.empty(4)
+    for i in range(4):
+        free[i] = 1.0 if p.min_rotor_thrust < target[i] < ceiling else 0.0
+    clip_rotor_forces(target, p.min_rotor_thrust, ceiling)
+    ua = np.empty(4)
+    _mix(target, k, ua)
+    # the applied input's derivative with respect to the command: mixer . free . inverse
+    g = np.zeros((4, 4))
+    col = np.empty(4)
+    out = np.empty(4)
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = 1.0
+        forces_from_input(e[0], e[1], e[2], e[3], k, col)
+        for i in range(4):
+            col[i] *= free[i]
+        _mix(col, k, out)
+        for i in range(4):
+            g[i, j] = out[i]
+    x = x0.copy()
+    t = np.zeros((12, 16))
+    for i in range(12):
+        t[i, i] = 1.0
+    xs = np.empty(12)
+    ts = np.empty((12, 16))
+    k1 = np.empty(12)
+    k2 = np.empty(12)
+    k3 = np.empty(12)
+    k4 = np.empty(12)
+    d1 = np.empty((12, 16))
+    d2 = np.empty((12, 16))
+    d3 = np.empty((12, 16))
+    d4 = np.empty((12, 16))
+    u1, u2, u3, u4 = ua[0], ua[1], ua[2], ua[3]
+    for _ in range(n_sub):
+        _paper_tangent_derivative(x, t, u1, u2, u3, u4, p, k1, d1)
+        for i in range(12):
+            xs[i] = x[i] + 0.5 * dt * k1[i]
+            for j in range(16):
+                ts[i, j] = t[i, j] + 0.5 * dt * d1[i, j]
+        _paper_tangent_derivative(xs, ts, u1, u2, u3, u4, p, k2, d2)
+        for i in range(12):
+            xs[i] = x[i] + 0.5 * dt * k2[i]
+            for j in range(16):
+                ts[i, j] = t[i, j] + 0.5 * dt * d2[i, j]
+        _paper_tangent_derivative(xs, ts, u1, u2, u3, u4, p, k3, d3)
+        for i in range(12):
+            xs[i] = x[i] + dt * k3[i]
+            for j in range(16):
+                ts[i, j] = t[i, j] + dt * d3[i, j]
+        _paper_tangent_derivative(xs, ts, u1, u2, u3, u4, p, k4, d4)
+        for i in range(12):
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            for j in range(16):
+                t[i, j] += dt / 6.0 * (d1[i, j] + 2.0 * d2[i, j] + 2.0 * d3[i, j] + d4[i, j])
+    # columns 12..15 are with respect to the applied input: chain through the rotor limits
+    for i in range(12):
+        for j in range(4):
+            col[j] = t[i, 12 + j]
+        for j in range(4):
+            s = 0.0
+            for q in range(4):
+                s += col[q] * g[q, j]
+            tangent[i, 12 + j] = s
+        for j in range(12):
+            tangent[i, j] = t[i, j]
+
+
+# ---- the cascade's Jacobian, block by block
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _fd_step(v):  # type: ignore[no-untyped-def]
+    return 1e-6 * max(1.0, abs(v))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _axpy(a, x, y):  # type: ignore[no-untyped-def]
+    """y += a x, in place, without a temporary."""
+    if a != 0.0:
+        for j in range(y.shape[0]):
+            y[j] += a * x[j]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _matmul_add(a, b, out):  # type: ignore[no-untyped-def]
+    """out += a b for small matrices, without a BLAS call."""
+    for i in range(a.shape[0]):
+        for q in range(a.shape[1]):
+            _axpy(a[i, q], b[q], out[i])
+
+
+@numba.njit(cache=True, nogil=True)
+def _axis_command(law, c, cs, cs0, base, k, ax, inp, att, correct, out):  # type: ignore[no-untyped-def]
+    """One axis law's estimate and command exactly as the cascade's step runs them, from the
+    recorded slots ``cs0`` with the carried slots replaced by ``inp[−3:]``. Position axis
+    (``att`` False): ``inp`` = [position, rate, 3 slots]; attitude axis: [angle, rate,
+    commanded angle, 3 slots]. ``out`` = [the unclipped command, the axis's four slots]."""
+    for i in range(4):
+        cs[base + i] = cs0[base + i]
+    tb = c.tables
+    off = 3 if att else 2
+    for i in range(3):
+        cs[base + i] = inp[off + i]
+    if att:
+        lim = c.attitude_limits[ax]
+        err = _wrap(inp[0] - inp[2])
+        err_rate = inp[1] - tb.attitude[k, 3 + ax]
+        if correct:
+            law_estimate(law, cs, base, inp[0], inp[1], lim)
+        a, _ = law_command(law, cs, base, k, err, err_rate, tb.attitude, 6 + ax, lim)
+    else:
+        lim = c.position_limits[ax]
+        err = inp[0] - tb.position[k, ax]
+        err_rate = inp[1] - tb.velocity[k, ax]
+        if correct:
+            law_estimate(law, cs, base, inp[0], inp[1], lim)
+        a, _ = law_command(law, cs, base, k, err, err_rate, tb.acceleration, ax, lim)
+    out[0] = a
+    for i in range(4):
+        out[1 + i] = cs[base + i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _axis_predict(law, cs, base, inp, out):  # type: ignore[no-untyped-def]
+    """One axis law's prediction from ``inp`` = [its four slots after the command, position,
+    rate, applied acceleration]: ``out`` = its three carried slots."""
+    for i in range(4):
+        cs[base + i] = inp[i]
+    law_predict(law, cs, base, inp[4], inp[5], inp[6])
+    for i in range(3):
+        out[i] = cs[base + i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _axis_blocks(law, c, cs, cs0, base, k, ax, cmd_in, att, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
+    """The axis command's base value ``cmd_out`` and its partial derivatives ``d_cmd``
+    (5, inputs) by finite differences of :func:`_axis_command`."""
+    n_in = 6 if att else 5
+    _axis_command(law, c, cs, cs0, base, k, ax, cmd_in, att, correct, cmd_out)
+    inp = np.empty(6)
+    out = np.empty(5)
+    for j in range(n_in):
+        for i in range(n_in):
+            inp[i] = cmd_in[i]
+        h = _fd_step(inp[j])
+        inp[j] += h
+        _axis_command(law, c, cs, cs0, base, k, ax, inp, att, correct, out)
+        for i in range(5):
+            d_cmd[i, j] = (out[i] - cmd_out[i]) / h
+
+
+@numba.njit(cache=True, nogil=True)
+def _predict_blocks(law, cs, base, pred_in, d_pred):  # type: ignore[no-untyped-def]
+    """Partial derivatives (3, 7) of :func:`_axis_predict` by finite differences."""
+    ref = np.empty(3)
+    out = np.empty(3)
+    inp = np.empty(7)
+    _axis_predict(law, cs, base, pred_in, ref)
+    for j in range(7):
+        for i in range(7):
+            inp[i] = pred_in[i]
+        h = _fd_step(inp[j])
+        inp[j] += h
+        _axis_predict(law, cs, base, inp, out)
+        for i in range(3):
+            d_pred[i, j] = (out[i] - ref[i]) / h
+
+
+@numba.njit(cache=True, nogil=True)
+def _invert(c, k, a_cmd, out):  # type: ignore[no-untyped-def]
+    """The cascade's exact inversion: ``out`` = [thrust, commanded roll, commanded pitch]."""
+    mass, g = c.mass, c.gravity
+    psi_d = c.tables.attitude[k, 2]
+    fx, fy, fz = mass * a_cmd[0], mass * a_cmd[1], mass * (a_cmd[2] + g)
+    thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if fz < 0.0 and c.min_rotor_thrust < 0.0:
+        thrust = -thrust
+    nx, ny, nz = fx / thrust, fy / thrust, fz / thrust
+    sp, cp = math.sin(psi_d), math.cos(psi_d)
+    tilt = c.max_tilt
+    out[0] = thrust
+    out[1] = min(tilt, max(-tilt, math.asin(min(1.0, max(-1.0, nx * sp - ny * cp)))))
+    out[2] = min(tilt, max(-tilt, math.atan2(nx * cp + ny * sp, nz)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _moments(c, inp, u, out):  # type: ignore[no-untyped-def]
+    """Moments with the gyroscopic terms compensated, then the priority allocation, from
+    ``inp`` = [thrust, 3 angular accelerations, 3 body rates]: the command into ``out``."""
+    ix, iy, iz, arm = c.Ix, c.Iy, c.Iz, c.arm_length
+    p_r, q_r, r_r = inp[4], inp[5], inp[6]
+    u[0] = inp[0]
+    u[1] = (ix * inp[1] - (iy - iz) * q_r * r_r) / arm
+    u[2] = (iy * inp[2] - (iz - ix) * p_r * r_r) / arm
+    u[3] = iz * inp[3] - (ix - iy) * q_r * p_r
+    allocate_with_priority(u, c.yaw_moment_coefficient, c.min_rotor_thrust,
+                           c.max_rotor_thrust, out)
+
+
+@numba.njit(cache=True, nogil=True)
+def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  # type: ignore[no-untyped-def]
+    """The cascade's step Jacobian (as :func:`_controller_jacobian`) by the chain rule over
+    its blocks: each axis law's estimate and command by finite differences of its own few
+    inputs (its measured pair, its carried slots, a commanded angle), its prediction
+    likewise, the inversion and the allocation by finite differences of theirs, the clipping
+    of the feedforward and the predictions' applied accelerations exactly. ``slot_of[i]`` is
+    the column of ``z`` of controller-state entry ``i`` (−1: not carried)."""
+    nc = carried.shape[0]
+    n = 12 + nc
+    m = ff0.shape[0]
+    nz = n + m
+    for i in range(cs0.shape[0]):
+        cs[i] = cs0[i]
+    correct = cs0[CS_STARTED] != 0.0 and cs0[CS_SATURATED] == 0.0
+    pos_law, att_law = c.position, c.attitude
+    ix, iy, iz, arm, g = c.Ix, c.Iy, c.Iz, c.arm_length, c.gravity
+    p_r, q_r, r_r = x0[9], x0[10], x0[11]
+    # ---- position loop: command and its partials; the gradient of each input
+    cmd_in = np.empty(6)
+    pos_cmd = np.empty((3, 5))
+    d_pos = np.zeros((3, 5, 6))
+    a_cmd = np.empty(3)
+    g_acmd = np.zeros((3, nz))
+    g_pos_post = np.zeros((3, 4, nz))  # the slots after the command
+    rows = np.zeros((6, nz))
+    for ax in range(3):
+        base = CS_POS + AXIS_SLOTS * ax
+        cmd_in[0] = x0[ax]
+        cmd_in[1] = x0[6 + ax]
+        for i in range(3):
+            cmd_in[2 + i] = cs0[base + i]
+        _axis_blocks(pos_law, c, cs, cs0, base, k, ax, cmd_in, False, correct, pos_cmd[ax],
+                     d_pos[ax])
+        rows[:, :] = 0.0
+        rows[0, ax] = 1.0
+        rows[1, 6 + ax] = 1.0
+        for s in range(3):
+            col = slot_of[base + s]
+            if col >= 0:
+                rows[2 + s, col] = 1.0
+        for o in range(4):
+            for i in range(5):
+                if d_pos[ax, 1 + o, i] != 0.0:
+                    _axpy(d_pos[ax, 1 + o, i], rows[i], g_pos_post[ax, o])
+        lim = c.position_limits[ax]
+        a = pos_cmd[ax, 0] + ff0[ax]
+        a_cmd[ax] = min(lim[1], max(lim[0], a))
+        if lim[0] < a < lim[1]:
+            for i in range(5):
+                _axpy(d_pos[ax, 0, i], rows[i], g_acmd[ax])
+            g_acmd[ax, n + ax] += 1.0
+    # ---- inversion
+    inv = np.empty(3)
+    _invert(c, k, a_cmd, inv)
+    out = np.empty(4)
+    pert = np.empty(3)
+    d_inv = np.empty((3, 3))
+    for j in range(3):
+        for i in range(3):
+            pert[i] = a_cmd[i]
+        h = _fd_step(pert[j])
+        pert[j] += h
+        _invert(c, k, pert, out)
+        for i in range(3):
+            d_inv[i, j] = (out[i] - inv[i]) / h
+    g_inv = np.zeros((3, nz))
+    _matmul_add(d_inv, g_acmd, g_inv)
+    # ---- attitude loop
+    att_cmd = np.empty((3, 5))
+    d_att = np.zeros((3, 5, 6))
+    alpha = np.empty(3)
+    g_alpha = np.zeros((3, nz))
+    g_att_post = np.zeros((3, 4, nz))
+    for ax in range(3):
+        base = CS_ATT + AXIS_SLOTS * ax
+        cmd_in[0] = x0[3 + ax]
+        cmd_in[1] = x0[9 + ax]
+        cmd_in[2] = inv[1 + ax] if ax < 2 else c.tables.attitude[k, 2]
+        for i in range(3):
+            cmd_in[3 + i] = cs0[base + i]
+        _axis_blocks(att_law, c, cs, cs0, base, k, ax, cmd_in, True, correct, att_cmd[ax],
+                     d_att[ax])
+        rows[:, :] = 0.0
+        rows[0, 3 + ax] = 1.0
+        rows[1, 9 + ax] = 1.0
+        if ax < 2:
+            rows[2, :] = g_inv[1 + ax]
+        for s in range(3):
+            col = slot_of[base + s]
+            if col >= 0:
+                rows[3 + s, col] = 1.0
+        for o in range(4):
+            for i in range(6):
+                if d_att[ax, 1 + o, i] != 0.0:
+                    _axpy(d_att[ax, 1 + o, i], rows[i], g_att_post[ax, o])
+        lim = c.attitude_limits[ax]
+        al = att_cmd[ax, 0]
+        alpha[ax] = min(lim[1], max(lim[0], al))
+        if lim[0] < al < lim[1]:
+            for i in range(6):
+                _axpy(d_att[ax, 0, i], rows[i], g_alpha[ax])
+    # ---- moments and allocation
+    mom_in = np.empty(7)
+    mom_in[0] = inv[0]
+    for ax in range(3):
+        mom_in[1 + ax] = alpha[ax]
+        mom_in[4 + ax] = x0[9 + ax]
+    work = np.empty(4)
+    _moments(c, mom_in, work, u_base)
+    inp = np.empty(7)
+    d_mom = np.empty((4, 7))
+    for j in range(7):
+        for i in range(7):
+            inp[i] = mom_in[i]
+        h = _fd_step(inp[j])
+        inp[j] += h
+        _moments(c, inp, work, out)
+        for i in range(4):
+            d_mom[i, j] = (out[i] - u_base[i]) / h
+    g_mom = np.zeros((7, nz))
+    g_mom[0, :] = g_inv[0]
+    for ax in range(3):
+        g_mom[1 + ax, :] = g_alpha[ax]
+        g_mom[4 + ax, 9 + ax] = 1.0
+    g_u = np.zeros((4, nz))
+    _matmul_add(d_mom, g_mom, g_u)
+    for i in range(4):
+        for j in range(nz):
+            jac[i, j] = g_u[i, j]
+    # ---- the predictions, with the accelerations actually applied
+    thrust = inv[0]
+    scale = u_base[0] / thrust
+    g_scale = np.empty(nz)
+    for j in range(nz):
+        g_scale[j] = (g_u[0, j] - scale * g_inv[0, j]) / thrust
+    g_app = np.empty(nz)
+    pred_in = np.empty(7)
+    d_pred = np.empty((3, 7))
+    prow = np.zeros((7, nz))
+    for loop in range(2):
+        for ax in range(3):
+            if loop == 0:
+                base = CS_POS + AXIS_SLOTS * ax
+                law_cmd = pos_cmd
+                post = g_pos_post
+                pos_i, rate_i = ax, 6 + ax
+                applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0)
+                g_app[:] = 0.0
+                _axpy(a_cmd[ax] + (g if ax == 2 else 0.0), g_scale, g_app)
+                _axpy(scale, g_acmd[ax], g_app)
+            else:
+                base = CS_ATT + AXIS_SLOTS * ax
+                law_cmd = att_cmd
+                post = g_att_post
+                pos_i, rate_i = 3 + ax, 9 + ax
+                g_app[:] = 0.0
+                if ax == 0:
+                    applied = (u_base[1] * arm + (iy - iz) * q_r * r_r) / ix
+                    _axpy(arm / ix, g_u[1], g_app)
+                    g_app[10] += (iy - iz) * r_r / ix
+                    g_app[11] += (iy - iz) * q_r / ix
+                elif ax == 1:
+                    applied = (u_base[2] * arm + (iz - ix) * p_r * r_r) / iy
+                    _axpy(arm / iy, g_u[2], g_app)
+                    g_app[9] += (iz - ix) * r_r / iy
+                    g_app[11] += (iz - ix) * p_r / iy
+                else:
+                    applied = (u_base[3] + (ix - iy) * q_r * p_r) / iz
+                    _axpy(1.0 / iz, g_u[3], g_app)
+                    g_app[10] += (ix - iy) * p_r / iz
+                    g_app[9] += (ix - iy) * q_r / iz
+            for i in range(4):
+                pred_in[i] = law_cmd[ax, 1 + i]
+            pred_in[4] = x0[pos_i]
+            pred_in[5] = x0[rate_i]
+            pred_in[6] = applied
+            if loop == 0:
+                _predict_blocks(pos_law, cs, base, pred_in, d_pred)
+            else:
+                _predict_blocks(att_law, cs, base, pred_in, d_pred)
+            prow[:, :] = 0.0
+            for i in range(4):
+                prow[i, :] = post[ax, i]
+            prow[4, pos_i] = 1.0
+            prow[5, rate_i] = 1.0
+            prow[6, :] = g_app
+            for s in range(3):
+                col = slot_of[base + s]
+                if col >= 0:
+                    r = 4 + col - 12
+                    for j in range(nz):
+                        v = 0.0
+                        for i in range(7):
+                            v += d_pred[s, i] * prow[i, j]
+                        jac[r, j] = v
+
+def _step_jacobian(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u, u_base,  # type: ignore[no-untyped-def]
+                   jac):
+    """The controller step's Jacobian (as :func:`_controller_jacobian`): block by block for
+    the cascade when ``structured`` (:func:`_cascade_jacobian`), else by finite differences
+    of the whole step (chosen by numba from the bundle's type)."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_step_jacobian, jit_options={"cache": True}, strict=False)
+def _step_jacobian_impl(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u,  # type: ignore[no-untyped-def]
+                        u_base, jac):
+    if (isinstance(ctrl, types.BaseNamedTuple)
+            and getattr(ctrl, "instance_class", None) is CascadeData):
+        def cascade(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u,  # type: ignore[no-untyped-def]
+                    u_base, jac):
+            finite = True
+            for i in range(12):
+                if not math.isfinite(x0[i]):
+                    finite = False
+            if structured and finite:
+                _cascade_jacobian(ctrl, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac)
+            else:
+                _controller_jacobian(ctrl, k, x0, cs0, ff0, carried, x, cs, ff, u, u_base, jac)
+        return cascade
+
+    def generic(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u,  # type: ignore[no-untyped-def]
+                u_base, jac):
+        _controller_jacobian(ctrl, k, x0, cs0, ff0, carried, x, cs, ff, u, u_base, jac)
+    return generic
+
+
+def _plant_tangent(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # type: ignore[no-untyped-def]
+    """The model plant's Jacobian (12, 16) over one period with respect to its 12-state and
+    the command, into ``tangent``: exact for the paper model without motor lag, by finite
+    differences for any other plant bundle (chosen by numba from the bundle's type)."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_plant_tangent, jit_options={"cache": True}, strict=False)
+def _plant_tangent_impl(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # type: ignore[no-untyped-def]
+    if (isinstance(plant, types.BaseNamedTuple)
+            and getattr(plant, "instance_class", None) is PaperPlant):
+        def paper(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # type: ignore[no-untyped-def]
+            if plant.motor_time_constant > 0.0:
+                _plant_jacobian_fd(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent)
+            else:
+                _paper_jacobian(plant, x0, u0, ceiling, dt, n_sub, tangent)
+        return paper
+
+    def generic(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # type: ignore[no-untyped-def]
+        _plant_jacobian_fd(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent)
+    return generic
+
+
+
+@numba.njit(cache=True, nogil=True)
+def _linearize_range(lo, hi, states, cstates, ffs, carried, slot_of, structured, ctrl, plant,  # type: ignore[no-untyped-def]
+                     ceiling, dt, n_sub, a_out, b_out):
     """The Jacobians of samples ``lo .. hi − 1`` into ``a_out``, ``b_out`` (without the GIL:
     threads take disjoint ranges, each with its own ``ctrl``, whose work arrays every step
-    overwrites)."""
+    overwrites).
+
+    The period is the controller's step then the model plant's period, so its Jacobian is
+    the chain of theirs: the controller's by finite differences (n + F + 1 steps), the
+    plant's exactly by the RK4 tangent for the paper model (else by 17 finite-difference
+    periods), instead of n + F + 1 finite-difference runs of the whole period.
+    """
     nc = carried.shape[0]
     n = 12 + nc
     m = ffs.shape[1]
     d_zero = np.zeros((2 * n_sub + 1, 6))
-    healthy = np.ones(4)
+    x = np.empty(12)
+    cs = np.empty(cstates.shape[1])
+    ff = np.empty(m)
     u = np.empty(4)
-    rotor = np.empty(4)
-    base_next = np.empty(n)
-    pert_next = np.empty(n)
+    u_base = np.empty(4)
+    jac = np.empty((4 + nc, n + m))
+    tangent = np.empty((12, 16))
     for k in range(lo, hi):
-        for j in range(n + m + 1):  # the unperturbed step, then n states and m inputs
-            x = states[k].copy()
-            cs = cstates[k].copy()
-            ff = ffs[k].copy()
-            if j > 0:
-                jj = j - 1
-                if jj < 12:
-                    h = 1e-6 * max(1.0, abs(x[jj]))
-                    x[jj] += h
-                elif jj < n:
-                    h = 1e-6 * max(1.0, abs(cs[carried[jj - 12]]))
-                    cs[carried[jj - 12]] += h
+        _step_jacobian(ctrl, k, states[k], cstates[k], ffs[k], carried, slot_of, structured, x,
+                       cs, ff, u, u_base, jac)
+        _plant_tangent(plant, states[k], u_base, ceiling, dt, n_sub, d_zero, tangent)
+        for i in range(12):
+            for j in range(n + m):
+                s = 0.0
+                for q in range(4):
+                    s += tangent[i, 12 + q] * jac[q, j]
+                if j < 12:
+                    a_out[k, i, j] = tangent[i, j] + s
+                elif j < n:
+                    a_out[k, i, j] = s
                 else:
-                    h = 1e-6
-                    ff[jj - n] += h
-            controller_step(ctrl, k, x, cs, ff, u)
-            # rotors follow the command within the period (the model has no lag)
-            rotor[:] = 0.0
-            plant_period(plant, x, rotor, u, d_zero, dt, n_sub, ceiling, healthy)
-            target = base_next if j == 0 else pert_next
-            for i in range(12):
-                target[i] = x[i]
-            for i in range(nc):
-                target[12 + i] = cs[carried[i]]
-            if j > 0:
-                jj = j - 1
-                for i in range(n):
-                    col = (pert_next[i] - base_next[i]) / h
-                    if jj < n:
-                        a_out[k, i, jj] = col
-                    else:
-                        b_out[k, i, jj - n] = col
+                    b_out[k, i, j - n] = s
+        for i in range(nc):
+            for j in range(n + m):
+                if j < n:
+                    a_out[k, 12 + i, j] = jac[4 + i, j]
+                else:
+                    b_out[k, 12 + i, j - n] = jac[4 + i, j]
 
 
 def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  # type: ignore[no-untyped-def]
@@ -148,8 +763,15 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     a = np.zeros((n_steps, n, n))
     b = np.zeros((n_steps, n, m))
     dt = controller.control_period / plant_substeps
-    args = (np.ascontiguousarray(states), np.ascontiguousarray(cstates),
-            np.ascontiguousarray(feedforward), carried)
+    cstates = np.ascontiguousarray(cstates)
+    slot_of = np.full(cstates.shape[1], -1, dtype=np.int64)
+    slot_of[carried] = 12 + np.arange(len(carried))
+    bundle = controller.bundle
+    structured = (isinstance(bundle, CascadeData) and bundle.output == OUTPUT_MOMENTS
+                  and cstates.shape[1] == CONTROLLER_STATE_SIZE
+                  and np.array_equal(carried, CARRIED_STATE))
+    args = (np.ascontiguousarray(states), cstates, np.ascontiguousarray(feedforward), carried,
+            slot_of, structured)
     tail = (paper_plant(model) if plant is None else plant,
             float(model.max_rotor_thrust), dt, plant_substeps, a, b)
     # the samples are independent: threads take contiguous shares
@@ -167,7 +789,7 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     return LTVModel(a, b)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _riccati(a, b, err, q, r, r_rate):  # type: ignore[no-untyped-def]
     """LQ tracking on the model augmented with the previous feedforward change.
 

@@ -221,14 +221,15 @@ def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
     return violation(x, data.reference[k + 1], data.bounds)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def fly(k0, data, ctrl, cs, ffs, st, log):  # type: ignore[no-untyped-def]
     """Fly control periods ``k0 .. N−1`` with a compiled controller.
 
     ``ctrl`` is the controller's kernel bundle, ``cs`` its state (updated in place), ``ffs``
     (N, F) the feedforward of each period. Returns ``(code, k)``: ``(GO, N)`` after the last
     period, else the stop code and the period after which the trial stopped (for
-    BAD_COMMAND, the period whose command was not finite).
+    BAD_COMMAND, the period whose command was not finite). Runs without the GIL, so
+    threads fly trials side by side (:func:`quadilc.sim.batch.simulate_batch`).
     """
     n = data.sensor.mode.shape[0]
     meas = np.empty(12)
