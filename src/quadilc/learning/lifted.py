@@ -30,6 +30,7 @@ import math
 import multiprocessing
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numba
 import numpy as np
@@ -640,6 +641,10 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
                             v += d_pred[s, i] * prow[i, j]
                         jac[r, j] = v
 
+#: numba options of the overloads below (cached like every kernel)
+_CACHED: dict[str, Any] = {"cache": True}
+
+
 def _step_jacobian(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u, u_base,  # type: ignore[no-untyped-def]
                    jac):
     """The controller step's Jacobian (as :func:`_controller_jacobian`): block by block for
@@ -648,7 +653,7 @@ def _step_jacobian(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, f
     raise NotImplementedError("compiled only")
 
 
-@overload(_step_jacobian, jit_options={"cache": True}, strict=False)
+@overload(_step_jacobian, jit_options=_CACHED, strict=False)  # type: ignore[arg-type]
 def _step_jacobian_impl(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u,  # type: ignore[no-untyped-def]
                         u_base, jac):
     if (isinstance(ctrl, types.BaseNamedTuple)
@@ -678,7 +683,7 @@ def _plant_tangent(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # type:
     raise NotImplementedError("compiled only")
 
 
-@overload(_plant_tangent, jit_options={"cache": True}, strict=False)
+@overload(_plant_tangent, jit_options=_CACHED, strict=False)  # type: ignore[arg-type]
 def _plant_tangent_impl(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # type: ignore[no-untyped-def]
     if (isinstance(plant, types.BaseNamedTuple)
             and getattr(plant, "instance_class", None) is PaperPlant):
