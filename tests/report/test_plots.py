@@ -205,3 +205,14 @@ def test_path_figure_is_a_grid_of_panels_large_enough_to_read():
     for ax in fig.axes:
         bbox = ax.get_position()
         assert bbox.width * w >= 350 and bbox.height * h >= 300
+
+
+def test_figures_rendered_side_by_side_are_the_ones_rendered_in_turn(tmp_path):
+    result = experiment()
+    (tmp_path / "serial").mkdir()
+    (tmp_path / "forked").mkdir()
+    serial = plot_all(result, tmp_path / "serial", workers=1)
+    forked = plot_all(result, tmp_path / "forked", workers=3)
+    assert [p.name for p in forked] == [p.name for p in serial]
+    for a, b in zip(serial, forked, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name

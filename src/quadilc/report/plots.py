@@ -13,6 +13,8 @@ The functions read only ``result.runs``: a mapping from controller name to an ob
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,15 +57,53 @@ _INPUT_LABELS = ("u1, thrust (N)", "u2 = F4 − F2 (N)", "u3 = F3 − F1 (N)",
                  "u4, yaw moment (N·m)")
 
 
-def plot_all(result: Result, out: Path) -> list[Path]:
-    """Write every figure that has data into directory ``out``; returns their paths."""
-    paths = []
-    for filename, fig in figures(result).items():
-        path = Path(out) / filename
-        fig.savefig(path, dpi=DPI)
-        plt.close(fig)
-        paths.append(path)
-    return paths
+def plot_all(result: Result, out: Path, workers: int | None = None) -> list[Path]:
+    """Write every figure that has data into directory ``out``; returns their paths.
+
+    Rendering, not building, is what takes the time (about half a second of CPU per figure),
+    so the figures are rendered side by side on ``workers`` forked processes (None: one per
+    CPU, at most one per figure; 1, or where fork is unavailable: in this process, one after
+    the other). Every figure is the same, however it was rendered.
+    """
+    names = list(_BUILDERS)
+    if workers is None:
+        workers = min(len(names), os.cpu_count() or 1)
+    if workers > 1 and _can_fork():
+        global _SHARED
+        _SHARED = (result, Path(out))
+        try:
+            ctx = multiprocessing.get_context("fork")
+            with ctx.Pool(min(workers, len(names))) as pool:
+                # the slowest figure (the 3-D paths) first
+                saved = set(pool.imap_unordered(_render_shared, names))
+        finally:
+            _SHARED = None
+        return [Path(out) / name for name in names if name in saved]
+    return [Path(out) / name for name in names if _render(result, Path(out), name)]
+
+
+def _can_fork() -> bool:
+    return ("fork" in multiprocessing.get_all_start_methods()
+            and not multiprocessing.current_process().daemon)
+
+
+#: What forked renderers read (set for the duration of :func:`plot_all`).
+_SHARED: tuple[Result, Path] | None = None
+
+
+def _render_shared(name: str) -> str | None:
+    assert _SHARED is not None
+    return name if _render(*_SHARED, name) else None
+
+
+def _render(result: Result, out: Path, name: str) -> bool:
+    """Build, save and close figure ``name``; False when it has no data."""
+    fig = _BUILDERS[name](result)
+    if fig is None:
+        return False
+    fig.savefig(out / name, dpi=DPI)
+    plt.close(fig)
+    return True
 
 
 def figures(result: Result) -> dict[str, Figure]:
@@ -73,11 +113,8 @@ def figures(result: Result) -> dict[str, Figure]:
     ``convergence.png`` RMSE per trial; ``inputs.png`` commanded inputs of the last trial;
     ``learning.png`` per-trial learning figures. The caller owns the figures (close them).
     """
-    builders = {"path3d.png": paths_figure, "error.png": error_figure,
-                "convergence.png": convergence_figure, "inputs.png": inputs_figure,
-                "learning.png": learning_figure}
     out = {}
-    for filename, build in builders.items():
+    for filename, build in _BUILDERS.items():
         fig = build(result)
         if fig is not None:
             out[filename] = fig
@@ -385,3 +422,10 @@ class _Panel:
 
 def _num(v: float | None) -> float:
     return math.nan if v is None else float(v)
+
+
+#: Each figure's builder, by file name (slowest first).
+_BUILDERS: dict[str, Callable[[Result], Figure | None]] = {
+    "path3d.png": paths_figure, "error.png": error_figure,
+    "convergence.png": convergence_figure, "inputs.png": inputs_figure,
+    "learning.png": learning_figure}
