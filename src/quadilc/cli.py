@@ -255,6 +255,26 @@ def _toml_keys(path: Path) -> set[str]:
         return set()  # load_config reports the problem
 
 
+def _cmd_compile(args: argparse.Namespace) -> int:
+    """Compile (or load) every kernel the paper's experiment flies, ahead of the first run."""
+    from dataclasses import replace
+
+    from quadilc._kernel_cache import cache_dir
+    from quadilc.experiments.runner import run_experiment
+    from quadilc.sim.grid import TimeGrid
+
+    cfg = load_config(DEFAULT_CONFIG)
+    grid = cfg.scenario.grid
+    # two short trials: the feedback kernels fly the first, the learning ones update after it
+    short = TimeGrid(0.5, grid.control_period, grid.plant_substeps)
+    cfg = replace(cfg, trials=2, scenario=replace(cfg.scenario, grid=short))
+    _compile_notice(cfg.controllers)
+    start = time.perf_counter()
+    run_experiment(cfg)
+    print(f"kernels ready in {cache_dir()} ({time.perf_counter() - start:.1f} s)")
+    return 0
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from quadilc.report.plots import plot_all
     from quadilc.report.store import load_results, updating
@@ -389,6 +409,7 @@ def _bench(argv: list[str]) -> int:
 
 _EXAMPLES = """\
 examples:
+  quadilc compile                            compile the kernels once, ahead
   quadilc reproduce                          the paper's experiment -> results/
   quadilc run configs/circle.toml --out results/circle
   quadilc check configs/realistic.toml       validate a scenario (or sweep) file
@@ -476,6 +497,11 @@ def build_parser() -> argparse.ArgumentParser:
              "refused here, with one line naming the key (exit 2).")
     p.add_argument("config", metavar="FILE.toml", help="scenario file, or a sweep file")
     p.set_defaults(func=_cmd_check)
+    p = _sub(sub, "compile", "compile the kernels ahead of the first run",
+             "quadilc compile",
+             "Compile every kernel the paper's experiment flies (feedback and learning) into "
+             "the kernel cache, so that the first reproduce or run does not wait for it.")
+    p.set_defaults(func=_cmd_compile)
     p = _sub(sub, "plot", "redraw the figures of a results directory", "quadilc plot results")
     p.add_argument("dir", metavar="DIR", help="a results directory written by quadilc")
     p.set_defaults(func=_cmd_plot)

@@ -10,7 +10,7 @@ import quadilc
 from quadilc.cli import build_parser, main
 
 COMMANDS = {"reproduce", "run", "check", "plot", "report", "analyze", "sweep", "bench",
-            "replay", "review"}
+            "replay", "review", "compile"}
 
 
 def _help(capsys, argv):
