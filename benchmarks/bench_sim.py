@@ -14,15 +14,34 @@
    ``run_trial`` (the whole trial in compiled code) against the same controller flown
    through its ``compute()`` from the Python loop (what a user's own simulator does).
 
-``python benchmarks/bench_sim.py [--repeats N] [--json PATH]``
+3. ``quadilc reproduce`` end to end (a fresh process each time, warm kernel cache: imports,
+   30 trials, learning updates, tables, results and figures written), against its target of
+   5 s; with the CPU time of the process and its children beside it (what an idle machine
+   would need at most). ``--no-reproduce`` skips it.
+
+``python benchmarks/bench_sim.py [--repeats N] [--no-reproduce] [--json PATH]``
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
+import tempfile
+import time
+from pathlib import Path
 
 import numpy as np
-from _common import interleaved, machine, parser, positive_repeats, ratio, write_json
+from _common import (
+    Ratio,
+    Timing,
+    interleaved,
+    machine,
+    parser,
+    positive_repeats,
+    ratio,
+    write_json,
+)
 from scipy.integrate import solve_ivp
 
 from quadilc.control.base import ControlDiagnostics, Controller
@@ -153,11 +172,37 @@ def closed_loop(repeats: int) -> dict[str, object]:
             "ratio": r.summary(), "bit_identical": same}
 
 
+def reproduce(repeats: int) -> dict[str, object]:
+    """Wall and CPU time of ``quadilc reproduce`` in a fresh process, warm cache."""
+    wall, cpu = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats + 1):  # the first one warms the cache (and is not counted)
+            out = Path(tmp) / f"r{i}"
+            c0, t0 = os.times(), time.perf_counter()
+            subprocess.run([sys.executable, "-m", "quadilc", "reproduce", "--out", str(out)],
+                           check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            t1, c1 = time.perf_counter(), os.times()
+            if i:
+                wall.append(t1 - t0)
+                cpu.append(c1.children_user + c1.children_system
+                           - c0.children_user - c0.children_system)
+    w = Timing("reproduce", tuple(wall))
+    r = Ratio(tuple(5.0 / x for x in wall))
+    print(f"  quadilc reproduce, warm  {w.text(1, 's', 2)}  (CPU {np.median(cpu):.2f} s)  "
+          f"target 5 s / reproduce {r.text()}  (target >= 1)")
+    return {"wall_s": w.summary(), "cpu_s": cpu, "target_over_wall": r.summary()}
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = parser(__doc__.splitlines()[0], 5).parse_args(argv)
+    p = parser(__doc__.splitlines()[0], 5)
+    p.add_argument("--no-reproduce", action="store_true", help="skip quadilc reproduce")
+    args = p.parse_args(argv)
     repeats = positive_repeats(args.repeats)
     print(f"({machine()})")
     out = {"simulator": simulator(repeats), "closed_loop": closed_loop(repeats)}
+    if not args.no_reproduce:
+        print("== quadilc reproduce, a fresh process each time (warm kernel cache) ==")
+        out["reproduce"] = reproduce(max(1, repeats // 2))
     write_json(args.json, out)
     return 0
 
