@@ -35,3 +35,30 @@ def test_threaded_linearization_is_the_serial_one_bit_for_bit(monkeypatch):
     assert np.abs(serial.a).max() > 0.0 and np.abs(serial.b).max() > 0.0
     np.testing.assert_array_equal(threaded.a, serial.a)
     np.testing.assert_array_equal(threaded.b, serial.b)
+
+
+def test_block_jacobians_are_the_whole_period_differenced(monkeypatch):
+    """The cascade differenced block by block and the paper plant's exact RK4 tangent give the
+    Jacobians of finite differences of the whole controller step and plant period."""
+    from dataclasses import replace
+
+    from quadilc.plant.dynamics import paper_plant
+
+    ctl, rec = _flown_record()
+    blocks = ctl.linearize(rec)
+    monkeypatch.setattr(lifted, "CARRIED_STATE", np.array([-1]))  # not the cascade's layout
+    whole_step = ctl.linearize(rec)
+    scale = np.abs(whole_step.a).max()
+    np.testing.assert_allclose(blocks.a, whole_step.a, rtol=0, atol=1e-5 * scale)
+    np.testing.assert_allclose(blocks.b, whole_step.b, rtol=0, atol=1e-5 * np.abs(blocks.b).max())
+    fb = ctl.feedback
+    plant = paper_plant(replace(fb.model, motor_time_constant=0.0))
+    d_zero = np.zeros((21, 6))
+    exact, differenced = np.empty((12, 16)), np.empty((12, 16))
+    for k in (0, rec.steps // 2, rec.steps - 1):
+        u = rec.commands[k]
+        lifted._paper_jacobian(plant, rec.states[k], u, fb.model.max_rotor_thrust, 0.001, 10,
+                               exact)
+        lifted._plant_jacobian_fd(plant, rec.states[k], u, fb.model.max_rotor_thrust, 0.001, 10,
+                                  d_zero, differenced)
+        np.testing.assert_allclose(exact, differenced, rtol=0, atol=1e-6 * np.abs(exact).max())
