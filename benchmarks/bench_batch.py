@@ -3,14 +3,16 @@
 Paper lemniscate, 100 Hz control, 1 kHz RK4, the paper's disturbance plus a Dryden gust
 (1 m/s, drawn per trial, so every rollout differs). ``--rollouts`` trials (default 1,000) in
 jobs of 10 trials (each job builds its own controller in its worker) on ``--workers``
-processes; the wall time includes starting the workers and collecting every result. The
+threads (``simulate_batch``'s default pool; ``--pool processes`` for worker processes); the
+wall time includes starting the workers and collecting every result. The
 peer, interleaved: the same kind of jobs flown in this process (``workers=1``), on a quarter of
 the rollouts, scaled to the full count. Parallel efficiency = serial time / (workers × parallel
 time); the CPU time of all processes beside it (serial CPU / parallel CPU bounds the efficiency
 the pool's own overhead allows on idle cores). One result is checked bit for bit against
 ``run_trial``.
 
-``python benchmarks/bench_batch.py [--rollouts N] [--workers W] [--repeats N] [--json PATH]``
+``python benchmarks/bench_batch.py [--rollouts N] [--workers W] [--pool threads|processes]
+[--repeats N] [--json PATH]``
 """
 
 from __future__ import annotations
@@ -43,7 +45,9 @@ def jobs_for(scenario: Scenario, factory: ControllerFactory, trials: range) -> l
 def main(argv: list[str] | None = None) -> int:
     p = parser(__doc__.splitlines()[0], 2)
     p.add_argument("--rollouts", type=int, default=1_000, help="trials (default 1000)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--workers", type=int, default=2, help="workers (default 2)")
+    p.add_argument("--pool", choices=("threads", "processes"), default="threads",
+                   help="what the workers are (default threads)")
     args = p.parse_args(argv)
     repeats = positive_repeats(args.repeats)
     if args.rollouts < 4 or args.workers < 2:
@@ -65,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for _ in range(repeats):
         c0, t0 = os.times(), time.perf_counter()
-        results = [r for rs in simulate_batch(full, workers=args.workers) for r in rs]
+        batch = simulate_batch(full, workers=args.workers, pool=args.pool)
+        results = [r for rs in batch for r in rs]
         par.append(time.perf_counter() - t0)
         c1 = os.times()
         cpu_par.append(c1.user + c1.system + c1.children_user + c1.children_system
@@ -83,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     rmse = np.array([r.rmse_3d() for r in results])
     print(f"== batch: {args.rollouts} rollouts of a 20 s 'mpc' lemniscate trial (paper "
           f"disturbance + Dryden gust), jobs of {PER_JOB} ==")
-    print(f"  simulate_batch, {args.workers} workers   {tp.text(1, 's')}  "
+    print(f"  simulate_batch, {args.workers} {args.pool}   {tp.text(1, 's')}  "
           f"({args.rollouts / tp.median:.1f} rollouts/s; target <= 10 s)")
     print(f"  simulate_batch, in this process {ts.text(1, 's')}  (a quarter, scaled; "
           f"{args.rollouts / ts.median:.1f} rollouts/s)")
@@ -96,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  completed {completed}/{args.rollouts}; 3-D RMSE median "
           f"{1e3 * float(np.median(rmse)):.2f} mm; trial 0 bit-identical to run_trial: "
           f"{identical}")
-    write_json(args.json, {"rollouts": args.rollouts, "workers": args.workers,
+    write_json(args.json, {"rollouts": args.rollouts, "workers": args.workers, "pool": args.pool,
                            "parallel_s": tp.summary(), "serial_s": ts.summary(),
                            "efficiency": {"median": float(np.median(eff)), "min": min(eff),
                                           "max": max(eff)},
