@@ -49,6 +49,9 @@ from quadilc.control.cascade import (
     OUTPUT_MOMENTS,
     CascadeData,
     _wrap,
+    attitude_limits_at,
+    braking_guard,
+    guarded_vertical_force,
 )
 from quadilc.control.loop_laws import AXIS_SLOTS, law_command, law_estimate, law_predict
 from quadilc.plant.dynamics import PaperPlant, paper_plant
@@ -339,9 +342,11 @@ def _matmul_add(a, b, out):  # type: ignore[no-untyped-def]
 @numba.njit(cache=True, nogil=True)
 def _axis_command(law, c, cs, cs0, base, k, ax, inp, att, correct, out):  # type: ignore[no-untyped-def]
     """One axis law's estimate and command exactly as the cascade's step runs them, from the
-    recorded slots ``cs0`` with the carried slots replaced by ``inp[−3:]``. Position axis
-    (``att`` False): ``inp`` = [position, rate, 3 slots]; attitude axis: [angle, rate,
-    commanded angle, 3 slots]. ``out`` = [the unclipped command, the axis's four slots]."""
+    recorded slots ``cs0`` with the carried slots replaced by ``inp``'s. Position axis
+    (``att`` False): ``inp`` = [position, rate, 3 slots], ``out[0]`` the unclipped command;
+    attitude axis: [angle, rate, commanded angle, 3 slots, thrust (read with a dynamic
+    authority only)], ``out[0]`` the command after the braking guard and the limits. Then
+    ``out[1:]`` = the axis's four slots."""
     for i in range(4):
         cs[base + i] = cs0[base + i]
     tb = c.tables
@@ -350,11 +355,17 @@ def _axis_command(law, c, cs, cs0, base, k, ax, inp, att, correct, out):  # type
         cs[base + i] = inp[off + i]
     if att:
         lim = c.attitude_limits[ax]
+        cmd_lim = lim
+        if c.dynamic_authority[0] > 0.0:
+            cmd_lim = attitude_limits_at(c, inp[6])[ax]
         err = _wrap(inp[0] - inp[2])
         err_rate = inp[1] - tb.attitude[k, 3 + ax]
         if correct:
             law_estimate(law, cs, base, inp[0], inp[1], lim)
-        a, _ = law_command(law, cs, base, k, err, err_rate, tb.attitude, 6 + ax, lim)
+        a, _ = law_command(law, cs, base, k, err, err_rate, tb.attitude, 6 + ax, cmd_lim)
+        if ax < 2:
+            a = braking_guard(a, inp[0], inp[1], c.brake_angle, c.brake_gains)
+        a = min(cmd_lim[1], max(cmd_lim[0], a))
     else:
         lim = c.position_limits[ax]
         err = inp[0] - tb.position[k, ax]
@@ -382,9 +393,9 @@ def _axis_predict(law, cs, base, inp, out):  # type: ignore[no-untyped-def]
 def _axis_blocks(law, c, cs, cs0, base, k, ax, cmd_in, att, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
     """The axis command's base value ``cmd_out`` and its partial derivatives ``d_cmd``
     (5, inputs) by finite differences of :func:`_axis_command`."""
-    n_in = 6 if att else 5
+    n_in = (7 if c.dynamic_authority[0] > 0.0 else 6) if att else 5
     _axis_command(law, c, cs, cs0, base, k, ax, cmd_in, att, correct, cmd_out)
-    inp = np.empty(6)
+    inp = np.empty(7)
     out = np.empty(5)
     for j in range(n_in):
         for i in range(n_in):
@@ -415,13 +426,18 @@ def _predict_blocks(law, cs, base, pred_in, d_pred):  # type: ignore[no-untyped-
 
 @numba.njit(cache=True, nogil=True)
 def _invert(c, k, a_cmd, out):  # type: ignore[no-untyped-def]
-    """The cascade's exact inversion: ``out`` = [thrust, commanded roll, commanded pitch]."""
+    """The cascade's exact inversion with its tilt guard: ``out`` = [thrust, commanded roll,
+    commanded pitch, the vertical acceleration commanded after the guard]."""
     mass, g = c.mass, c.gravity
     psi_d = c.tables.attitude[k, 2]
     fx, fy, fz = mass * a_cmd[0], mass * a_cmd[1], mass * (a_cmd[2] + g)
+    out[3] = a_cmd[2]
+    fz_guarded = guarded_vertical_force(fz, math.sqrt(fx * fx + fy * fy), c.tilt_guard_cot,
+                                        mass * g)
+    if fz_guarded != fz:
+        fz = fz_guarded
+        out[3] = fz / mass - g
     thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if fz < 0.0 and c.min_rotor_thrust < 0.0:
-        thrust = -thrust
     nx, ny, nz = fx / thrust, fy / thrust, fz / thrust
     sp, cp = math.sin(psi_d), math.cos(psi_d)
     tilt = c.max_tilt
@@ -463,13 +479,14 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
     ix, iy, iz, arm, g = c.Ix, c.Iy, c.Iz, c.arm_length, c.gravity
     p_r, q_r, r_r = x0[9], x0[10], x0[11]
     # ---- position loop: command and its partials; the gradient of each input
-    cmd_in = np.empty(6)
+    dynamic = c.dynamic_authority[0] > 0.0
+    cmd_in = np.empty(7)
     pos_cmd = np.empty((3, 5))
-    d_pos = np.zeros((3, 5, 6))
+    d_pos = np.zeros((3, 5, 7))
     a_cmd = np.empty(3)
     g_acmd = np.zeros((3, nz))
     g_pos_post = np.zeros((3, 4, nz))  # the slots after the command
-    rows = np.zeros((6, nz))
+    rows = np.zeros((7, nz))
     for ax in range(3):
         base = CS_POS + AXIS_SLOTS * ax
         cmd_in[0] = x0[ax]
@@ -497,24 +514,27 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
                 _axpy(d_pos[ax, 0, i], rows[i], g_acmd[ax])
             g_acmd[ax, n + ax] += 1.0
     # ---- inversion
-    inv = np.empty(3)
+    inv = np.empty(4)
     _invert(c, k, a_cmd, inv)
     out = np.empty(4)
     pert = np.empty(3)
-    d_inv = np.empty((3, 3))
+    d_inv = np.empty((4, 3))
     for j in range(3):
         for i in range(3):
             pert[i] = a_cmd[i]
         h = _fd_step(pert[j])
         pert[j] += h
         _invert(c, k, pert, out)
-        for i in range(3):
+        for i in range(4):
             d_inv[i, j] = (out[i] - inv[i]) / h
-    g_inv = np.zeros((3, nz))
+    g_inv = np.zeros((4, nz))
     _matmul_add(d_inv, g_acmd, g_inv)
+    # the predictions see the vertical command after the tilt guard
+    a_cmd[2] = inv[3]
+    g_acmd[2, :] = g_inv[3]
     # ---- attitude loop
     att_cmd = np.empty((3, 5))
-    d_att = np.zeros((3, 5, 6))
+    d_att = np.zeros((3, 5, 7))
     alpha = np.empty(3)
     g_alpha = np.zeros((3, nz))
     g_att_post = np.zeros((3, 4, nz))
@@ -525,6 +545,7 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
         cmd_in[2] = inv[1 + ax] if ax < 2 else c.tables.attitude[k, 2]
         for i in range(3):
             cmd_in[3 + i] = cs0[base + i]
+        cmd_in[6] = inv[0]
         _axis_blocks(att_law, c, cs, cs0, base, k, ax, cmd_in, True, correct, att_cmd[ax],
                      d_att[ax])
         rows[:, :] = 0.0
@@ -536,16 +557,20 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
             col = slot_of[base + s]
             if col >= 0:
                 rows[3 + s, col] = 1.0
+        n_in = 6
+        if dynamic:
+            rows[6, :] = g_inv[0]
+            n_in = 7
         for o in range(4):
-            for i in range(6):
+            for i in range(n_in):
                 if d_att[ax, 1 + o, i] != 0.0:
                     _axpy(d_att[ax, 1 + o, i], rows[i], g_att_post[ax, o])
-        lim = c.attitude_limits[ax]
-        al = att_cmd[ax, 0]
-        alpha[ax] = min(lim[1], max(lim[0], al))
-        if lim[0] < al < lim[1]:
-            for i in range(6):
-                _axpy(d_att[ax, 0, i], rows[i], g_alpha[ax])
+        for i in range(n_in):
+            _axpy(d_att[ax, 0, i], rows[i], g_alpha[ax])
+        alpha[ax] = att_cmd[ax, 0]
+        if c.moment_feedforward:
+            alpha[ax] += ff0[3 + ax]
+            g_alpha[ax, n + 3 + ax] += 1.0
     # ---- moments and allocation
     mom_in = np.empty(7)
     mom_in[0] = inv[0]
