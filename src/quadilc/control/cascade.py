@@ -35,7 +35,7 @@ from quadilc.control.loop_laws import (
 )
 from quadilc.control.tables import ReferenceTables
 from quadilc.plant.mixer import allocate_with_priority
-from quadilc.plant.rotations import body_rates
+from quadilc.plant.rotations import body_rates, rotation_zyx
 
 #: What the cascade emits: the paper's input, thrust + body-rate setpoints, or thrust +
 #: attitude setpoints (for an autopilot's inner loop, :mod:`quadilc.sim.autopilot`).
@@ -80,6 +80,14 @@ class CascadeData(NamedTuple):
         moment_feedforward: the feedforward has 6 channels; the last three (rad/s², roll,
             pitch, yaw) are added to the attitude loop's command after its limits, so a
             learner reaches the moments where the attitude loop's authority is what limits.
+        invert_at_measured_yaw: invert the thrust direction at the measured yaw (else the
+            reference's).
+        yaw_rate_budget: bound on |yaw-rate setpoint − measured body yaw rate|, rad/s
+            (rates output; inf: none).
+        attitude_lead: lead time of the attitude setpoints, s (attitude output).
+        drag: (3,) the model's body-frame linear drag per unit mass, ``diag(d_x, d_y, d_z)``
+            in 1/s (Faessler, Franchi & Scaramuzza 2018: ``a_drag = −R D Rᵀ v``), at hover
+            thrust; zeros for no drag model (:func:`drag_compensation`).
     """
 
     position: object
@@ -105,6 +113,10 @@ class CascadeData(NamedTuple):
     brake_gains: tuple[float, float]
     moment_feedforward: bool
     dynamic_authority: tuple[float, float]
+    drag: np.ndarray
+    invert_at_measured_yaw: bool
+    yaw_rate_budget: float
+    attitude_lead: float
 
 
 @numba.njit(cache=True, inline="always")
@@ -160,11 +172,15 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         a, law_flags = law_command(pos_law, cs, base, k, err, err_rate, tb.acceleration, ax,
                                    pos_lim[ax])
         flags |= law_flags
-        a = a + ff[ax]
-        a_cmd[ax] = min(pos_lim[ax, 1], max(pos_lim[ax, 0], a))
+        a_cmd[ax] = a + ff[ax]
+    drag = drag_compensation(c, k, x, a_cmd)
+    for ax in range(3):
+        a_cmd[ax] = min(pos_lim[ax, 1], max(pos_lim[ax, 0], a_cmd[ax]))
 
-    # ---- exact inversion of the force equations at the reference yaw
+    # ---- exact inversion of the force equations at the reference yaw, or at the heading
+    # the vehicle has (then a yaw error rotates no thrust away from where it is wanted)
     psi_d = tb.attitude[k, 2]
+    psi_inv = _inversion_yaw(c, psi_d, x[5])
     fx, fy, fz = mass * a_cmd[0], mass * a_cmd[1], mass * (a_cmd[2] + g)
     # the tilt guard: the body z axis stays short of horizontal, whatever the actuators
     fz_guarded = guarded_vertical_force(fz, math.sqrt(fx * fx + fy * fy), c.tilt_guard_cot,
@@ -174,7 +190,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         a_cmd[2] = fz / mass - g  # what is commanded, for the one-step predictions
     thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
     nx, ny, nz = fx / thrust, fy / thrust, fz / thrust
-    sp, cp = math.sin(psi_d), math.cos(psi_d)
+    sp, cp = math.sin(psi_inv), math.cos(psi_inv)
     tilt = c.max_tilt
     angle_cmd = np.empty(3)
     angle_cmd[0] = min(tilt, max(-tilt, math.asin(min(1.0, max(-1.0, nx * sp - ny * cp)))))
@@ -182,7 +198,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     angle_cmd[2] = psi_d
     if c.output != OUTPUT_MOMENTS:
         _setpoints(c, k, x, angle_cmd, thrust, u_out)
-        _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust)
+        _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust, drag)
         cs[CS_STARTED] = 1.0
         cs[CS_SATURATED] = 0.0
         return flags
@@ -222,7 +238,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         flags |= FLAG_SATURATED
 
     # ---- one-step predictions for the next correction, with what was actually commanded
-    _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust)
+    _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust, drag)
     applied = np.empty(3)
     applied[0] = (u_out[1] * arm + (iy - iz) * q_r * r_r) / ix
     applied[1] = (u_out[2] * arm + (iz - ix) * p_r * r_r) / iy
@@ -299,10 +315,45 @@ def guarded_vertical_force(fz, fh, cot_guard, weight):  # type: ignore[no-untype
 
 
 @numba.njit(cache=True, inline="always")
-def _predict_position(pos_law, g, cs, x, a_cmd, scale):  # type: ignore[no-untyped-def]
-    # the thrust actually commanded, after the limits, scales the whole force
+def _inversion_yaw(c, psi_ref, psi_meas):  # type: ignore[no-untyped-def]
+    """The yaw at which the thrust direction is inverted into roll and pitch: the measured
+    yaw (``c.invert_at_measured_yaw``), else the reference's."""
+    return psi_meas if c.invert_at_measured_yaw else psi_ref
+
+
+@numba.njit(cache=True)
+def drag_compensation(c, k, x, a_cmd):  # type: ignore[no-untyped-def]
+    """Add to the thrust acceleration ``a_cmd`` (3,) (m/s², world) what the model's drag
+    takes away, ``R D Rᵀ v`` at the measured attitude ``R`` and the reference velocity, and
+    return that (3,).
+
+    The reference velocity, not the measured one, so that the compensation is feedforward
+    and adds no negative damping to the loop. The one-step prediction subtracts it again
+    (the model's drag), so the disturbance estimate corrects only what the model misses.
+    """
+    d = c.drag
+    out = np.zeros(3)
+    if d[0] == 0.0 and d[1] == 0.0 and d[2] == 0.0:
+        return out
+    r = np.empty((3, 3))
+    rotation_zyx(x[3], x[4], x[5], r)
+    v = c.tables.velocity[k]
+    for i in range(3):
+        vb = r[0, i] * v[0] + r[1, i] * v[1] + r[2, i] * v[2]
+        for j in range(3):
+            out[j] += r[j, i] * d[i] * vb
+    for j in range(3):
+        a_cmd[j] += out[j]
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _predict_position(pos_law, g, cs, x, a_cmd, scale, drag):  # type: ignore[no-untyped-def]
+    # the thrust actually commanded, after the limits, scales the whole force; the model's
+    # drag takes back what its compensation added (else the estimate learns the drag too
+    # and it is compensated twice)
     for ax in range(3):
-        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0)
+        a_applied = scale * a_cmd[ax] + ((scale - 1.0) * g if ax == 2 else 0.0) - drag[ax]
         law_predict(pos_law, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
 
 
@@ -311,8 +362,7 @@ def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-de
     """Thrust and attitude (or body-rate) setpoints for an autopilot's inner loop."""
     u_out[0] = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
     if c.output == OUTPUT_ATTITUDE:
-        for i in range(3):
-            u_out[1 + i] = angle_cmd[i]
+        _attitude_setpoint(c, k, angle_cmd, u_out)
         return
     # Euler-rate command: the reference's own attitude motion plus a proportional
     # correction towards the commanded angles, then in body axes
@@ -323,3 +373,41 @@ def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-de
     body_rates(x[3], x[4], rates, body)
     for i in range(3):
         u_out[1 + i] = min(c.max_rate, max(-c.max_rate, body[i]))
+    _yaw_rate_budget(c, x, u_out)
+
+
+@numba.njit(cache=True, inline="always")
+def _attitude_setpoint(c, k, angle_cmd, u_out):  # type: ignore[no-untyped-def]
+    """The attitude setpoint: the commanded angles plus ``c.attitude_lead`` s of the
+    reference's own attitude rate.
+
+    An autopilot's attitude loop follows its setpoint with a lag (about ``1/k_p``, the
+    inverse of its proportional gain); a first-order lead ``η_cmd + τ η̇_ref`` undoes that
+    lag for the reference's motion, which the setpoint alone would always trail. Roll and
+    pitch stay within the tilt bound.
+    """
+    tau = c.attitude_lead
+    tilt = c.max_tilt
+    for i in range(3):
+        a = angle_cmd[i] + tau * c.tables.attitude[k, 3 + i]
+        u_out[1 + i] = min(tilt, max(-tilt, a)) if i < 2 else a
+
+
+@numba.njit(cache=True, inline="always")
+def _yaw_rate_budget(c, x, u_out):  # type: ignore[no-untyped-def]
+    """Keep the body yaw-rate setpoint within ``c.yaw_rate_budget`` rad/s of the measured
+    body yaw rate.
+
+    An autopilot's rate loop asks for a yaw moment in proportion to the yaw-rate error, and
+    the yaw authority (rotor drag) is a small fraction of the roll/pitch one; an autopilot
+    that clips each rotor on its own (RotorPy's ``cmd_ctbr``) then takes roll and pitch away
+    with a saturated yaw. The budget is the yaw acceleration the rotors can give
+    (``attitude_limits``) times a time (``CascadeSettings.yaw_budget_time``): a yaw-rate
+    change the vehicle can make in that time.
+    """
+    b = c.yaw_rate_budget
+    if not b < math.inf:
+        return
+    meas = np.empty(3)
+    body_rates(x[3], x[4], x[9:12], meas)
+    u_out[3] = min(meas[2] + b, max(meas[2] - b, u_out[3]))

@@ -100,6 +100,20 @@ class CascadeSettings:
             "rates" (thrust, body rates) or "attitude" (thrust, Z-Y-X angles).
         rate_gain: proportional attitude gain making the body-rate setpoints, 1/s.
         max_rate: bound on the body-rate setpoints, rad/s.
+        invert_at_measured_yaw: invert the thrust direction into roll and pitch at the
+            measured yaw rather than the reference's.
+        yaw_budget_time: with body-rate setpoints, keep the yaw-rate setpoint within the
+            yaw acceleration the rotors can give (``yaw_authority``) times this time (s) of
+            the measured yaw rate (0: no bound); see the cascade's ``_yaw_rate_budget``.
+            0.1 s is about the time constant of common autopilots' rate loops (P gains near
+            10 1/s), so the yaw moment they ask for stays near the rotors' yaw authority.
+        attitude_lead: with attitude setpoints, the lag (s) of the autopilot's attitude
+            loop that the setpoints lead by (the reference's attitude rate times it). 0.15 s:
+            common autopilots' attitude P gains are 5 to 7 1/s (PX4's default 6.5); on the
+            simulated autopilot (5 1/s) leads of 0.1 to 0.3 s all learn monotonically.
+        drag: body-frame linear drag of the vehicle per unit mass, (d_x, d_y, d_z), 1/s,
+            compensated as feedforward (zeros: none; :func:`drag_from_vehicle` reads it from
+            a rigid-body vehicle description).
     """
 
     position: LoopLaw
@@ -116,12 +130,24 @@ class CascadeSettings:
     output: str = "moments"
     rate_gain: float = 5.0
     max_rate: float = 3.0
+    drag: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    invert_at_measured_yaw: bool = False
+    yaw_budget_time: float = 0.1
+    attitude_lead: float = 0.15
 
     def __post_init__(self) -> None:
+        drag = np.asarray(self.drag, dtype=float)
+        if drag.shape != (3,) or not np.all(np.isfinite(drag)) or np.any(drag < 0.0):
+            raise ValueError(f"drag: expected three finite values >= 0, got {self.drag!r}")
+        object.__setattr__(self, "drag", tuple(map(float, drag)))
         if self.output not in OUTPUTS:
             raise ValueError(f"output: expected one of {', '.join(OUTPUTS)}, "
                              f"got {self.output!r}")
         positive("rate_gain", self.rate_gain)
+        for name in ("yaw_budget_time", "attitude_lead"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
         if self.moment_feedforward and self.output != "moments":
             raise ValueError("moment_feedforward: needs output 'moments' (the setpoint outputs "
                              "leave the moments to an inner loop)")
@@ -169,7 +195,10 @@ class CascadeSettings:
                         if self.adapt_bandwidth else None),
             bool(self.moment_feedforward),
             (float(self.attitude_authority), float(self.yaw_authority))
-            if self.dynamic_authority and model.has_rotor_limits else (0.0, 0.0))
+            if self.dynamic_authority and model.has_rotor_limits else (0.0, 0.0),
+            np.array(self.drag), bool(self.invert_at_measured_yaw),
+            float(att_lim[2, 1] * self.yaw_budget_time) if self.yaw_budget_time > 0.0
+            else math.inf, float(self.attitude_lead))
         return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE,
                            6 if self.moment_feedforward else 3)
 
@@ -332,3 +361,20 @@ def command_limits(model: QuadrotorParams, s: CascadeSettings
     att = np.array([[-roll / model.Ix, roll / model.Ix], [-roll / model.Iy, roll / model.Iy],
                     [-yaw, yaw]])
     return pos, att
+
+
+def drag_from_vehicle(vehicle: Any) -> tuple[float, float, float]:
+    """Body-frame linear drag per unit mass (d_x, d_y, d_z), 1/s, of a vehicle description.
+
+    For a rigid-body description (:class:`~quadilc.plant.rigid_body.RigidBodyParams`, which
+    RotorPy's vehicle files convert to): the rotor drag ``−Ω_i diag(k_d, k_d, k_z) v`` of
+    all four rotors at hover speed, ``4 Ω_hover (k_d, k_d, k_z) / m`` (the linear model of
+    Faessler, Franchi & Scaramuzza 2018). A description without drag coefficients (the paper
+    model) gives zeros.
+    """
+    k_d = float(getattr(vehicle, "rotor_drag_coefficient", 0.0))
+    k_z = float(getattr(vehicle, "induced_inflow_coefficient", 0.0))
+    if k_d == 0.0 and k_z == 0.0:
+        return (0.0, 0.0, 0.0)
+    scale = 4.0 * float(vehicle.hover_rotor_speed) / float(vehicle.mass)
+    return (scale * k_d, scale * k_d, scale * k_z)

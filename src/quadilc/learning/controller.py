@@ -26,9 +26,11 @@ from quadilc.control.base import (
 )
 from quadilc.control.controllers import FeedbackController
 from quadilc.learning import inner_loop
+from quadilc.learning.identification import IdentificationSettings, VehicleEstimate, identify
 from quadilc.learning.laws import LawMemory, LearningLaw, LearningStep, TrialRecord
 from quadilc.learning.lifted import LTVModel, linearize_closed_loop
 from quadilc.plant.dynamics import paper_plant
+from quadilc.plant.params import QuadrotorParams
 
 
 @dataclass(frozen=True)
@@ -36,8 +38,9 @@ class SafetySettings:
     """The learning safety monitor.
 
     Attributes:
-        growth_limit: a trial whose 3-D RMSE exceeds ``growth_limit`` × the best trial's
-            is rejected: the memory rolls back to the best trial's and the gain is scaled.
+        growth_limit: a trial whose 3-D RMSE exceeds ``growth_limit`` × that of the trial
+            it is compared with is rejected: the memory rolls back to that trial's and the
+            gain is scaled.
         gain_reduction: factor applied to the learning gain at each rollback.
         max_feedforward: bound on each component of the learned acceleration, m/s², for
             the nominal loops; it scales with the feedback's commands (s² for loops made s
@@ -45,6 +48,11 @@ class SafetySettings:
         enabled: the monitor's rollback (the bound on the feedforward always applies).
         learn_partial: learn from a trial that ended early (a safety stop) over the part that
             was flown, so the usable horizon grows trial by trial (safe learning).
+        compare: "previous": with the last accepted trial; a rollback restores its
+            feedforward, and the trial that flies it again is learned from whatever it shows
+            (if it is no better, the vehicle changed, not the learning), so a vehicle that
+            drifts (a sagging battery) or a lucky trial under gusts or noise does not lock
+            learning out; "best": with the best trial so far, every trial.
     """
 
     growth_limit: float = 1.2
@@ -52,8 +60,11 @@ class SafetySettings:
     max_feedforward: float = 5.0
     enabled: bool = True
     learn_partial: bool = True
+    compare: str = "previous"
 
     def __post_init__(self) -> None:
+        if self.compare not in ("previous", "best"):
+            raise ValueError(f"compare: expected 'previous' or 'best', got {self.compare!r}")
         if positive("growth_limit", self.growth_limit) < 1.0:
             raise ValueError(f"growth_limit: must be >= 1, got {self.growth_limit}")
         g = positive("gain_reduction", self.gain_reduction)
@@ -87,11 +98,19 @@ class LearningController:
             feedback controller's own length).
         name: registry name.
         safety: the safety monitor's settings.
+        identification: identify the vehicle from each trial and linearize the learning's
+            lifted model about it (:mod:`quadilc.learning.identification`); None: about
+            the feedback's own model.
     """
 
     def __init__(self, feedback: FeedbackController, law: LearningLaw, steps: int,
-                 name: str = "ilc", safety: SafetySettings | None = None):
+                 name: str = "ilc", safety: SafetySettings | None = None,
+                 identification: IdentificationSettings | None = None):
         self.feedback = feedback
+        #: the vehicle model the controller was built with (the feedback's own model may be
+        #: re-identified between trials: ``identification.feedback``)
+        self.nominal_model = feedback.model
+        self.nominal_tables = feedback.tables  # what a saved memory is fingerprinted by
         self.law = law
         self.name = name
         self.steps = positive_int("steps", steps)
@@ -102,6 +121,9 @@ class LearningController:
         self.control_period = feedback.control_period
         self.feedforward_size = feedback.feedforward_size
         self.safety = safety if safety is not None else SafetySettings()
+        self.identification = identification
+        #: the vehicle identified from the last trial linearized (None: none yet, or off)
+        self.identified: VehicleEstimate | None = None
         self._feedforward_bound = self.safety.max_feedforward * _command_scale(feedback)
         self.feedforward = np.zeros((steps, self.feedforward_size))
         self.events: list[LearningEvent] = []
@@ -112,6 +134,7 @@ class LearningController:
         self._previous: TrialRecord | None = None
         self._constraint_activity: float | None = None
         self._best: tuple[float, np.ndarray] | None = None
+        self._retried = False  # the trial being flown retries a rolled-back feedforward
         self._diag = ControlDiagnostics()
         self._clock = TrialClock(self.control_period, self.steps)
         self._allocate()
@@ -152,12 +175,29 @@ class LearningController:
         else:
             rmse = record.rmse
             best = self._best
-            if (self.safety.enabled and best is not None
+            retried = self._retried
+            self._retried = False
+            if (self.safety.enabled and best is not None and not retried
                     and rmse > self.safety.growth_limit * best[0]):
                 rolled_back = self._roll_back()
+                if rolled_back and self.safety.compare == "previous":
+                    # the restored feedforward is flown once and that trial is learned from
+                    # whatever it shows: if it is no better, the vehicle changed (a battery
+                    # sagging), not the learning, and rolling back again would only stop
+                    # learning for good (as would one lucky trial under gusts or noise)
+                    self._retried = True
+                if self._remodel(record):  # what the vehicle is holds, rejected or not
+                    self.memory = LawMemory()
+                    self._previous = None
+            elif self._remodel(record):
+                # the loop changed: learning starts afresh on it from the next trial
+                self._best = (rmse, self.feedforward.copy())
+                self.memory = LawMemory()
+                self._previous = None
             else:
                 flown = record.steps
-                if flown == self.steps and (best is None or rmse < best[0]):
+                if flown == self.steps and (best is None or rmse < best[0]
+                                            or self.safety.compare == "previous"):
                     self._best = (rmse, self.feedforward.copy())
                 step = LearningStep(trial, self._gain_scale, self._previous, self.memory,
                                     self.linearize)
@@ -220,17 +260,61 @@ class LearningController:
         """The lifted model of the feedback's closed loop along ``record``.
 
         A feedback controller commanding an autopilot's setpoints is linearized with the
-        inner loop identified from ``record`` (:mod:`quadilc.learning.inner_loop`).
+        inner loop identified from ``record`` (:mod:`quadilc.learning.inner_loop`); one
+        commanding moments, with ``identification`` set, about the vehicle identified from
+        ``record`` (:mod:`quadilc.learning.identification`).
         """
-        plant = None
+        plant: object = None
         mode = getattr(self.feedback.bundle, "output", 0)
-        if mode:
+        if not mode and self.identification is not None:
+            model = self.feedback.model
+            est = identify(record.states, record.commands, self.nominal_model,
+                           self.control_period, self.identification)
+            if est is not None:
+                self.identified = est
+                plant = paper_plant(replace(est.params(model), motor_time_constant=0.0))
+        elif mode:
             a, c = inner_loop.identify(record.states, record.commands, mode,
                                        self.control_period)
             model = replace(self.feedback.model, motor_time_constant=0.0)
             plant = inner_loop.InnerLoopModel(paper_plant(model), mode, a, c)
         return linearize_closed_loop(self.feedback, record.states, record.controller_states,
                                      record.feedforward, plant=plant)
+
+    def _remodel(self, record: TrialRecord) -> bool:
+        """Give the feedback the mass identified from ``record`` (``identification.
+        feedback``) and roll and pitch inertias; True when that changed one of them by more
+        than ``identification.relearn``."""
+        ident = self.identification
+        if ident is None or not ident.feedback or self._setpoints():
+            return False
+        est = identify(record.states, record.commands, self.nominal_model,
+                       self.control_period, ident)
+        current = self.feedback.model
+        if est is None:
+            return False
+        self.identified = est
+        found = est.params(current)
+        # a parameter moves only when it moved by more than the hysteresis from the
+        # feedback's current value (the fit's scatter does not rebuild it every trial)
+        moved = {k: getattr(found, k) for k in ("mass", "Ix", "Iy")
+                 if abs(getattr(found, k) / getattr(current, k) - 1.0) > ident.hysteresis}
+        if not moved:
+            return False
+        self.set_feedback_model(replace(current, **moved))
+        return max(abs(v / getattr(current, k) - 1.0) for k, v in moved.items()) > ident.relearn
+
+    def set_feedback_model(self, model: QuadrotorParams) -> None:
+        """Rebuild the feedback controller on ``model`` (its reference, settings, grid kept)."""
+        fb = self.feedback
+        self.feedback = FeedbackController(fb.reference, model, fb.settings,
+                                           fb.control_period, fb.name,
+                                           fb.steps * fb.control_period)
+        self._feedforward_bound = self.safety.max_feedforward * _command_scale(self.feedback)
+
+    def _setpoints(self) -> bool:
+        """The feedback commands an autopilot's setpoints (not the paper's inputs)."""
+        return bool(getattr(self.feedback.bundle, "output", 0))
 
     def _roll_back(self) -> bool:
         if not self.safety.enabled or self._best is None:

@@ -1,10 +1,11 @@
 """Learning that persists: a learning controller's memory saved to a file and loaded back.
 
 The file (NumPy ``.npz``) holds everything that crosses trials (the learned feedforward,
-the best trial and its feedforward, the safety monitor's gain scale, the trial count, the
-last record a law compares with, and the law's own memory: its lifted model and a
-cross-trial filter's estimate) and its provenance: the quadilc version, the controller and
-law, the reference, control period and trial length, the controller's model of the vehicle,
+the trial the safety monitor compares with and its feedforward, the monitor's gain scale,
+the trial count, the last record a law compares with, the law's own memory: its lifted
+model, a cross-trial filter's estimate and a trust-region step's state; and the vehicle
+identified last) and its provenance: the quadilc version, the controller and law, the
+reference, control period and trial length, the controller's model of the vehicle,
 and a fingerprint of the reference tables and model. Loading into a controller whose
 fingerprint differs is refused with one line saying what differs, so learning is never
 continued on another flight. A file is written whole or not at all, and an existing file
@@ -17,12 +18,14 @@ import hashlib
 import json
 import os
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from quadilc.learning.laws import LawMemory, TrialEstimate, TrialRecord
+from quadilc.learning.identification import VehicleEstimate
+from quadilc.learning.laws import LawMemory, StepState, TrialEstimate, TrialRecord
 from quadilc.learning.lifted import LTVModel
 
 if TYPE_CHECKING:
@@ -37,14 +40,15 @@ def provenance(ctl: LearningController) -> dict[str, Any]:
 
     fb = ctl.feedback
     h = hashlib.sha256()
-    for table in fb.tables:
+    for table in getattr(ctl, "nominal_tables", fb.tables):
         h.update(np.ascontiguousarray(table[:ctl.steps]).tobytes())
-    h.update(repr(fb.model).encode())
+    nominal = getattr(ctl, "nominal_model", fb.model)
+    h.update(repr(nominal).encode())
     h.update(repr(ctl.law).encode())
     return {"format": FORMAT, "quadilc": __version__, "controller": ctl.name,
             "feedback": fb.name, "law": repr(ctl.law), "reference": repr(fb.reference),
             "control_period": fb.control_period, "steps": ctl.steps,
-            "model": repr(fb.model), "fingerprint": h.hexdigest()}
+            "model": repr(nominal), "fingerprint": h.hexdigest()}
 
 
 def _is_memory(path: Path) -> bool:
@@ -66,7 +70,11 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
                                   "refusing to overwrite it")
     arrays: dict[str, Any] = {"provenance": np.array(json.dumps(provenance(ctl))),
                               "feedforward": ctl.feedforward,
-                              "scalars": np.array([ctl._gain_scale, ctl._trial])}
+                              "scalars": np.array([ctl._gain_scale, ctl._trial]),
+                              "retried": np.array(ctl._retried),
+                              "feedback_model": np.array([ctl.feedback.model.mass,
+                                                          ctl.feedback.model.Ix,
+                                                          ctl.feedback.model.Iy])}
     if ctl._best is not None:
         arrays["best_rmse"] = np.array(ctl._best[0])
         arrays["best_feedforward"] = ctl._best[1]
@@ -83,6 +91,12 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
         arrays["estimate_error"] = est.error
         arrays["estimate_change"] = est.predicted_change
         arrays["estimate_scalars"] = np.array([est.variance, est.gain])
+    if mem.step is not None:
+        arrays["step_state"] = np.array([mem.step.gain, mem.step.before, mem.step.predicted])
+    ident = ctl.identified
+    if ident is not None:
+        arrays["identified"] = np.array([ident.mass, *ident.inertia, ident.mass_std,
+                                         ident.residual, ident.samples])
     dest.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent)
     try:
@@ -117,8 +131,14 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
             raise ValueError(f"memory: {src} was learned with {key} = {prov.get(key)!r}; this "
                              f"controller has {here[key]!r}")
     ctl.feedforward = np.array(data["feedforward"], dtype=float)
+    if "feedback_model" in data:
+        mass, ix, iy = (float(v) for v in data["feedback_model"])
+        fbm = ctl.feedback.model
+        if (mass, ix, iy) != (fbm.mass, fbm.Ix, fbm.Iy):
+            ctl.set_feedback_model(replace(fbm, mass=mass, Ix=ix, Iy=iy))
     ctl._gain_scale = float(data["scalars"][0])
     ctl._trial = int(data["scalars"][1])
+    ctl._retried = bool(data["retried"]) if "retried" in data else False
     ctl._best = ((float(data["best_rmse"]), np.array(data["best_feedforward"]))
                  if "best_rmse" in data else None)
     ctl._previous = None
@@ -134,5 +154,10 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
         var, gain = data["estimate_scalars"]
         estimate = TrialEstimate(data["estimate_error"], float(var), data["estimate_change"],
                                  float(gain))
-    ctl.memory = LawMemory(model, estimate)
+    step = StepState(*(float(v) for v in data["step_state"])) if "step_state" in data else None
+    ctl.memory = LawMemory(model, estimate, step)
+    ctl.identified = None
+    if "identified" in data:
+        v = [float(x) for x in data["identified"]]
+        ctl.identified = VehicleEstimate(v[0], (v[1], v[2], v[3]), v[4], v[5], int(v[6]))
     return prov
