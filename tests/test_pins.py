@@ -1,9 +1,10 @@
 """Every shipped scenario still flies to its pinned figures (tests/pins/pin_configs.py).
 
 On the machine kind the pins were taken on the check is bit for bit (a digest of the logged
-states and inputs); elsewhere BLAS kernels may round differently (different CPU flags pick different OpenBLAS
-kernels), and a learning update amplifies a last-bit difference to about 1e-8 relative by the
-third trial, so RMSEs must agree to 1e-6 there: far below any change of behaviour.
+states and inputs); elsewhere BLAS kernels may round differently (different CPU flags pick
+different OpenBLAS kernels), and a learning update amplifies a last-bit difference to about
+1e-8 relative by the third trial, so RMSEs must agree to 1e-6 there: far below any change
+of behaviour.
 """
 
 import json
