@@ -248,22 +248,26 @@ def _paper_jacobian(p, x0, u_cmd, ceiling, dt, n_sub, tangent):  # type: ignore[
     k = p.yaw_moment_coefficient
     target = np.empty(4)
     forces_from_input(u_cmd[0], u_cmd[1], u_cmd[2], u_cmd[3], k, target)
-    free = np.empty(4)
-    for i in range(4):
-        free[i] = 1.0 if p.min_rotor_thrust < target[i] < ceiling else 0.0
-    clip_rotor_forces(target, p.min_rotor_thrust, ceiling)
+    clipped = target.copy()
+    clip_rotor_forces(clipped, p.min_rotor_thrust, ceiling)
     ua = np.empty(4)
-    _mix(target, k, ua)
+    _mix(clipped, k, ua)
     # the applied input's derivative with respect to the command: mixer . free . inverse
     g = np.zeros((4, 4))
     col = np.empty(4)
     out = np.empty(4)
+    moved = np.empty(4)
     for j in range(4):
+        # the rotor limits' one-sided slope along command j, as finite differences see it
+        h = 1e-6 * max(1.0, abs(u_cmd[j]))
         e = np.zeros(4)
-        e[j] = 1.0
+        e[j] = h
         forces_from_input(e[0], e[1], e[2], e[3], k, col)
         for i in range(4):
-            col[i] *= free[i]
+            moved[i] = target[i] + col[i]
+        clip_rotor_forces(moved, p.min_rotor_thrust, ceiling)
+        for i in range(4):
+            col[i] = (moved[i] - clipped[i]) / h
         _mix(col, k, out)
         for i in range(4):
             g[i, j] = out[i]
@@ -509,10 +513,14 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
         lim = c.position_limits[ax]
         a = pos_cmd[ax, 0] + ff0[ax]
         a_cmd[ax] = min(lim[1], max(lim[0], a))
-        if lim[0] < a < lim[1]:
+        # the clip's one-sided slope, as finite differences of the whole step see it (a
+        # command exactly at its lower bound moves with an increase)
+        h = 1e-6
+        slope = (min(lim[1], max(lim[0], a + h)) - a_cmd[ax]) / h
+        if slope != 0.0:
             for i in range(5):
-                _axpy(d_pos[ax, 0, i], rows[i], g_acmd[ax])
-            g_acmd[ax, n + ax] += 1.0
+                _axpy(slope * d_pos[ax, 0, i], rows[i], g_acmd[ax])
+            g_acmd[ax, n + ax] += slope
     # ---- inversion
     inv = np.empty(4)
     _invert(c, k, a_cmd, inv)
