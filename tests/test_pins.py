@@ -3,8 +3,8 @@
 On the machine kind the pins were taken on the check is bit for bit (a digest of the logged
 states and inputs); elsewhere BLAS kernels may round differently (different CPU flags pick
 different OpenBLAS kernels), and a learning update amplifies a last-bit difference to about
-1e-8 relative by the third trial, so RMSEs must agree to 1e-6 there: far below any change
-of behaviour.
+1e-8 relative by the third trial, so RMSEs must agree to 1e-6 there: far below any change of
+behaviour.
 """
 
 import json
@@ -18,13 +18,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "pins"))
 import pin_configs  # noqa: E402
 
 PINS = json.loads(pin_configs.PINS.read_text())
-TRIALS = 3  # the first trials of each config: feedback and two learning updates
 
 
 @pytest.mark.parametrize("config", pin_configs.shipped(), ids=lambda p: p.stem)
 def test_shipped_config_flies_to_its_pins(config):
     want = PINS[config.stem]
-    got = pin_configs.fly(config, TRIALS)
+    got = pin_configs.fly(config, pin_configs.TRIALS)
     assert set(got) == set(want)
     same_machine = PINS["machine"] == pin_configs.machine()
     rtol = 1e-9 if same_machine else 1e-6
