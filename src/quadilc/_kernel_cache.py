@@ -49,7 +49,22 @@ def configure() -> Path:
     return path
 
 
-def is_warm(path: Path | None = None) -> bool:
-    """True when compiled kernels for this source tree are already cached."""
-    d = cache_dir() if path is None else path
-    return d.is_dir() and any(d.rglob("*.nbi"))
+def _marker(key: str, path: Path | None) -> Path:
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+    return (cache_dir() if path is None else path) / f"warm-{digest}"
+
+
+def is_warm(key: str, path: Path | None = None) -> bool:
+    """True when a command has already compiled the kernel set ``key`` for this source tree.
+
+    Any cached kernel is not enough: a run that compiles others (another plant, a learning
+    controller) would sit still for minutes without a word.
+    """
+    return _marker(key, path).is_file()
+
+
+def mark_warm(key: str, path: Path | None = None) -> None:
+    """Record that the kernel set ``key`` is compiled (after a command flew it)."""
+    marker = _marker(key, path)
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    marker.touch()

@@ -43,12 +43,23 @@ def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def _compile_notice(controllers: tuple[str, ...] | list[str]) -> None:
-    """Say so when the kernels are not compiled yet (the first run sits still meanwhile)."""
+_WARMING: list[str] = []  # kernel sets this command compiles; marked warm when it succeeds
+
+
+def _compile_notice(cfg: ExperimentConfig | None, controllers: Any = ()) -> None:
+    """Say so when an experiment's kernels are not compiled yet (the run sits still
+    meanwhile). Which kernels a run compiles depends on its controllers, plant and command
+    output, so each such set is marked warm on its own once a command has flown it.
+    ``cfg`` None: a sweep, known by its ``controllers`` only."""
     from quadilc._kernel_cache import is_warm
     from quadilc.experiments.registry import LEARNING
 
-    if is_warm():
+    if cfg is not None:
+        controllers = cfg.controllers
+    where = [] if cfg is None else [type(cfg.scenario.params).__name__, cfg.output]
+    key = "-".join([*where, *sorted(controllers)])
+    _WARMING.append(key)
+    if is_warm(key):
         return
     seconds = COMPILE_SECONDS_FEEDBACK + (
         COMPILE_SECONDS_LEARNING if any(c in LEARNING for c in controllers) else 0)
@@ -122,7 +133,7 @@ def _fly(cfg: ExperimentConfig, out: Path | None, review: bool = False,
     progress = None
     saved: dict[str, Any] = {}
     try:
-        _compile_notice(cfg.controllers)
+        _compile_notice(cfg)
         bar = progress = _Progress(cfg.trials * len(cfg.controllers), "trial")
 
         def tick(name: str, t: TrialResult) -> None:
@@ -228,7 +239,7 @@ def _cmd_review(args: argparse.Namespace) -> int:
     from quadilc.experiments.registry import make_controller
 
     cfg = load_config(args.config)
-    _compile_notice(cfg.controllers)
+    _compile_notice(cfg)
     print(format_review(review_config(cfg, make_controller)))
     return 0
 
@@ -268,7 +279,7 @@ def _cmd_compile(args: argparse.Namespace) -> int:
     # two short trials: the feedback kernels fly the first, the learning ones update after it
     short = TimeGrid(0.5, grid.control_period, grid.plant_substeps)
     cfg = replace(cfg, trials=2, scenario=replace(cfg.scenario, grid=short))
-    _compile_notice(cfg.controllers)
+    _compile_notice(cfg)
     start = time.perf_counter()
     run_experiment(cfg)
     print(f"kernels ready in {cache_dir()} ({time.perf_counter() - start:.1f} s)")
@@ -318,7 +329,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     window = int(round(args.window / sc.grid.control_period))
     if window < 2:
         raise ConfigError(f"--window: must cover at least two control periods, got {args.window}")
-    _compile_notice(cfg.controllers)
+    _compile_notice(cfg)
     print(f"Convergence of the learning laws at their first update, lifted model of the closed "
           f"loop flown in trial 1 ({args.window} s window); the last column applies the same "
           f"update to the loop of a vehicle whose mass or inertia differs by 20 %")
@@ -348,7 +359,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from quadilc.experiments.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.sweep)
-    _compile_notice(sorted({t.controller for t in spec.tasks}))
+    _compile_notice(None, {t.controller for t in spec.tasks})
     progress = _Progress(len(spec.tasks), "task")
 
     def done(row: dict[str, Any]) -> None:
@@ -551,7 +562,14 @@ def main(argv: list[str] | None = None) -> int:
         if argv[:1] == ["bench"]:
             return _bench(argv[1:])  # its own parser: ``quadilc bench --help``
         args = build_parser().parse_args(argv)
-        return int(args.func(args))
+        _WARMING.clear()
+        code = int(args.func(args))
+        if code == 0:
+            from quadilc._kernel_cache import mark_warm
+
+            for key in _WARMING:
+                mark_warm(key)
+        return code
     except (ConfigError, ValueError, OSError) as exc:
         print(f"quadilc: error: {exc}", file=sys.stderr)
         return 2

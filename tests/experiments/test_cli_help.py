@@ -66,7 +66,7 @@ def small(tmp_path):
 def test_one_progress_line_per_trial_through_a_pipe(small, capsys, monkeypatch):
     import quadilc._kernel_cache as kc
 
-    monkeypatch.setattr(kc, "is_warm", lambda path=None: True)
+    monkeypatch.setattr(kc, "is_warm", lambda key, path=None: True)
     assert main(["run", str(small)]) == 0
     err = capsys.readouterr().err.splitlines()
     assert [e.split(":")[0] for e in err] == ["pid trial 1/2", "pid trial 2/2",
@@ -90,16 +90,30 @@ def test_a_trial_that_did_not_complete_says_so_in_its_line(tmp_path, capsys):
 def test_compile_notice_only_on_a_cold_cache(small, capsys, monkeypatch):
     import quadilc._kernel_cache as kc
 
-    monkeypatch.setattr(kc, "is_warm", lambda path=None: False)
+    monkeypatch.setattr(kc, "is_warm", lambda key, path=None: False)
     assert main(["run", str(small)]) == 0
     first = capsys.readouterr().err.splitlines()[0]
     assert first == "quadilc: compiling kernels (first run, about 17 s); later runs reuse them"
     small.write_text(small.read_text().replace("'mpc'", "'mpc-ilc'"))
     assert main(["run", str(small)]) == 0
     assert "about 30 s" in capsys.readouterr().err.splitlines()[0]
-    monkeypatch.setattr(kc, "is_warm", lambda path=None: True)
+    monkeypatch.setattr(kc, "is_warm", lambda key, path=None: True)
     assert main(["run", str(small)]) == 0
     assert "compiling" not in capsys.readouterr().err
+
+
+def test_each_set_of_kernels_is_announced_until_a_command_has_flown_it(small, capsys,
+                                                                       monkeypatch, tmp_path):
+    import quadilc._kernel_cache as kc
+
+    monkeypatch.setattr(kc, "cache_dir", lambda: tmp_path / "kernels")
+    assert main(["run", str(small)]) == 0
+    assert "compiling kernels" in capsys.readouterr().err  # nothing marked yet
+    assert main(["run", str(small)]) == 0
+    assert "compiling" not in capsys.readouterr().err
+    small.write_text(small.read_text().replace("'mpc'", "'mpc-ilc'"))  # other kernels
+    assert main(["run", str(small)]) == 0
+    assert "compiling kernels" in capsys.readouterr().err
 
 
 def test_a_terminal_gets_the_bar_not_lines(small, capsys, monkeypatch):
