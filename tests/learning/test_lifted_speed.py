@@ -1,6 +1,7 @@
 """The linearization's speed-ups change nothing: threads give the serial Jacobians bit for bit."""
 
 import numpy as np
+import pytest
 
 from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
@@ -14,10 +15,10 @@ from quadilc.sim.runner import Scenario, run_trial
 P = QuadrotorParams.paper()
 
 
-def _flown_record():
+def _flown_record(name="mpc-ilc", drag=(0.0, 0.0, 0.0)):
     ref = Circle()
     sc = Scenario(P, ref, PaperDisturbance(gains=(0.02,) * 3 + (0.0,) * 3), TimeGrid(3.0, 0.01, 10))
-    ctl = make_controller("mpc-ilc", ref, P, duration=3.0)
+    ctl = make_controller(name, ref, P, duration=3.0, drag=drag)
     assert isinstance(ctl, LearningController)
     run_trial(sc, ctl)
     assert ctl.last_record is not None
@@ -37,14 +38,18 @@ def test_threaded_linearization_is_the_serial_one_bit_for_bit(monkeypatch):
     np.testing.assert_array_equal(threaded.b, serial.b)
 
 
-def test_block_jacobians_are_the_whole_period_differenced(monkeypatch):
+@pytest.mark.parametrize(("name", "drag"), [("mpc-ilc", (0.0, 0.0, 0.0)),
+                                            ("mpc-ilc", (0.45, 0.45, 0.87)),
+                                            ("mpc-ilc-moments", (0.0, 0.0, 0.0))])
+def test_block_jacobians_are_the_whole_period_differenced(monkeypatch, name, drag):
     """The cascade differenced block by block and the paper plant's exact RK4 tangent give the
-    Jacobians of finite differences of the whole controller step and plant period."""
+    Jacobians of finite differences of the whole controller step and plant period, with the
+    cascade's options on (a drag model, the moments' feedforward and dynamic authority)."""
     from dataclasses import replace
 
     from quadilc.plant.dynamics import paper_plant
 
-    ctl, rec = _flown_record()
+    ctl, rec = _flown_record(name, drag)
     blocks = ctl.linearize(rec)
     monkeypatch.setattr(lifted, "CARRIED_STATE", np.array([-1]))  # not the cascade's layout
     whole_step = ctl.linearize(rec)

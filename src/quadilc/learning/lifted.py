@@ -805,7 +805,10 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     slot_of = np.full(cstates.shape[1], -1, dtype=np.int64)
     slot_of[carried] = 12 + np.arange(len(carried))
     bundle = controller.bundle
+    # the blocks cover the cascade's moment output without a drag model and with the
+    # inversion at the reference's yaw; any other option is differenced whole (exact)
     structured = (isinstance(bundle, CascadeData) and bundle.output == OUTPUT_MOMENTS
+                  and not np.any(bundle.drag) and not bundle.invert_at_measured_yaw
                   and cstates.shape[1] == CONTROLLER_STATE_SIZE
                   and np.array_equal(carried, CARRIED_STATE))
     args = (np.ascontiguousarray(states), cstates, np.ascontiguousarray(feedforward), carried,
