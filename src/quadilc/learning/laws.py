@@ -308,7 +308,9 @@ class PaperTanhLaw:
 
     def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
                later: bool = False) -> maps.LiftedLaw:
-        """At the first update (Δe = e of the recorded trial), where the gains are frozen."""
+        """At the first update (Δe = e of the recorded trial), where the gains are frozen.
+
+        Like the update, each input is corrected by its own sample's error: no lead."""
         w = pos.shape[1] // 3
         e = record.error[1:w + 1]
         ed = record.error_rate[1:w + 1]
@@ -317,7 +319,7 @@ class PaperTanhLaw:
         else:
             de = np.diff(record.error[:w + 1], axis=0)
             ded = np.diff(record.error_rate[:w + 1], axis=0)
-        s = maps.shift(w, 1)
+        s = maps.shift(w, 0)
         le = s @ np.diag(self.kp * self.mu * np.tanh(de).reshape(-1))
         lv = s @ np.diag(self.kd * self.mu * np.tanh(ded).reshape(-1))
         return maps.pd_law(w, le, lv, None, record.control_period,
@@ -360,7 +362,9 @@ class SignSafeTanhLaw:
 
     def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
                later: bool = False) -> maps.LiftedLaw:
-        """At the first update (Δe = e of the recorded trial), where the gains are frozen."""
+        """At the first update (Δe = e of the recorded trial), where the gains are frozen.
+
+        Like the update, each input is corrected by its own sample's error: no lead."""
         w = pos.shape[1] // 3
         dt = record.control_period
         s = maps.shift(w, int(round(self.lead_time / dt)))
