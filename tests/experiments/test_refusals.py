@@ -18,11 +18,11 @@ PAPER = (CONFIGS / "paper.toml").read_text()
 RAW = tomllib.loads(PAPER)
 
 
-def _one_line_error(capsys, argv, field):
+def _one_line_error(capsys, argv):
+    """What the CLI printed for ``argv``, which must exit 2 with one line and no traceback."""
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    assert field in err, err
     return err
 
 
@@ -65,9 +65,9 @@ def test_check_and_run_refuse_alike_naming_the_field(tmp_path, capsys, monkeypat
 
     monkeypatch.setattr(runner, "run_experiment", no_flight)
     f = _variant(tmp_path, old, new)
-    checked = _one_line_error(capsys, ["check", str(f)], field)
-    ran = _one_line_error(capsys, ["run", str(f), "--out", str(tmp_path / "out")], field)
-    assert checked == ran
+    checked = _one_line_error(capsys, ["check", str(f)])
+    ran = _one_line_error(capsys, ["run", str(f), "--out", str(tmp_path / "out")])
+    assert field in checked and checked == ran, (checked, ran)
     assert not (tmp_path / "out").exists()
 
 
@@ -77,7 +77,7 @@ def test_the_default_limits_admit_every_shipped_config_and_can_be_raised(tmp_pat
         if "base" not in tomllib.loads(f.read_text()):
             parse_config(tomllib.loads(f.read_text()))
     long = _variant(tmp_path, "duration = 20.0", "duration = 20000.0")
-    _one_line_error(capsys, ["check", str(long)], "limits.max_steps")
+    assert "limits.max_steps" in _one_line_error(capsys, ["check", str(long)])
     raised = _variant(tmp_path, "seed = 0", "seed = 0\n[limits]\nmax_steps = 2000000\n"
                       "max_memory_gb = 1000", "raised.toml")
     raised.write_text(raised.read_text().replace("duration = 20.0", "duration = 20000.0")
@@ -107,7 +107,7 @@ def test_memory_estimate_grows_with_what_drives_it():
 def test_deep_nesting_is_one_line(tmp_path, capsys, text):
     f = tmp_path / "deep.toml"
     f.write_text(text + "\n")
-    _one_line_error(capsys, ["check", str(f)], "nested too deeply")
+    assert "nested too deeply" in _one_line_error(capsys, ["check", str(f)])
 
 
 def test_deep_documents_from_python_are_refused_by_name():
@@ -146,9 +146,9 @@ def test_bad_sweep_settings_are_refused_by_name(tmp_path, capsys, extra, field):
     f = _sweep(tmp_path, extra)
     with pytest.raises(SweepError, match=f"^{field}: "):
         load_sweep(f)
-    _one_line_error(capsys, ["check", str(f)], field)
-    _one_line_error(capsys, ["sweep", str(f), "--out", str(tmp_path / "o"), "--sequential"],
-                    field)
+    assert field in _one_line_error(capsys, ["check", str(f)])
+    assert field in _one_line_error(capsys, ["sweep", str(f), "--out", str(tmp_path / "o"),
+                                             "--sequential"])
     assert not (tmp_path / "o").exists()
 
 
@@ -161,7 +161,7 @@ def test_sweep_tasks_are_held_to_the_same_limits(tmp_path):
 @pytest.mark.parametrize("window", ["inf", "nan", "-1", "0", "1e9"])
 def test_analyze_window_is_checked(tmp_path, capsys, window):
     f = _variant(tmp_path, "duration = 20.0", "duration = 2.0")
-    _one_line_error(capsys, ["analyze", str(f), "--window", window], "--window")
+    assert "--window" in _one_line_error(capsys, ["analyze", str(f), "--window", window])
 
 
 # ---- [experiment] seed seeds every random component that names no seed of its own
@@ -217,6 +217,6 @@ def test_finite_check_names_nested_keys():
 
 def test_reproduce_iterations_are_held_to_the_limits(tmp_path, capsys):
     err = _one_line_error(capsys, ["reproduce", "--iterations", "5000", "--out",
-                                   str(tmp_path / "o")], "--iterations")
-    assert "limits.max_trials" in err
+                                   str(tmp_path / "o")])
+    assert "--iterations" in err and "limits.max_trials" in err, err
     assert not (tmp_path / "o").exists()
