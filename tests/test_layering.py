@@ -44,3 +44,18 @@ def test_a_layer_imports_nothing_above_it(package):
 
 def test_the_check_sees_imports():
     assert "experiments" in imported(SRC / "cli.py")
+
+
+def test_no_function_takes_more_than_ten_parameters():
+    """Kernel inputs travel in bundles (named tuples), not long positional lists."""
+    long = []
+    for path in sorted(SRC.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef):
+                a = node.args
+                names = [*a.posonlyargs, *a.args, *a.kwonlyargs]
+                count = len(names) + (a.vararg is not None) + (a.kwarg is not None)
+                count -= bool(names) and names[0].arg in ("self", "cls")
+                if count > 10:
+                    long.append(f"{path.relative_to(SRC)}:{node.name} ({count})")
+    assert not long, long

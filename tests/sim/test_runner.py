@@ -180,3 +180,20 @@ def test_compiled_and_python_paths_fly_bit_identically():
         assert a.diagnostics == b.diagnostics
     assert np.array_equal(compiled.feedforward, python.inner.feedforward)
     assert np.abs(compiled.feedforward).max() > 0
+
+
+@pytest.mark.parametrize(("built", "message"), [
+    ({"reference": Hover()}, "was built for Hover"),
+    ({"control_period": 0.005}, "runs at 0.005 s"),
+    ({"duration": 1.0}, "was built for 1 s trials"),
+])
+def test_a_controller_built_for_another_flight_is_refused_before_flying(built, message):
+    from quadilc.experiments.registry import make_controller
+
+    spec = {"reference": Lemniscate(), "control_period": 0.01, "duration": 2.0, **built}
+    ctl = make_controller("mpc", spec["reference"], QuadrotorParams.paper(),
+                          spec["control_period"], spec["duration"])
+    sc = Scenario(QuadrotorParams.paper(), Lemniscate(), PaperDisturbance(),
+                  TimeGrid(2.0, 0.01, 10))
+    with pytest.raises(ValueError, match=message):
+        run_trial(sc, ctl)

@@ -112,11 +112,14 @@ def _in_batch_worker() -> bool:
 
 
 @numba.njit(cache=True, nogil=True)
-def _controller_jacobian(ctrl, k, x0, cs0, ff0, carried, x, cs, ff, u, u_base, jac):  # type: ignore[no-untyped-def]
-    """Finite-difference Jacobian of the controller step at sample ``k``: the command (4) and
-    the carried controller state (C) with respect to ``z = [measured state (12), carried
-    state (C), feedforward (F)]``, into ``jac`` (4 + C, 12 + C + F). ``u_base`` receives the
-    unperturbed command; ``x``, ``cs``, ``ff``, ``u`` are work arrays."""
+def _controller_jacobian(ctrl, k, point, carried, work, jac):  # type: ignore[no-untyped-def]
+    """Finite-difference Jacobian of the controller step at sample ``k``, about ``point`` =
+    (measured state (12), controller state, feedforward (F)): the command (4) and the
+    carried controller state (C) with respect to ``z = [measured state, carried state,
+    feedforward]``, into ``jac`` (4 + C, 12 + C + F). ``work`` = (x, cs, ff, u, u_base) work
+    arrays; ``u_base`` receives the unperturbed command."""
+    x0, cs0, ff0 = point
+    x, cs, ff, u, u_base = work
     nc = carried.shape[0]
     n = 12 + nc
     m = ff0.shape[0]
@@ -344,13 +347,14 @@ def _matmul_add(a, b, out):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True, nogil=True)
-def _axis_command(law, c, cs, cs0, base, k, ax, inp, att, correct, out):  # type: ignore[no-untyped-def]
+def _axis_command(law, c, cs, cs0, axis, k, inp, correct, out):  # type: ignore[no-untyped-def]
     """One axis law's estimate and command exactly as the cascade's step runs them, from the
     recorded slots ``cs0`` with the carried slots replaced by ``inp``'s. Position axis
     (``att`` False): ``inp`` = [position, rate, 3 slots], ``out[0]`` the unclipped command;
     attitude axis: [angle, rate, commanded angle, 3 slots, thrust (read with a dynamic
     authority only)], ``out[0]`` the command after the braking guard and the limits. Then
-    ``out[1:]`` = the axis's four slots."""
+    ``out[1:]`` = the axis's four slots. ``axis`` = (its first slot, axis index, attitude?)."""
+    base, ax, att = axis
     for i in range(4):
         cs[base + i] = cs0[base + i]
     tb = c.tables
@@ -394,11 +398,12 @@ def _axis_predict(law, cs, base, inp, out):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True, nogil=True)
-def _axis_blocks(law, c, cs, cs0, base, k, ax, cmd_in, att, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
+def _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
     """The axis command's base value ``cmd_out`` and its partial derivatives ``d_cmd``
     (5, inputs) by finite differences of :func:`_axis_command`."""
+    att = axis[2]
     n_in = (7 if c.dynamic_authority[0] > 0.0 else 6) if att else 5
-    _axis_command(law, c, cs, cs0, base, k, ax, cmd_in, att, correct, cmd_out)
+    _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out)
     inp = np.empty(7)
     out = np.empty(5)
     for j in range(n_in):
@@ -406,7 +411,7 @@ def _axis_blocks(law, c, cs, cs0, base, k, ax, cmd_in, att, correct, cmd_out, d_
             inp[i] = cmd_in[i]
         h = _fd_step(inp[j])
         inp[j] += h
-        _axis_command(law, c, cs, cs0, base, k, ax, inp, att, correct, out)
+        _axis_command(law, c, cs, cs0, axis, k, inp, correct, out)
         for i in range(5):
             d_cmd[i, j] = (out[i] - cmd_out[i]) / h
 
@@ -497,7 +502,7 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
         cmd_in[1] = x0[6 + ax]
         for i in range(3):
             cmd_in[2 + i] = cs0[base + i]
-        _axis_blocks(pos_law, c, cs, cs0, base, k, ax, cmd_in, False, correct, pos_cmd[ax],
+        _axis_blocks(pos_law, c, cs, cs0, (base, ax, False), k, cmd_in, correct, pos_cmd[ax],
                      d_pos[ax])
         rows[:, :] = 0.0
         rows[0, ax] = 1.0
@@ -554,7 +559,7 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
         for i in range(3):
             cmd_in[3 + i] = cs0[base + i]
         cmd_in[6] = inv[0]
-        _axis_blocks(att_law, c, cs, cs0, base, k, ax, cmd_in, True, correct, att_cmd[ax],
+        _axis_blocks(att_law, c, cs, cs0, (base, ax, True), k, cmd_in, correct, att_cmd[ax],
                      d_att[ax])
         rows[:, :] = 0.0
         rows[0, 3 + ax] = 1.0
@@ -678,34 +683,34 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
 _CACHED: dict[str, Any] = {"cache": True}
 
 
-def _step_jacobian(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u, u_base,  # type: ignore[no-untyped-def]
-                   jac):
-    """The controller step's Jacobian (as :func:`_controller_jacobian`): block by block for
-    the cascade when ``structured`` (:func:`_cascade_jacobian`), else by finite differences
-    of the whole step (chosen by numba from the bundle's type)."""
+def _step_jacobian(ctrl, k, point, layout, work, jac):  # type: ignore[no-untyped-def]
+    """The controller step's Jacobian (as :func:`_controller_jacobian`; ``layout`` =
+    (carried, slot_of, structured)): block by block for the cascade when ``structured``
+    (:func:`_cascade_jacobian`), else by finite differences of the whole step (chosen by
+    numba from the bundle's type)."""
     raise NotImplementedError("compiled only")
 
 
 @overload(_step_jacobian, jit_options=_CACHED, strict=False)  # type: ignore[arg-type]
-def _step_jacobian_impl(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u,  # type: ignore[no-untyped-def]
-                        u_base, jac):
+def _step_jacobian_impl(ctrl, k, point, layout, work, jac):  # type: ignore[no-untyped-def]
     if (isinstance(ctrl, types.BaseNamedTuple)
             and getattr(ctrl, "instance_class", None) is CascadeData):
-        def cascade(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u,  # type: ignore[no-untyped-def]
-                    u_base, jac):
+        def cascade(ctrl, k, point, layout, work, jac):  # type: ignore[no-untyped-def]
+            x0, cs0, ff0 = point
+            carried, slot_of, structured = layout
             finite = True
             for i in range(12):
                 if not math.isfinite(x0[i]):
                     finite = False
             if structured and finite:
-                _cascade_jacobian(ctrl, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac)
+                _cascade_jacobian(ctrl, k, x0, cs0, ff0, carried, slot_of, work[1], work[4],
+                                  jac)
             else:
-                _controller_jacobian(ctrl, k, x0, cs0, ff0, carried, x, cs, ff, u, u_base, jac)
+                _controller_jacobian(ctrl, k, point, carried, work, jac)
         return cascade
 
-    def generic(ctrl, k, x0, cs0, ff0, carried, slot_of, structured, x, cs, ff, u,  # type: ignore[no-untyped-def]
-                u_base, jac):
-        _controller_jacobian(ctrl, k, x0, cs0, ff0, carried, x, cs, ff, u, u_base, jac)
+    def generic(ctrl, k, point, layout, work, jac):  # type: ignore[no-untyped-def]
+        _controller_jacobian(ctrl, k, point, layout[0], work, jac)
     return generic
 
 
@@ -734,9 +739,11 @@ def _plant_tangent_impl(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # 
 
 
 @numba.njit(cache=True, nogil=True)
-def _linearize_range(lo, hi, states, cstates, ffs, carried, slot_of, structured, ctrl, plant,  # type: ignore[no-untyped-def]
-                     ceiling, dt, n_sub, a_out, b_out):
-    """The Jacobians of samples ``lo .. hi − 1`` into ``a_out``, ``b_out`` (without the GIL:
+def _linearize_range(lo, hi, trajectory, layout, ctrl, period, a_out, b_out):  # type: ignore[no-untyped-def]
+    """The Jacobians of samples ``lo .. hi − 1`` of ``trajectory`` = (measured states,
+    controller states, feedforward) into ``a_out``, ``b_out``, with ``layout`` = (carried,
+    slot_of, structured) and the model plant's ``period`` = (plant bundle, rotor ceiling N,
+    RK4 step s, steps per period) (without the GIL:
     threads take disjoint ranges, each with its own ``ctrl``, whose work arrays every step
     overwrites).
 
@@ -745,6 +752,9 @@ def _linearize_range(lo, hi, states, cstates, ffs, carried, slot_of, structured,
     plant's exactly by the RK4 tangent for the paper model (else by 17 finite-difference
     periods), instead of n + F + 1 finite-difference runs of the whole period.
     """
+    states, cstates, ffs = trajectory
+    carried = layout[0]
+    plant, ceiling, dt, n_sub = period
     nc = carried.shape[0]
     n = 12 + nc
     m = ffs.shape[1]
@@ -756,9 +766,9 @@ def _linearize_range(lo, hi, states, cstates, ffs, carried, slot_of, structured,
     u_base = np.empty(4)
     jac = np.empty((4 + nc, n + m))
     tangent = np.empty((12, 16))
+    work = (x, cs, ff, u, u_base)
     for k in range(lo, hi):
-        _step_jacobian(ctrl, k, states[k], cstates[k], ffs[k], carried, slot_of, structured, x,
-                       cs, ff, u, u_base, jac)
+        _step_jacobian(ctrl, k, (states[k], cstates[k], ffs[k]), layout, work, jac)
         _plant_tangent(plant, states[k], u_base, ceiling, dt, n_sub, d_zero, tangent)
         for i in range(12):
             for j in range(n + m):
@@ -811,20 +821,20 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
                   and not np.any(bundle.drag) and not bundle.invert_at_measured_yaw
                   and cstates.shape[1] == CONTROLLER_STATE_SIZE
                   and np.array_equal(carried, CARRIED_STATE))
-    args = (np.ascontiguousarray(states), cstates, np.ascontiguousarray(feedforward), carried,
-            slot_of, structured)
-    tail = (paper_plant(model) if plant is None else plant,
-            float(model.max_rotor_thrust), dt, plant_substeps, a, b)
+    trajectory = (np.ascontiguousarray(states), cstates, np.ascontiguousarray(feedforward))
+    layout = (carried, slot_of, structured)
+    period = (paper_plant(model) if plant is None else plant,
+              float(model.max_rotor_thrust), dt, plant_substeps)
     # the samples are independent: threads take contiguous shares
     parts = max(1, min(_threads(), n_steps // _SAMPLES_PER_THREAD))
     if parts == 1:
-        _linearize_range(0, n_steps, *args, controller.bundle, *tail)
+        _linearize_range(0, n_steps, trajectory, layout, controller.bundle, period, a, b)
         return LTVModel(a, b)
     bounds = [i * n_steps // parts for i in range(parts + 1)]
     bundles = [controller.bundle, *(copy.deepcopy(controller.bundle) for _ in range(parts - 1))]
     with ThreadPoolExecutor(parts) as pool:
-        done = [pool.submit(_linearize_range, bounds[i], bounds[i + 1], *args, bundles[i], *tail)
-                for i in range(parts)]
+        done = [pool.submit(_linearize_range, bounds[i], bounds[i + 1], trajectory, layout,
+                            bundles[i], period, a, b) for i in range(parts)]
         for f in done:
             f.result()
     return LTVModel(a, b)
