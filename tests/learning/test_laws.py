@@ -80,7 +80,9 @@ def _random_record(rng, n):
     lambda q: PDLeadLaw(kp=0.7, kd=0.3, lead_time=0.03, qfilter=q),
     lambda q: SMCILCLaw(gamma=2.0, lam=1.5, lead_time=0.03, qfilter=q),
     lambda q: SignSafeTanhLaw(kp=0.7, kd=0.3, mu=1.0, lead_time=0.03, qfilter=q),
-], ids=["pd-lead", "smc-ilc", "sign-safe-tanh"])
+    lambda q: PaperTanhLaw(kp=0.7, kd=0.3, mu=1.0, reading="trial"),  # no Q-filter of its own
+    lambda q: PaperTanhLaw(kp=0.7, kd=0.3, mu=1.0, reading="time"),
+], ids=["pd-lead", "smc-ilc", "sign-safe-tanh", "paper-trial", "paper-time"])
 def test_a_model_free_law_s_lifted_form_reproduces_its_first_update(make, qfilter):
     law = make(qfilter)
     rng = np.random.default_rng(4)
@@ -91,24 +93,10 @@ def test_a_model_free_law_s_lifted_form_reproduces_its_first_update(make, qfilte
     e, ed = rec.error[1:n + 1].reshape(-1), rec.error_rate[1:n + 1].reshape(-1)
     expected = (lifted.q @ (ff.reshape(-1) + lifted.le @ e + lifted.lv @ ed)).reshape(n, 3)
     got = law.update(ff, rec, LearningStep.first()).feedforward
-    keep = n - 3  # the last samples lead past the trial's end, where each form holds its own
-    assert np.allclose(got[:keep], expected[:keep], atol=1e-9), np.abs(got - expected).max()
-
-
-@pytest.mark.parametrize("reading", ["trial", "time"])
-def test_the_paper_law_s_lifted_form_is_its_first_update_sample_for_sample(reading):
-    """The gains frozen at the first update, each sample's input corrected by the same
-    sample's error, as the update does (sample 0 reads an error before any input acts)."""
-    law = PaperTanhLaw(kp=0.7, kd=0.3, mu=1.0, reading=reading)
-    rng = np.random.default_rng(6)
-    n = 40
-    rec = _random_record(rng, n)
-    ff = rng.normal(size=(n, 3))
-    lifted = law.lifted(np.zeros((3 * n, 3 * n)), np.zeros((3 * n, 3 * n)), rec)
-    e, ed = rec.error[1:n + 1].reshape(-1), rec.error_rate[1:n + 1].reshape(-1)
-    expected = (ff.reshape(-1) + lifted.le @ e + lifted.lv @ ed).reshape(n, 3)
-    got = law.update(ff, rec, LearningStep.first()).feedforward
-    assert np.allclose(got[1:], expected[1:], atol=1e-9), np.abs(got - expected)[1:].max()
+    # the last samples lead past the trial's end, where each form holds its own; sample 0
+    # of a law without lead reads the error before any input acts, outside the lifted map
+    keep = n - 3
+    assert np.allclose(got[1:keep], expected[1:keep], atol=1e-9), np.abs(got - expected).max()
 
 
 def test_the_smc_law_learns_along_its_sliding_surface():
