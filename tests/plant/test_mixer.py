@@ -36,6 +36,7 @@ def _fits(u, tol=1e-9, f_min=F_MIN, f_max=F_MAX):
 @example(u=np.array([8.0, 0.3, -0.2, 0.4]))  # roll and pitch leave little yaw authority
 @example(u=np.array([15.0, 3.0, 3.0, 0.0]))  # near full thrust with large moments
 @example(u=np.array([1.0, 0.5, -0.5, 0.01]))  # below the rotors' floor
+@example(u=np.array([3.0, 5e-324, 3.0, 3.0]))  # a subnormal roll moment beside a cut pitch
 def test_allocation_fits_the_rotors_keeps_priorities_and_says_when_it_cut(f_min, f_max, u):
     out, ok = _allocate(u, f_min, f_max)
     assert _fits(out, 1e-9, f_min, f_max)
@@ -46,12 +47,17 @@ def test_allocation_fits_the_rotors_keeps_priorities_and_says_when_it_cut(f_min,
         assert not ok
     # thrust is clipped to what four rotors give, never traded for a moment
     assert out[0] == np.clip(u[0], 4 * f_min, 4 * f_max)
-    # roll and pitch are scaled together (same direction), yaw on its own; never grown
-    s = np.array([out[1] / u[1] if u[1] else np.nan, out[2] / u[2] if u[2] else np.nan])
+    # roll and pitch are scaled together (same direction), yaw on its own; never grown.
+    # A scale is read only off moments above 1e-9 (a subnormal one rounds to 0 when cut).
+    def scale(i):
+        return out[i] / u[i] if abs(u[i]) > 1e-9 else np.nan
+
+    s = np.array([scale(1), scale(2)])
     s = s[np.isfinite(s)]
     assert np.all((s >= -1e-12) & (s <= 1 + 1e-12))
     assert np.allclose(s, s[0] if s.size else 0.0, atol=1e-12)
-    assert 0.0 <= (out[3] / u[3] if u[3] else 0.0) <= 1.0 + 1e-12
+    yaw = scale(3)
+    assert np.isnan(yaw) or 0.0 <= yaw <= 1.0 + 1e-12
 
 
 @pytest.mark.parametrize("f_min,f_max", RANGES)
