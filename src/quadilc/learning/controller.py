@@ -25,10 +25,16 @@ from quadilc.control.base import (
     measured_state,
 )
 from quadilc.control.controllers import FeedbackController
-from quadilc.learning import inner_loop
+from quadilc.learning import inner_loop, rehearsal
 from quadilc.learning.identification import IdentificationSettings, VehicleEstimate, identify
-from quadilc.learning.laws import LawMemory, LearningLaw, LearningStep, TrialRecord
-from quadilc.learning.lifted import LTVModel, linearize_closed_loop
+from quadilc.learning.laws import (
+    LawMemory,
+    LearningLaw,
+    LearningStep,
+    NormOptimalLaw,
+    TrialRecord,
+)
+from quadilc.learning.lifted import LTVModel, linearize_closed_loop, norm_optimal_step
 from quadilc.plant.dynamics import paper_plant
 from quadilc.plant.params import QuadrotorParams
 
@@ -203,8 +209,12 @@ class LearningController:
                                     self.linearize)
                 update = self.law.update(self.feedforward[:flown], record, step)
                 lim = self._feedforward_bound
-                self.feedforward[:flown] = np.clip(update.feedforward, -lim, lim)
-                self.memory = update.memory
+                proposed = np.clip(update.feedforward, -lim, lim)
+                memory = update.memory
+                if flown == self.steps:
+                    proposed, memory = self._rehearsed(record, proposed, memory, step)
+                self.feedforward[:flown] = proposed
+                self.memory = memory
                 if update.constraint_activity is not None:
                     self._constraint_activity = update.constraint_activity
                 self._previous = record
@@ -280,6 +290,82 @@ class LearningController:
             plant = inner_loop.InnerLoopModel(paper_plant(model), mode, a, c)
         return linearize_closed_loop(self.feedback, record.states, record.controller_states,
                                      record.feedforward, plant=plant)
+
+    def _rehearsed(self, record: TrialRecord, proposed: np.ndarray, memory: LawMemory,
+                   step: LearningStep) -> tuple[np.ndarray, LawMemory]:
+        """The law's step, redone on the trial rehearsed on the identified vehicle.
+
+        A norm-optimal law with a trust-region step proposes ``proposed`` (N, 3) from the
+        lifted model, which is linear about the flown trial. Its step is instead iterated
+        to the optimum on the rehearsed nonlinear loop (:mod:`quadilc.learning.rehearsal`:
+        the feedback flown offline against the identified vehicle with the disturbance the
+        trial showed): Gauss-Newton, each iteration the law's norm-optimal step on the
+        rehearsal linearized, halved until the rehearsed error falls. The law's step size
+        (its trust region and the safety monitor's scale) then takes that fraction of the
+        way to the rehearsed optimum, and the trust region is told what the rehearsal
+        predicts for it, so its ratio measures how well the rehearsal predicts the vehicle.
+        Returns the law's own proposal unchanged where the rehearsal does not apply (another
+        law, an autopilot's setpoints, a rehearsal that failed to stay finite).
+        """
+        ident, law = self.identification, self.law
+        if (ident is None or ident.rehearsal == 0 or self._setpoints() or memory.step is None
+                or getattr(law, "qfilter", None) is not None
+                or not isinstance(law, NormOptimalLaw)):
+            return proposed, memory
+        model = self.feedback.model
+        params = replace(self.identified.params(model) if self.identified is not None
+                         else model, motor_time_constant=0.0)
+        n = record.steps
+        flown_ff = record.feedforward
+        target = self.feedback.tables.position[:n + 1]
+        disturbance = rehearsal.disturbance_estimate(record.states, record.commands, params,
+                                                     self.control_period)
+        start = (record.states[0], record.controller_states[0])
+
+        def rehearse(ff: np.ndarray) -> tuple[np.ndarray, rehearsal.Rehearsed] | None:
+            r = rehearsal.fly(self.feedback, params, start, ff, disturbance)
+            return (target - r.states[:, :3], r) if r.finite else None
+
+        base = rehearse(flown_ff)
+        if base is None:
+            return proposed, memory
+        # what the replay misses (lag, inertia, the force's hold over a period), taken as
+        # independent of the feedforward
+        offset = record.error - base[0]
+        lim = self._feedforward_bound
+        plant = paper_plant(params)
+        before = float(np.sum(record.error ** 2))
+        ff, (err, flight), cost = flown_ff.copy(), base, before
+        moved = False
+        for _ in range(ident.rehearsal):
+            lifted = linearize_closed_loop(self.feedback, flight.states[:n],
+                                           flight.controller_states, ff, plant=plant)
+            delta = norm_optimal_step(lifted, err + offset, law.regularization,
+                                      law.smoothness)
+            for alpha in (1.0, 0.5, 0.25):
+                cand = np.clip(ff + alpha * delta, -lim, lim)
+                got = rehearse(cand)
+                if got is None:
+                    continue
+                c = float(np.sum((got[0] + offset) ** 2))
+                if c < (1.0 - ident.worthwhile) * cost:
+                    ff, (err, flight), cost = cand, got, c
+                    moved = True
+                    break
+            else:
+                break
+        if not moved:
+            # nothing worth a trial: the feedforward is kept, and the next step starts
+            # from the trust region's initial size
+            return flown_ff.copy(), replace(memory, step=None)
+        gain = step.gain_scale * (1.0 if step.previous is None else memory.step.gain)
+        if gain < 1.0:
+            ff = np.clip(flown_ff + gain * (ff - flown_ff), -lim, lim)
+            got = rehearse(ff)
+            if got is None:
+                return proposed, memory
+            cost = float(np.sum((got[0] + offset) ** 2))
+        return ff, replace(memory, step=replace(memory.step, predicted=cost))
 
     def _remodel(self, record: TrialRecord) -> bool:
         """Give the feedback the mass identified from ``record`` (``identification.

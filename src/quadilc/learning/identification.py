@@ -66,6 +66,13 @@ class IdentificationSettings:
             learning starts afresh on the new loop (smaller changes keep the loop: with
             the mass scaled as the thrust, the controller's commands reach the vehicle as
             accelerations unchanged, so the learned feedforward still holds).
+        rehearsal: Gauss-Newton iterations of a norm-optimal law's step on the trial
+            rehearsed offline on the identified vehicle (:mod:`quadilc.learning.rehearsal`;
+            the law's own step size then scales the rehearsed optimum); 0: the law's step
+            on the lifted model alone.
+        worthwhile: a rehearsed iteration must lower Σ‖e‖² by this fraction; a step
+            predicted to gain less is not flown (below it the rehearsal's own error
+            dominates: on a converged loop such steps made the next trial worse).
     """
 
     cutoff: float = 0.5
@@ -76,13 +83,18 @@ class IdentificationSettings:
     feedback: bool = False
     hysteresis: float = 0.01
     relearn: float = 0.05
+    rehearsal: int = 4
+    worthwhile: float = 0.01
 
     def __post_init__(self) -> None:
+        if not isinstance(self.rehearsal, int) or self.rehearsal < 0:
+            raise ValueError(f"rehearsal: expected an integer >= 0, got {self.rehearsal!r}")
         positive("cutoff", self.cutoff)
         nonnegative("deadband", self.deadband)
         nonnegative("edge", self.edge)
         nonnegative("relearn", self.relearn)
         nonnegative("hysteresis", self.hysteresis)
+        nonnegative("worthwhile", self.worthwhile)
         lo, hi = self.bounds
         if not 0.0 < positive("bounds", lo) < 1.0 < hi:
             raise ValueError(f"bounds: expected (lo, hi) with 0 < lo < 1 < hi, got {self.bounds}")

@@ -1,0 +1,172 @@
+"""A trial rehearsed on the identified model: the feedback's closed loop flown offline.
+
+The lifted model (:mod:`quadilc.learning.lifted`) is linear about the last trial: a large
+step (the first ones on a vehicle that differs from its model) leaves its linear range, the
+tilt limit, the acceleration clips and the rotor limits act where they did not before, and
+the step's prediction fails (on the 20 % lighter vehicle the first full step was predicted
+to bring 161 mm to 3.5 mm and gave 80 mm). Here the compiled feedback controller is flown
+against the identified vehicle (:mod:`quadilc.learning.identification`) offline, with the
+disturbance the last trial showed replayed as forces and moments, so a candidate
+feedforward is judged on the nonlinear loop before a trial is spent on it:
+
+- :func:`disturbance_estimate`: the forces and moments (N, 6; N, N·m, the paper model's
+  ``d``) that the measured motion needs beyond what the commanded input applies (rotor
+  limits included), per control period. Measured states and the controller's own commands
+  are all it reads: what a controller on a vehicle has.
+- :func:`fly`: the closed loop of the feedback and that model with a given feedforward,
+  from the trial's initial state; its states and controller states along the way.
+
+What the replay misses (an unmodelled lag, inertia, the hold of the force over a period) is
+the difference between the flown trial and its rehearsal with the flown feedforward; the
+learning adds it to every rehearsal as a fixed output correction (an error that does not
+depend on the feedforward, to first order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numba
+import numpy as np
+
+from quadilc.control.base import controller_step
+from quadilc.plant.dynamics import paper_plant
+from quadilc.plant.integrators import plant_period
+from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
+from quadilc.plant.params import QuadrotorParams
+
+
+@dataclass(frozen=True)
+class Rehearsed:
+    """A rehearsal of one trial.
+
+    Attributes:
+        states: 12-state at instants 0..n, (n + 1, 12) (n: periods flown before a state
+            stopped being finite, else N).
+        controller_states: the feedback's state before each period, (n, C).
+        finite: every period was flown with a finite state.
+    """
+
+    states: np.ndarray
+    controller_states: np.ndarray
+    finite: bool
+
+
+@numba.njit(cache=True, nogil=True)
+def _applied(commands, k_yaw, f_min, f_max, out):  # type: ignore[no-untyped-def]
+    """The paper input the rotors apply for each commanded one (rotor limits), (N, 4)."""
+    f = np.empty(4)
+    for k in range(commands.shape[0]):
+        c = commands[k]
+        forces_from_input(c[0], c[1], c[2], c[3], k_yaw, f)
+        clip_rotor_forces(f, f_min, f_max)
+        out[k, 0] = f[0] + f[1] + f[2] + f[3]
+        out[k, 1] = f[3] - f[1]
+        out[k, 2] = f[2] - f[0]
+        out[k, 3] = k_yaw * (f[3] + f[1] - f[0] - f[2])
+
+
+def disturbance_estimate(states: np.ndarray, commands: np.ndarray, params: QuadrotorParams,
+                         control_period: float) -> np.ndarray:
+    """The paper model's disturbance ``d`` (N, 6) that explains the measured motion.
+
+    Args:
+        states: measured 12-state before each period, (N, 12).
+        commands: commanded paper input at each period, (N, 4).
+        params: the vehicle as identified (mass, inertias, rotor limits).
+        control_period: T, s.
+
+    Per period, ``d = u1 r3 − m (Δv / T + g e3)`` (world frame, N) and
+    ``d_i = gyroscopic + l u_i − I_i Δω_i / T`` (N·m), the signs of
+    :func:`~quadilc.plant.dynamics.state_derivative`; r3 and the rates at the period's
+    middle. The last period repeats the one before.
+    """
+    x = np.asarray(states, dtype=float)
+    n = x.shape[0]
+    u = np.empty((n, 4))
+    _applied(np.ascontiguousarray(commands[:n], dtype=float), params.yaw_moment_coefficient,
+             params.min_rotor_thrust, params.max_rotor_thrust, u)
+    d = np.zeros((n, 6))
+    if n < 2:
+        return d
+    m, g, dt = params.mass, params.gravity, control_period
+    ang = 0.5 * (x[1:, 3:6] + x[:-1, 3:6])
+    phi, theta, psi = ang[:, 0], ang[:, 1], ang[:, 2]
+    r3 = np.stack([np.cos(phi) * np.sin(theta) * np.cos(psi) + np.sin(phi) * np.sin(psi),
+                   np.cos(phi) * np.sin(theta) * np.sin(psi) - np.sin(phi) * np.cos(psi),
+                   np.cos(phi) * np.cos(theta)], axis=1)
+    acc = (x[1:, 6:9] - x[:-1, 6:9]) / dt
+    acc[:, 2] += g
+    d[:-1, :3] = u[:-1, :1] * r3 - m * acc
+    w = 0.5 * (x[1:, 9:12] + x[:-1, 9:12])
+    alpha = (x[1:, 9:12] - x[:-1, 9:12]) / dt
+    ix, iy, iz, arm = params.Ix, params.Iy, params.Iz, params.arm_length
+    d[:-1, 3] = (iy - iz) * w[:, 1] * w[:, 2] + arm * u[:-1, 1] - ix * alpha[:, 0]
+    d[:-1, 4] = (iz - ix) * w[:, 0] * w[:, 2] + arm * u[:-1, 2] - iy * alpha[:, 1]
+    d[:-1, 5] = (ix - iy) * w[:, 0] * w[:, 1] + u[:-1, 3] - iz * alpha[:, 2]
+    d[-1] = d[-2]
+    return d
+
+
+@numba.njit(cache=True, nogil=True)
+def _fly(ctrl, plant, start, inputs, period, out):  # type: ignore[no-untyped-def]
+    """Fly ``ctrl`` against ``plant`` from ``start`` = (12-state, controller state) with
+    ``inputs`` = (feedforward (N, F), disturbance (N, 6)) and ``period`` = (rotor ceiling N,
+    RK4 step s, steps per period); ``out`` = (states (N + 1, 12), controller states (N, C)).
+    Returns the periods flown with a finite state."""
+    x0, cs0 = start
+    ff, dist = inputs
+    ceiling, dt, n_sub = period
+    states_out, cs_out = out
+    n = ff.shape[0]
+    x = x0.copy()
+    cs = cs0.copy()
+    meas = np.empty(12)
+    u = np.empty(4)
+    act = np.zeros(4)
+    d_half = np.empty((2 * n_sub + 1, 6))
+    eff = np.ones(4)
+    for i in range(12):
+        states_out[0, i] = x[i]
+    for k in range(n):
+        for i in range(cs.shape[0]):
+            cs_out[k, i] = cs[i]
+        for i in range(12):
+            meas[i] = x[i]
+        controller_step(ctrl, k, meas, cs, ff[k], u)
+        for s in range(2 * n_sub + 1):
+            for i in range(6):
+                d_half[s, i] = dist[k, i]
+        plant_period(plant, x, act, u, d_half, dt, n_sub, ceiling, eff)
+        for i in range(12):
+            if not np.isfinite(x[i]):
+                return k
+            states_out[k + 1, i] = x[i]
+    return n
+
+
+def fly(feedback, params: QuadrotorParams, start: tuple[np.ndarray, np.ndarray],  # type: ignore[no-untyped-def]
+        feedforward: np.ndarray, disturbance: np.ndarray, plant_substeps: int = 10
+        ) -> Rehearsed:
+    """The feedback's closed loop with the paper model of ``params`` (no motor lag).
+
+    Args:
+        feedback: compiled feedback controller (``bundle``, ``control_period``,
+            :class:`~quadilc.control.controllers.FeedbackController`).
+        params: the model vehicle.
+        start: (12-state, controller state) at instant 0.
+        feedforward: (N, F), the learned input per period.
+        disturbance: (N, 6), the paper model's ``d`` per period (N, N·m).
+        plant_substeps: RK4 steps per control period.
+    """
+    model = replace(params, motor_time_constant=0.0)
+    ff = np.ascontiguousarray(feedforward, dtype=float)
+    n = ff.shape[0]
+    states = np.full((n + 1, 12), np.nan)
+    cstates = np.zeros((n, np.asarray(start[1]).shape[0]))
+    flown = _fly(feedback.bundle, paper_plant(model),
+                 (np.array(start[0], dtype=float), np.array(start[1], dtype=float)),
+                 (ff, np.ascontiguousarray(disturbance[:n], dtype=float)),
+                 (float(model.max_rotor_thrust), feedback.control_period / plant_substeps,
+                  plant_substeps), (states, cstates))
+    return Rehearsed(states[:flown + 1], cstates[:flown], flown == n)
