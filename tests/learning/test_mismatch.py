@@ -1,4 +1,6 @@
-"""Learning that holds when the model is wrong: identification, trust-region step, monitor."""
+"""Learning that holds when the model is wrong: identification, trust-region step, monitor.
+
+The per-config targets (issue 13, item 4) are in test_rehearsal.py."""
 
 import numpy as np
 import pytest
@@ -62,17 +64,6 @@ def test_trust_region_grows_on_a_good_prediction_and_shrinks_on_a_poor_one():
         SafetySettings(compare="mean")
 
 
-def test_mpc_ilc_on_a_heavier_vehicle_meets_the_mismatch_targets():
-    """Issue 13, item 4: never worse than the trial before (2 %, no rollback), <= 10 mm
-    3-D at trial 5, <= 5 mm at trial 10."""
-    cfg = load_config("configs/mismatch-heavier.toml")
-    ctl = cfg.controller("mpc-ilc")
-    r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
-    assert not any(e.rolled_back for e in ctl.events)
-    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
-    assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
-
-
 def test_adaptive_feedback_takes_the_identified_mass_and_restarts_learning(tmp_path):
     cfg = _short("configs/mismatch-lighter.toml")
     ctl = cfg.controller("mpc-ilc-adaptive")
@@ -89,14 +80,3 @@ def test_adaptive_feedback_takes_the_identified_mass_and_restarts_learning(tmp_p
     later.load(tmp_path / "m.npz")  # the nominal model is the fingerprint; feedback restored
     assert later.feedback.model == ctl.feedback.model
     assert np.array_equal(later.feedforward, ctl.feedforward)
-
-
-def test_mpc_ilc_on_a_lighter_vehicle_falls_every_trial():
-    """Issue 13, item 4, the hardest case: monotone (2 %, no rollback), <= 5 mm at trial 10
-    (trial 5 is not met: 55 mm, docs/learning.md)."""
-    cfg = load_config("configs/mismatch-lighter.toml")
-    ctl = cfg.controller("mpc-ilc")
-    r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
-    assert not any(e.rolled_back for e in ctl.events)
-    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
-    assert r3[9] <= 0.005, r3

@@ -1,0 +1,80 @@
+"""The learning step rehearsed offline on the identified vehicle (learning/rehearsal.py)."""
+
+import numpy as np
+import pytest
+
+from quadilc.experiments.config import load_config, parse_config, read_toml
+from quadilc.learning import rehearsal
+from quadilc.learning.identification import IdentificationSettings
+from quadilc.sim.runner import run_trial
+
+
+def _targets(r3):
+    """Issue 13, item 4: never worse than the trial before (2 %), <= 10 mm 3-D at trial 5,
+    <= 5 mm at trial 10."""
+    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
+    assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
+
+
+def test_a_rehearsal_with_the_flown_feedforward_replays_the_trial():
+    """The disturbance the trial showed, replayed as forces and moments on the identified
+    vehicle, reproduces the flight: what the learning's rehearsals start from."""
+    raw = read_toml("configs/mismatch-lighter.toml")
+    raw["grid"] = {**raw.get("grid", {}), "duration": 6.0}
+    cfg = parse_config(raw, "short")
+    ctl = cfg.controller("mpc-ilc")
+    run_trial(cfg.scenario, ctl, trial=0)
+    rec = ctl.last_record
+    params = ctl.identified.params(ctl.feedback.model)
+    d = rehearsal.disturbance_estimate(rec.states, rec.commands, params, rec.control_period)
+    assert d.shape == (rec.steps, 6) and np.all(np.isfinite(d))
+    flight = rehearsal.fly(ctl.feedback, params, (rec.states[0], rec.controller_states[0]),
+                           rec.feedforward, d)
+    assert flight.finite and flight.states.shape == (rec.steps + 1, 12)
+    gap = flight.states[:rec.steps, :3] - rec.states[:, :3]
+    assert np.sqrt(np.mean(np.sum(gap ** 2, axis=1))) <= 1e-3  # 1 mm, on a 161 mm error
+    # without the replayed disturbance it does not: the replay is what carries it
+    bare = rehearsal.fly(ctl.feedback, params, (rec.states[0], rec.controller_states[0]),
+                         rec.feedforward, np.zeros_like(d))
+    gap = bare.states[:rec.steps, :3] - rec.states[:, :3]
+    assert np.sqrt(np.mean(np.sum(gap ** 2, axis=1))) > 1e-2
+
+
+def test_rehearsal_settings_are_checked():
+    with pytest.raises(ValueError, match="rehearsal"):
+        IdentificationSettings(rehearsal=-1)
+    with pytest.raises(ValueError, match="worthwhile"):
+        IdentificationSettings(worthwhile=-0.1)
+
+
+@pytest.mark.parametrize("case", ["lighter", "heavier", "inertia", "lag"])
+def test_mpc_ilc_meets_the_mismatch_targets(case):
+    """Plant 20 % lighter / heavier than the model, inertia +20 %, unmodelled 30 ms lag
+    (paper preset, 10 trials): monotone within 2 %, no rollback, <= 10 mm at trial 5,
+    <= 5 mm at trial 10."""
+    cfg = load_config(f"configs/mismatch-{case}.toml")
+    ctl = cfg.controller("mpc-ilc")
+    r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
+    assert not any(e.rolled_back for e in ctl.events)
+    _targets(r3)
+
+
+INERTIA_UP = {"Ix": 0.050544, "Iy": 0.050544, "Iz": 0.09906}  # the paper's x 1.2
+
+
+@pytest.mark.parametrize("vehicle,inertia_scale,reference", [
+    ({"mass": 0.72, "thrust_to_weight": 2.5 / 0.9, **INERTIA_UP}, 1 / 1.2, "lemniscate"),
+    ({"mass": 0.64, "thrust_to_weight": 3.125}, 1.0, "circle"),
+])
+def test_mpc_ilc_meets_them_on_a_mismatch_no_config_lists(vehicle, inertia_scale, reference):
+    """Mass −10 % with roll/pitch inertia +20 % on the lemniscate, and the 20 % lighter
+    vehicle on a circle: the same targets (the mechanism, not a fit to the configs)."""
+    raw = read_toml("configs/mismatch-lighter.toml")
+    raw["vehicle"] = {"preset": "paper", **vehicle}
+    raw["model"] = {"mass_scale": 0.8 / vehicle["mass"], "inertia_scale": inertia_scale}
+    raw["reference"] = {"type": reference}
+    cfg = parse_config(raw, "unlisted")
+    ctl = cfg.controller("mpc-ilc")
+    r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
+    assert not any(e.rolled_back for e in ctl.events)
+    _targets(r3)
