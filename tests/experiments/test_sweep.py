@@ -144,3 +144,67 @@ def test_the_same_sweep_runs_on_an_existing_cluster(tiny, tmp_path):
                      "--scheduler", cluster.scheduler_address]) == 0
     assert ((tmp_path / "remote" / "results.csv").read_text()
             == (tmp_path / "local" / "results.csv").read_text())
+
+
+MISMATCH = f"""
+name = "mismatch"
+base = "{CONFIGS / 'rigid-body.toml'}"
+[factors]
+controller = ["mpc"]
+mass_mismatch = [1.25]
+inertia_mismatch = [0.8]
+motor_lag = [0.0, 0.05]
+drag_scale = [0.0, 2.0]
+trials = [1]
+"""
+
+
+def test_vehicle_factors_reach_the_flown_plant_and_the_model(tmp_path):
+    from dataclasses import replace
+
+    from quadilc.experiments.sweep import task_config
+
+    p = tmp_path / "m.toml"
+    p.write_text(MISMATCH)
+    spec = load_sweep(p)
+    assert len(spec.tasks) == 4
+    nominal = task_config(spec.base, replace(spec.tasks[0], drag_scale=1.0)).scenario.params
+    assert nominal.rotor_drag_coefficient > 0
+    for task in spec.tasks:
+        cfg = task_config(spec.base, task)
+        plant = cfg.scenario.params
+        assert plant.motor_time_constant == task.motor_lag
+        assert plant.rotor_drag_coefficient == pytest.approx(
+            task.drag_scale * nominal.rotor_drag_coefficient)
+        assert plant.parasitic_drag == pytest.approx(
+            tuple(task.drag_scale * c for c in nominal.parasitic_drag))
+        assert cfg.model.mass == pytest.approx(1.25 * plant.mass)
+        assert cfg.model.Ix == pytest.approx(0.8 * plant.Ixx)
+
+
+def test_an_unswept_vehicle_factor_keeps_the_base_value(tmp_path):
+    p = tmp_path / "m.toml"
+    p.write_text(MISMATCH.replace("motor_lag = [0.0, 0.05]\n", ""))
+    assert {t.motor_lag for t in load_sweep(p).tasks} == {0.03}  # rigid-body.toml's lag
+
+
+@pytest.mark.parametrize("patch,field", [("drag_scale = [0.0, 2.0]", "drag_scale = [-1.0]"),
+                                         ("motor_lag = [0.0, 0.05]", "motor_lag = [-0.01]"),
+                                         ("inertia_mismatch = [0.8]", "inertia_mismatch = [0]")])
+def test_bad_vehicle_factors_are_refused_naming_the_factor(tmp_path, patch, field):
+    p = tmp_path / "m.toml"
+    p.write_text(MISMATCH.replace(patch, field))
+    with pytest.raises(SweepError, match=r"^factors\." + field.split(" ")[0] + ": "):
+        load_sweep(p)
+
+
+def test_drag_on_the_paper_plant_is_refused_in_one_line(tiny):
+    tiny.write_text(TINY.replace("trials = [2]", "trials = [2]\ndrag_scale = [2.0]"))
+    with pytest.raises(SweepError, match=r"^task 00000: vehicle\.drag_scale: only for"):
+        load_sweep(tiny)
+
+
+def test_the_shipped_mismatch_sweep_varies_mass_inertia_lag_and_drag():
+    spec = load_sweep(CONFIGS / "sweep-mismatch.toml")
+    for factor in ("mass_mismatch", "inertia_mismatch", "motor_lag", "drag_scale"):
+        assert len({getattr(t, factor) for t in spec.tasks}) >= 2, factor

@@ -40,7 +40,8 @@ def _rows(path):
 
 def _row(status="completed", rmse=0.005, reached=1, diverged=0, stopped=0, seed=0):
     return {"task_id": f"{seed:05d}", "controller": "mpc-ilc", "seed": seed,
-            "disturbance_scale": 1.0, "gust_intensity": 0.0, "mass_mismatch": 1.0, "trials": 2,
+            "disturbance_scale": 1.0, "gust_intensity": 0.0, "mass_mismatch": 1.0,
+            "inertia_mismatch": 1.0, "motor_lag": 0.0, "drag_scale": 1.0, "trials": 2,
             "status_last": status, "horizon_last_s": 1.0 if status == "completed" else 0.08,
             "rmse_x": rmse, "rmse_y": rmse, "rmse_z": rmse, "rmse_3d_first": rmse,
             "rmse_3d_last": rmse, "diverged_trials": diverged, "stopped_trials": stopped,

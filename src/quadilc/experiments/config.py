@@ -56,7 +56,7 @@ SCHEMA: dict[str, set[str]] = {
          "estimator", "variation"},
     "vehicle": {"preset", "thrust_to_weight", "motor_time_constant", "mass", "arm_length", "Ix",
                 "Iy", "Iz", "gravity", "yaw_moment_coefficient", "plant", "layout",
-                "aerodynamics", "rotor_speed_max"},
+                "aerodynamics", "rotor_speed_max", "drag_scale"},
     "model": {"mass_scale", "inertia_scale", "drag"},
     "grid": {"duration", "control_period", "plant_substeps", "initial"},
     "experiment": {"trials", "controllers", "seed"},
@@ -250,7 +250,7 @@ def plant_from(table: dict[str, Any], params: QuadrotorParams, command: str,
     if plant not in PLANTS:
         raise ConfigError(f"vehicle.plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
     if plant == "paper":
-        for key in ("layout", "aerodynamics", "rotor_speed_max"):
+        for key in ("layout", "aerodynamics", "rotor_speed_max", "drag_scale"):
             if key in table:
                 raise ConfigError(f"vehicle.{key}: only for plant = 'rigid-body' or 'rotorpy'")
         return params
@@ -265,7 +265,8 @@ def plant_from(table: dict[str, Any], params: QuadrotorParams, command: str,
     try:
         rb = RigidBodyParams.from_quadrotor(
             params, layout=layout, aerodynamics=aero,
-            rotor_speed_max=_number(table, "vehicle", "rotor_speed_max", 1000.0))
+            rotor_speed_max=_number(table, "vehicle", "rotor_speed_max", 1000.0),
+            drag_scale=_number(table, "vehicle", "drag_scale", 1.0))
     except ValueError as exc:
         raise ConfigError(f"vehicle.{exc}") from None
     if plant == "rigid-body":

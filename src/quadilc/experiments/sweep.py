@@ -12,6 +12,9 @@ A sweep file (TOML) names a base scenario and the factors to vary::
     disturbance_scale = [1.0]      # multiplies the base disturbance
     gust_intensity = [0.0, 1.0]    # m/s, Dryden gust added to it
     mass_mismatch = [1.0, 1.2]     # controller model mass / true mass
+    inertia_mismatch = [1.0]       # controller model inertia / true inertia
+    motor_lag = [0.0, 0.03]        # s, the vehicle's motor time constant (the model has none)
+    drag_scale = [1.0]             # x the vehicle's aerodynamics (rigid-body/RotorPy base only)
     trials = [5]
     [overrides.grid]               # deep-merged into the base scenario
     duration = 5.0
@@ -62,19 +65,22 @@ from quadilc.report.store import FileRecord
 from quadilc.sim.result import ExitKind
 
 FACTORS = ("controller", "seed", "disturbance_scale", "gust_intensity", "mass_mismatch",
-           "trials")
+           "inertia_mismatch", "motor_lag", "drag_scale", "trials")
+#: The factors that describe the vehicle and its model (a condition is all factors but the
+#: seed and the controller).
+_CONDITION = ("disturbance_scale", "gust_intensity", "mass_mismatch", "inertia_mismatch",
+              "motor_lag", "drag_scale", "trials")
 SWEEP_KEYS = {"name", "description", "base", "mode", "samples", "sample_seed", "threshold",
               "factors", "overrides"}
 RESULT_COLUMNS = ("task_id", *FACTORS, "status_last", "horizon_last_s", "rmse_x", "rmse_y",
                   "rmse_z", "rmse_3d_first", "rmse_3d_last", "diverged_trials",
                   "stopped_trials", "trials_to_threshold")
-SUMMARY_COLUMNS = ("controller", "disturbance_scale", "gust_intensity", "mass_mismatch",
-                   "trials", "tasks", "completed_tasks", "rmse_mean", "rmse_std", "rmse_cvar10",
+SUMMARY_COLUMNS = ("controller", *_CONDITION, "tasks", "completed_tasks", "rmse_mean", "rmse_std", "rmse_cvar10",
                    "prefix_rmse_mean", "diverged_fraction", "stopped_fraction",
                    "reached_fraction", "trials_to_threshold_mean")
 #: Version of a task row's fields; part of the digest, so a store of older rows is refused
 #: rather than summarized with missing columns.
-ROW_FORMAT = 2
+ROW_FORMAT = 3
 #: Default seconds to wait for a scheduler's answer, and with no worker in the cluster.
 CONNECT_TIMEOUT = 10.0
 WORKER_TIMEOUT = 60.0
@@ -92,6 +98,9 @@ class Task:
     disturbance_scale: float
     gust_intensity: float
     mass_mismatch: float
+    inertia_mismatch: float
+    motor_lag: float
+    drag_scale: float
     trials: int
 
 
@@ -151,16 +160,22 @@ def load_sweep(path: str | Path) -> SweepSpec:
         "disturbance_scale": _levels(factors, "disturbance_scale", [1.0], float),
         "gust_intensity": _levels(factors, "gust_intensity", [0.0], float),
         "mass_mismatch": _levels(factors, "mass_mismatch", [1.0], float),
+        "inertia_mismatch": _levels(factors, "inertia_mismatch", [1.0], float),
+        "motor_lag": _levels(factors, "motor_lag", [_base_number(base, "motor_time_constant",
+                                                               0.0)], float),
+        "drag_scale": _levels(factors, "drag_scale", [_base_number(base, "drag_scale", 1.0)],
+                              float),
         "trials": _levels(factors, "trials", [5], int),
     }
     for c in levels["controller"]:
         if c not in CONTROLLERS:
             raise SweepError(f"factors.controller: unknown controller {c!r}")
-    for key, lo in (("disturbance_scale", 0.0), ("gust_intensity", 0.0)):
-        if any(v < lo for v in levels[key]):
-            raise SweepError(f"factors.{key}: values must be >= {lo}")
-    if any(v <= 0 for v in levels["mass_mismatch"]):
-        raise SweepError("factors.mass_mismatch: values must be > 0")
+    for key in ("disturbance_scale", "gust_intensity", "motor_lag", "drag_scale"):
+        if any(v < 0 for v in levels[key]):
+            raise SweepError(f"factors.{key}: values must be >= 0")
+    for key in ("mass_mismatch", "inertia_mismatch"):
+        if any(v <= 0 for v in levels[key]):
+            raise SweepError(f"factors.{key}: values must be > 0")
     if any(v < 1 for v in levels["trials"]) or any(v < 0 for v in levels["seed"]):
         raise SweepError("factors.trials: values must be >= 1; factors.seed: >= 0")
     combos = list(itertools.product(*(levels[f] for f in FACTORS)))
@@ -197,6 +212,15 @@ def load_sweep(path: str | Path) -> SweepSpec:
     return SweepSpec(str(raw.get("name", p.stem)), base, tuple(tasks), float(threshold), digest)
 
 
+def _base_number(base: dict[str, Any], key: str, default: float) -> float:
+    """The base scenario's ``[vehicle] key``: a factor's level when the sweep does not vary it."""
+    vehicle = base.get("vehicle")
+    value = vehicle.get(key, default) if isinstance(vehicle, dict) else default
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise SweepError(f"base: vehicle.{key}: expected a finite number, got {value!r}")
+    return float(value)
+
+
 def task_config(base: dict[str, Any], task: Task) -> Any:
     """The validated scenario of one task."""
     raw = copy.deepcopy(base)
@@ -208,7 +232,14 @@ def task_config(base: dict[str, Any], task: Task) -> Any:
     raw["disturbance"] = {"type": "sum", "parts": parts}
     if "noise" in raw:
         raw["noise"] = {**raw["noise"], "seed": 10_000 + task.seed}
-    raw["model"] = {**raw.get("model", {}), "mass_scale": task.mass_mismatch}
+    raw["model"] = {**raw.get("model", {}), "mass_scale": task.mass_mismatch,
+                    "inertia_scale": task.inertia_mismatch}
+    vehicle = {**raw.get("vehicle", {}), "motor_time_constant": task.motor_lag}
+    # the paper plant has no aerodynamics to scale: its config refuses the key, and says so
+    # when a sweep asks for drag on it
+    if vehicle.get("plant", "paper") != "paper" or task.drag_scale != 1.0:
+        vehicle["drag_scale"] = task.drag_scale
+    raw["vehicle"] = vehicle
     raw["experiment"] = {"trials": task.trials, "controllers": [task.controller],
                          "seed": task.seed}
     return parse_config(raw, f"task-{task.task_id}")
@@ -382,7 +413,7 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     trial; ``reached_fraction`` is per task, a trial counting only if it completed.
     """
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
-    keys = ("controller", "disturbance_scale", "gust_intensity", "mass_mismatch", "trials")
+    keys = ("controller", *_CONDITION)
     for r in rows:
         groups.setdefault(tuple(r[k] for k in keys), []).append(r)
     out = []
@@ -421,7 +452,7 @@ def plot_factors(rows: list[dict[str, Any]], out: Path,
 
     paths = []
     done = [r for r in rows if r["status_last"] == ExitKind.COMPLETED.value]
-    for factor in ("seed", "disturbance_scale", "gust_intensity", "mass_mismatch", "trials"):
+    for factor in ("seed", *_CONDITION):
         levels = sorted({r[factor] for r in rows})
         if len(levels) < 2:
             continue

@@ -208,7 +208,7 @@ class RigidBodyParams:
     @classmethod
     def from_quadrotor(cls, params: QuadrotorParams, *, layout: Layout = "plus",
                        rotor_speed_max: float = 1000.0, motor_time_constant: float | None = None,
-                       aerodynamics: bool = True) -> RigidBodyParams:
+                       aerodynamics: bool = True, drag_scale: float = 1.0) -> RigidBodyParams:
         """The paper's vehicle ``params`` as a rigid body with rotor-speed motors.
 
         ``k_η = max_rotor_thrust / rotor_speed_max²`` and ``Ω_min = √(min_rotor_thrust/k_η)``,
@@ -220,7 +220,8 @@ class RigidBodyParams:
         rotor-drag, inflow, translational-lift and frame-drag coefficients give the same
         aerodynamic acceleration per unit airspeed at hover as RotorPy's Hummingbird (its
         default vehicle):
-        ``k_d, k_z`` scaled by mass and inversely by hover rotor speed, ``k_h, c_D`` by mass.
+        ``k_d, k_z`` scaled by mass and inversely by hover rotor speed, ``k_h, c_D`` by mass;
+        ``drag_scale`` (>= 0) multiplies all four (a draggier or sleeker airframe).
 
         Raises ``ValueError`` when ``params`` has no finite upper rotor limit (the
         ``paper-literal`` preset) or allows negative rotor thrust: a spinning rotor only pushes.
@@ -238,14 +239,15 @@ class RigidBodyParams:
         tau = (params.motor_time_constant if motor_time_constant is None
                else nonnegative("motor_time_constant", motor_time_constant))
         aero: dict[str, Any] = {}
+        scale = nonnegative("drag_scale", drag_scale)
         if aerodynamics:
             hover_hb = math.sqrt(_HB_MASS * ROTORPY_GRAVITY / (4.0 * _HB_K_ETA))
             hover = math.sqrt(params.weight / (4.0 * k_eta))
             m_ratio = params.mass / _HB_MASS
-            aero = {"rotor_drag_coefficient": _HB_K_D * m_ratio * hover_hb / hover,
-                    "induced_inflow_coefficient": _HB_K_Z * m_ratio * hover_hb / hover,
-                    "translational_lift_coefficient": _HB_K_H * m_ratio,
-                    "parasitic_drag": tuple(c * m_ratio for c in _HB_C_D)}
+            aero = {"rotor_drag_coefficient": scale * _HB_K_D * m_ratio * hover_hb / hover,
+                    "induced_inflow_coefficient": scale * _HB_K_Z * m_ratio * hover_hb / hover,
+                    "translational_lift_coefficient": scale * _HB_K_H * m_ratio,
+                    "parasitic_drag": tuple(scale * c * m_ratio for c in _HB_C_D)}
         return cls(mass=params.mass, Ixx=params.Ix, Iyy=params.Iy, Izz=params.Iz,
                    gravity=params.gravity, rotor_positions=pos, rotor_directions=dirs,
                    thrust_coefficient=k_eta,
