@@ -78,3 +78,29 @@ def test_mpc_ilc_meets_them_on_a_mismatch_no_config_lists(vehicle, inertia_scale
     r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
     assert not any(e.rolled_back for e in ctl.events)
     _targets(r3)
+
+
+def test_the_feedback_follows_a_sagging_battery_not_the_model_offset(tmp_path):
+    """Thrust −1 % per trial: the feedback's mass follows the drift (the loop the
+    feedforward was learned in is kept), and a saved memory carries it."""
+    raw = read_toml("configs/mismatch-lighter.toml")
+    raw["grid"] = {**raw.get("grid", {}), "duration": 6.0}
+    raw["variation"] = {"thrust_drift": -0.01}
+    cfg = parse_config(raw, "sagging")
+    ctl = cfg.controller("mpc-ilc")
+    for j in range(5):
+        run_trial(cfg.scenario, ctl, trial=j)
+    # 20 % lighter than the model, losing 1 % a trial: the offset is not followed, the
+    # drift since trial 2 is (about 1 % a trial)
+    assert ctl.nominal_model.mass == pytest.approx(0.8)
+    assert 1.015 <= ctl.feedback.model.mass / 0.8 <= 1.05, ctl.feedback.model.mass
+    ctl.save(tmp_path / "m.npz")
+    later = cfg.controller("mpc-ilc")
+    later.load(tmp_path / "m.npz")
+    assert later.feedback.model == ctl.feedback.model and later._drift == ctl._drift
+    # a vehicle that does not drift keeps the feedback's model
+    steady = parse_config({**raw, "variation": {}}, "steady")
+    ctl = steady.controller("mpc-ilc")
+    for j in range(4):
+        run_trial(steady.scenario, ctl, trial=j)
+    assert ctl.feedback.model == ctl.nominal_model

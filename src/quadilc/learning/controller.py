@@ -130,6 +130,10 @@ class LearningController:
         self.identification = identification
         #: the vehicle identified from the last trial linearized (None: none yet, or off)
         self.identified: VehicleEstimate | None = None
+        #: the fitted masses of the last two trials learned from, kg (newest first), and
+        #: the drift they showed as a factor on the feedback's mass
+        self._fits: tuple[float, ...] = ()
+        self._drift = 1.0
         self._feedforward_bound = self.safety.max_feedforward * _command_scale(feedback)
         self.feedforward = np.zeros((steps, self.feedforward_size))
         self.events: list[LearningEvent] = []
@@ -215,6 +219,7 @@ class LearningController:
                     proposed, memory = self._rehearsed(record, proposed, memory, step)
                 self.feedforward[:flown] = proposed
                 self.memory = memory
+                self._follow_drift()
                 if update.constraint_activity is not None:
                     self._constraint_activity = update.constraint_activity
                 self._previous = record
@@ -366,6 +371,35 @@ class LearningController:
                 return proposed, memory
             cost = float(np.sum((got[0] + offset) ** 2))
         return ff, replace(memory, step=replace(memory.step, predicted=cost))
+
+    def _follow_drift(self) -> None:
+        """Re-model the feedback by how the vehicle drifts (``identification.follow_drift``).
+
+        The loop the feedforward is learned in is kept while the vehicle drifts (a battery
+        that sags): the feedback's mass is scaled by the fitted mass's change from trial to
+        trial, and a thrust scale and a mass scale cancel in its inversion, so the drifted
+        vehicle with the re-modelled feedback is the loop the feedforward was learned in.
+        A change counts as drift when it exceeds three standard errors of the fit and goes
+        the way the one before went (a drift persists; the first trial's fit, far from the
+        reference, differed from the second's by 3 % on a circle). The vehicle's offset from
+        the model is left to the learning: re-modelling it changes the loop (the attitude
+        authority follows the hover thrust, ``mpc-ilc-adaptive``).
+        """
+        ident, est = self.identification, self.identified
+        if (ident is None or not ident.follow_drift or ident.feedback or self._setpoints()
+                or est is None or not np.isfinite(est.fitted_mass)):
+            return
+        last, self._fits = self._fits, (est.fitted_mass, *self._fits[:1])
+        if len(last) < 2:
+            return
+        step, before = est.fitted_mass / last[0] - 1.0, last[0] / last[1] - 1.0
+        if min(abs(step), abs(before)) <= 3.0 * est.mass_std or step * before <= 0.0:
+            return
+        self._drift *= 1.0 + step
+        current = self.feedback.model
+        mass = self.nominal_model.mass * self._drift
+        if abs(mass / current.mass - 1.0) > ident.hysteresis:
+            self.set_feedback_model(replace(current, mass=mass))
 
     def _remodel(self, record: TrialRecord) -> bool:
         """Give the feedback the mass identified from ``record`` (``identification.

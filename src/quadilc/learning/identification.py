@@ -70,6 +70,10 @@ class IdentificationSettings:
             rehearsed offline on the identified vehicle (:mod:`quadilc.learning.rehearsal`;
             the law's own step size then scales the rehearsed optimum); 0: the law's step
             on the lifted model alone.
+        follow_drift: without ``feedback``, the feedback's mass still follows the vehicle's
+            change since the first trial learned from (a battery that sags), not its offset
+            from the model (:meth:`~quadilc.learning.controller.LearningController.
+            _follow_drift`).
         worthwhile: a rehearsed iteration must lower Σ‖e‖² by this fraction; a step
             predicted to gain less is not flown (below it the rehearsal's own error
             dominates: on a converged loop such steps made the next trial worse).
@@ -85,6 +89,7 @@ class IdentificationSettings:
     relearn: float = 0.05
     rehearsal: int = 4
     worthwhile: float = 0.01
+    follow_drift: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.rehearsal, int) or self.rehearsal < 0:
@@ -110,6 +115,8 @@ class VehicleEstimate:
         mass_std: standard error of 1 / mass relative to its value.
         residual: RMS residual of the translational fit, m/s².
         samples: samples used.
+        fitted_mass: the fit's mass before the deadband and bounds, kg (its trend across
+            trials says how the vehicle drifts; NaN: not known).
     """
 
     mass: float
@@ -117,6 +124,7 @@ class VehicleEstimate:
     mass_std: float
     residual: float
     samples: int
+    fitted_mass: float = math.nan
 
     def thrust_scale(self, model: QuadrotorParams) -> float:
         """What the vehicle delivers per commanded newton as the model sees it (m0 / m)."""
@@ -223,4 +231,4 @@ def identify(states: np.ndarray, commands: np.ndarray, model: QuadrotorParams,
             rel_i = se_i / abs(th) if th != 0 else math.inf
             inertia[i] = _accept(1.0 / th if th > 0 else math.nan, inertia[i], rel_i, s)
     return VehicleEstimate(mass, (inertia[0], inertia[1], inertia[2]), rel, res,
-                           keep.stop - keep.start)
+                           keep.stop - keep.start, 1.0 / theta if theta > 0 else math.nan)

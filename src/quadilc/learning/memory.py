@@ -3,8 +3,8 @@
 The file (NumPy ``.npz``) holds everything that crosses trials (the learned feedforward,
 the trial the safety monitor compares with and its feedforward, the monitor's gain scale,
 the trial count, the last record a law compares with, the law's own memory: its lifted
-model, a cross-trial filter's estimate and a trust-region step's state; and the vehicle
-identified last) and its provenance: the quadilc version, the controller and law, the
+model, a cross-trial filter's estimate and a trust-region step's state; the vehicle
+identified last and the drift the feedback follows) and its provenance: the quadilc version, the controller and law, the
 reference, control period and trial length, the controller's model of the vehicle,
 and a fingerprint of the reference tables and model. Loading into a controller whose
 fingerprint differs is refused with one line saying what differs, so learning is never
@@ -75,6 +75,8 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
                               "feedback_model": np.array([ctl.feedback.model.mass,
                                                           ctl.feedback.model.Ix,
                                                           ctl.feedback.model.Iy])}
+    # the drift the feedback follows (its factor on the mass, the last fitted masses)
+    arrays["drift"] = np.array([getattr(ctl, "_drift", 1.0), *getattr(ctl, "_fits", ())])
     if ctl._best is not None:
         arrays["best_rmse"] = np.array(ctl._best[0])
         arrays["best_feedforward"] = ctl._best[1]
@@ -136,6 +138,9 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
         fbm = ctl.feedback.model
         if (mass, ix, iy) != (fbm.mass, fbm.Ix, fbm.Iy):
             ctl.set_feedback_model(replace(fbm, mass=mass, Ix=ix, Iy=iy))
+    if "drift" in data:
+        ctl._drift = float(data["drift"][0])
+        ctl._fits = tuple(float(v) for v in data["drift"][1:])
     ctl._gain_scale = float(data["scalars"][0])
     ctl._trial = int(data["scalars"][1])
     ctl._retried = bool(data["retried"]) if "retried" in data else False
