@@ -6,8 +6,8 @@ the trial count, the last record a law compares with, the law's own memory: its 
 model, a cross-trial filter's estimate and a trust-region step's state; the vehicle
 identified last and the drift the feedback follows) and its provenance: the quadilc
 version, the controller and law, the reference, control period and trial length, the
-controller's model of the vehicle, and a fingerprint of the reference tables and model. Loading into a controller whose
-fingerprint differs is refused with one line saying what differs, so learning is never
+controller's model of the vehicle, and a fingerprint of the reference tables and model.
+Loading into a controller whose fingerprint differs is refused with one line saying what differs, so learning is never
 continued on another flight. A file is written whole or not at all, and an existing file
 that is not a quadilc memory is never overwritten.
 """
