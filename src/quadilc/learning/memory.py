@@ -7,9 +7,9 @@ model, a cross-trial filter's estimate and a trust-region step's state; the vehi
 identified last and the drift the feedback follows) and its provenance: the quadilc
 version, the controller and law, the reference, control period and trial length, the
 controller's model of the vehicle, and a fingerprint of the reference tables and model.
-Loading into a controller whose fingerprint differs is refused with one line saying what differs, so learning is never
-continued on another flight. A file is written whole or not at all, and an existing file
-that is not a quadilc memory is never overwritten.
+Loading into a controller whose fingerprint differs is refused with one line saying what
+differs, so learning is never continued on another flight. A file is written whole or not
+at all, and an existing file that is not a quadilc memory is never overwritten.
 """
 
 from __future__ import annotations
