@@ -10,6 +10,7 @@ learning memory (feedforward, best trial, gain scale, the law's memory) crosses 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -87,6 +88,12 @@ class LearningEvent:
     gain_scale: float
 
 
+#: fitted masses the drift's trend is read from, and the Student t (95 %, two-sided) of
+#: its slope with the DRIFT_FITS − 2 degrees of freedom left
+DRIFT_FITS = 4
+DRIFT_T = 4.30
+
+
 def _command_scale(feedback: FeedbackController) -> float:
     """The feedback's command scale for its model's actuators (1 unless its settings say:
     :meth:`~quadilc.control.controllers.CascadeSettings.command_scale`)."""
@@ -130,9 +137,9 @@ class LearningController:
         self.identification = identification
         #: the vehicle identified from the last trial linearized (None: none yet, or off)
         self.identified: VehicleEstimate | None = None
-        #: the fitted masses of the last two trials learned from, kg (newest first), and
-        #: the drift they showed as a factor on the feedback's mass
-        self._fits: tuple[float, ...] = ()
+        #: (trial, fitted mass kg) of the last trials learned from, and the drift they
+        #: showed as a factor on the feedback's mass
+        self._fits: tuple[tuple[float, float], ...] = ()
         self._drift = 1.0
         self._feedforward_bound = self.safety.max_feedforward * _command_scale(feedback)
         self.feedforward = np.zeros((steps, self.feedforward_size))
@@ -219,7 +226,7 @@ class LearningController:
                     proposed, memory = self._rehearsed(record, proposed, memory, step)
                 self.feedforward[:flown] = proposed
                 self.memory = memory
-                self._follow_drift()
+                self._follow_drift(trial)
                 if update.constraint_activity is not None:
                     self._constraint_activity = update.constraint_activity
                 self._previous = record
@@ -372,30 +379,37 @@ class LearningController:
             cost = float(np.sum((got[0] + offset) ** 2))
         return ff, replace(memory, step=replace(memory.step, predicted=cost))
 
-    def _follow_drift(self) -> None:
+    def _follow_drift(self, trial: int) -> None:
         """Re-model the feedback by how the vehicle drifts (``identification.follow_drift``).
 
         The loop the feedforward is learned in is kept while the vehicle drifts (a battery
-        that sags): the feedback's mass is scaled by the fitted mass's change from trial to
-        trial, and a thrust scale and a mass scale cancel in its inversion, so the drifted
-        vehicle with the re-modelled feedback is the loop the feedforward was learned in.
-        A change counts as drift when it exceeds three standard errors of the fit and goes
-        the way the one before went (a drift persists; the first trial's fit, far from the
-        reference, differed from the second's by 3 % on a circle). The vehicle's offset from
-        the model is left to the learning: re-modelling it changes the loop (the attitude
-        authority follows the hover thrust, ``mpc-ilc-adaptive``).
+        that sags): the feedback's mass is scaled by the fitted mass's trend, and a thrust
+        scale and a mass scale cancel in its inversion, so the drifted vehicle with the
+        re-modelled feedback is the loop the feedforward was learned in. The trend is the
+        least-squares line through the fitted masses of the last ``DRIFT_FITS`` trials
+        learned from; it counts when its slope is significant against the line's own
+        residuals (Student's t, 95 %): the fit's scatter from trial to trial under gusts
+        and noise (±2.5 % on ``realistic``) is ten times its standard error within a trial,
+        which alone read noise as drift. Each trial then adds the slope times the trials since
+        the last fit. The
+        vehicle's offset from the model is left to the learning: re-modelling it changes
+        the loop (the attitude authority follows the hover thrust, ``mpc-ilc-adaptive``).
         """
         ident, est = self.identification, self.identified
         if (ident is None or not ident.follow_drift or ident.feedback or self._setpoints()
                 or est is None or not np.isfinite(est.fitted_mass)):
             return
-        last, self._fits = self._fits, (est.fitted_mass, *self._fits[:1])
-        if len(last) < 2:
+        self._fits = (*self._fits, (float(trial), est.fitted_mass))[-DRIFT_FITS:]
+        if len(self._fits) < DRIFT_FITS:
             return
-        step, before = est.fitted_mass / last[0] - 1.0, last[0] / last[1] - 1.0
-        if min(abs(step), abs(before)) <= 3.0 * est.mass_std or step * before <= 0.0:
+        t, m = np.array(self._fits).T
+        slope, icpt = np.polyfit(t, m, 1)
+        res = m - (slope * t + icpt)
+        se = math.sqrt(float(res @ res) / (len(t) - 2) / float(np.sum((t - t.mean()) ** 2)))
+        if abs(slope) <= DRIFT_T * max(se, est.mass_std * float(m.mean())):
             return
-        self._drift *= 1.0 + step
+        # the vehicle drifted in the trials not learned from (rolled back) too
+        self._drift *= 1.0 + slope * float(t[-1] - t[-2]) / float(m.mean())
         current = self.feedback.model
         mass = self.nominal_model.mass * self._drift
         if abs(mass / current.mass - 1.0) > ident.hysteresis:

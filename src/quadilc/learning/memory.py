@@ -76,7 +76,8 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
                                                           ctl.feedback.model.Ix,
                                                           ctl.feedback.model.Iy])}
     # the drift the feedback follows (its factor on the mass, the last fitted masses)
-    arrays["drift"] = np.array([getattr(ctl, "_drift", 1.0), *getattr(ctl, "_fits", ())])
+    fits = np.array(getattr(ctl, "_fits", ()), dtype=float).reshape(-1)
+    arrays["drift"] = np.array([getattr(ctl, "_drift", 1.0), *fits])
     if ctl._best is not None:
         arrays["best_rmse"] = np.array(ctl._best[0])
         arrays["best_feedforward"] = ctl._best[1]
@@ -140,7 +141,8 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
             ctl.set_feedback_model(replace(fbm, mass=mass, Ix=ix, Iy=iy))
     if "drift" in data:
         ctl._drift = float(data["drift"][0])
-        ctl._fits = tuple(float(v) for v in data["drift"][1:])
+        fits = [float(v) for v in data["drift"][1:]]
+        ctl._fits = tuple(zip(fits[::2], fits[1::2], strict=True))
     ctl._gain_scale = float(data["scalars"][0])
     ctl._trial = int(data["scalars"][1])
     ctl._retried = bool(data["retried"]) if "retried" in data else False
