@@ -104,3 +104,34 @@ def test_the_feedback_follows_a_sagging_battery_not_the_model_offset(tmp_path):
     for j in range(4):
         run_trial(steady.scenario, ctl, trial=j)
     assert ctl.feedback.model == ctl.nominal_model
+
+
+def test_identification_adds_back_the_modelled_drag():
+    """A vehicle with body-frame linear drag: with the drag model the fit finds its mass;
+    without, it reads the drag as mass (RotorPy's vehicle: +17 %)."""
+    from quadilc.learning.identification import _rotations, identify
+
+    model = load_config("configs/paper.toml").model
+    mass, drag, dt, n = 0.7, np.array([0.4, 0.4, 0.2]), 0.01, 3000
+    t = np.arange(n) * dt
+    ang = np.stack([0.2 * np.sin(0.5 * t), 0.2 * np.sin(0.3 * t + 1.0),
+                    0.3 * np.sin(0.2 * t)], axis=1)
+    u1 = mass * 9.81 * (1.0 + 0.2 * np.sin(0.4 * t))
+    rot = _rotations(ang)
+    states = np.zeros((n, 12))
+    states[:, 3:6] = ang
+    for k in range(n - 1):  # the velocity's mid-period derivative, as the fit reads it
+        rm = 0.5 * (rot[k] + rot[k + 1])
+        r3, um = rm[:, 2], 0.5 * (u1[k] + u1[k + 1])
+        a = np.diag(drag)
+        m_drag = rm @ a @ rm.T
+        rhs = states[k, 6:9] + dt * (um * r3 / mass - np.array([0, 0, 9.81])
+                                     - 0.5 * m_drag @ states[k, 6:9])
+        states[k + 1, 6:9] = np.linalg.solve(np.eye(3) + 0.5 * dt * m_drag, rhs)
+    commands = np.zeros((n, 4))
+    commands[:-1, 0] = 0.5 * (u1[:-1] + u1[1:])
+    commands[-1, 0] = u1[-1]
+    est = identify(states, commands, model, dt, drag=tuple(drag))
+    assert est is not None and est.mass == pytest.approx(mass, rel=0.01)
+    blind = identify(states, commands, model, dt)
+    assert blind is not None and abs(blind.fitted_mass / mass - 1.0) > 0.03

@@ -291,7 +291,7 @@ class LearningController:
         if not mode and self.identification is not None:
             model = self.feedback.model
             est = identify(record.states, record.commands, self.nominal_model,
-                           self.control_period, self.identification)
+                           self.control_period, self.identification, self._drag())
             if est is not None:
                 self.identified = est
                 plant = paper_plant(replace(est.params(model), motor_time_constant=0.0))
@@ -423,7 +423,7 @@ class LearningController:
         if ident is None or not ident.feedback or self._setpoints():
             return False
         est = identify(record.states, record.commands, self.nominal_model,
-                       self.control_period, ident)
+                       self.control_period, ident, self._drag())
         current = self.feedback.model
         if est is None:
             return False
@@ -445,6 +445,11 @@ class LearningController:
                                            fb.control_period, fb.name,
                                            fb.steps * fb.control_period)
         self._feedforward_bound = self.safety.max_feedforward * _command_scale(self.feedback)
+
+    def _drag(self) -> tuple[float, float, float]:
+        """The feedback's drag model, body-frame linear drag per unit mass, 1/s."""
+        d = getattr(self.feedback.settings, "drag", None)
+        return (0.0, 0.0, 0.0) if d is None else (float(d[0]), float(d[1]), float(d[2]))
 
     def _setpoints(self) -> bool:
         """The feedback commands an autopilot's setpoints (not the paper's inputs)."""

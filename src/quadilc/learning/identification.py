@@ -145,6 +145,16 @@ def _body_z(angles: np.ndarray) -> np.ndarray:
                      cphi * np.cos(theta)], axis=1)
 
 
+def _rotations(angles: np.ndarray) -> np.ndarray:
+    """Body-to-world rotations for Z-Y-X Euler angles (N, 3) → (N, 3, 3)."""
+    phi, theta, psi = angles[:, 0], angles[:, 1], angles[:, 2]
+    cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
+                              np.cos(psi), np.sin(psi))
+    return np.stack([np.stack([cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf], 1),
+                     np.stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf], 1),
+                     np.stack([-st, ct * sf, ct * cf], 1)], axis=1)
+
+
 def _fit(regressor: np.ndarray, target: np.ndarray, axes: int
          ) -> tuple[float, float, float]:
     """Least squares of ``target ≈ θ regressor + b_axis`` over samples × ``axes`` rows.
@@ -181,8 +191,8 @@ def _accept(value: float, nominal: float, rel_std: float, s: IdentificationSetti
 
 
 def identify(states: np.ndarray, commands: np.ndarray, model: QuadrotorParams,
-             control_period: float, settings: IdentificationSettings | None = None
-             ) -> VehicleEstimate | None:
+             control_period: float, settings: IdentificationSettings | None = None,
+             drag: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> VehicleEstimate | None:
     """The vehicle's effective mass and inertias from one trial (None: too short to tell).
 
     Args:
@@ -192,6 +202,10 @@ def identify(states: np.ndarray, commands: np.ndarray, model: QuadrotorParams,
         model: the controller's model (the starting point and the fallback).
         control_period: T, s.
         settings: band and acceptance (default :class:`IdentificationSettings`).
+        drag: the controller's model of body-frame linear drag per unit mass, 1/s (x, y,
+            z body): what it takes away, ``R D Rᵀ v``, is added back to the measured
+            acceleration before the fit (else the fit reads the drag as mass: +17 % on
+            RotorPy's vehicle).
     """
     s = settings or IdentificationSettings()
     dt = positive("control_period", control_period)
@@ -211,6 +225,11 @@ def identify(states: np.ndarray, commands: np.ndarray, model: QuadrotorParams,
     vel, rate = states[:n, 6:9], states[:n, 9:12]
     acc = (vel[1:] - vel[:-1]) / dt                       # mean over period k, (n-1, 3)
     acc[:, 2] += model.gravity
+    if any(drag):
+        rot = _rotations(0.5 * (states[:n - 1, 3:6] + states[1:n, 3:6]))
+        v_mid = 0.5 * (vel[1:] + vel[:-1])
+        v_body = np.einsum("kji,kj->ki", rot, v_mid) * np.asarray(drag, dtype=float)
+        acc += np.einsum("kij,kj->ki", rot, v_body)
     r3 = 0.5 * (_body_z(states[:n - 1, 3:6]) + _body_z(states[1:n, 3:6]))
     theta, se, res = _fit(lowpass(commands[:n - 1, :1] * r3), lowpass(acc), 3)
     rel = se / abs(theta) if theta != 0 else math.inf
