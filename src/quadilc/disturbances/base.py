@@ -52,6 +52,7 @@ __all__ = [
     "as_trial",
     "as_vector",
     "make_rng",
+    "varies_by_trial",
 ]
 
 N_CHANNELS = 6
@@ -74,6 +75,16 @@ class Disturbance(Protocol):
     """
 
     def realize(self, times: np.ndarray, trial: int = 0) -> np.ndarray: ...
+
+
+def varies_by_trial(disturbance: object) -> bool:
+    """Whether ``disturbance``'s realization depends on the trial index.
+
+    A model says so with a ``varies_by_trial`` attribute (the library's do: deterministic
+    models and ``repeat=True`` gusts do not vary); one without it is taken to vary. The
+    simulator realizes a disturbance that does not vary once per grid and reuses it.
+    """
+    return bool(getattr(disturbance, "varies_by_trial", True))
 
 
 # --------------------------------------------------------------------------- validation helpers

@@ -8,7 +8,9 @@ iterative learning control is designed to learn out.
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -19,11 +21,47 @@ from quadilc.disturbances.base import (
     as_scalar,
     as_times,
     as_vector,
+    varies_by_trial,
 )
 
 __all__ = ["Constant", "PaperDisturbance", "Sinusoid", "Step", "Sum", "Zero"]
 
 _ZEROS6 = (0.0,) * N_CHANNELS
+
+
+@numba.njit(cache=True)
+def _add_outer(profile, gains, out):  # type: ignore[no-untyped-def]
+    """``out[i, j] += profile[i] * gains[j]``: ``total += profile[:, None] * gains[None, :]``
+    in one pass, without the (n, 6) sample (the same two roundings per element)."""
+    for i in range(profile.shape[0]):
+        p = profile[i]
+        for j in range(gains.shape[0]):
+            out[i, j] += p * gains[j]
+
+
+def add_realization(part: Disturbance, times: FloatArray, trial: int, out: FloatArray,
+                    name: str = "disturbance") -> None:
+    """``out += part.realize(times, trial)``, exactly, in place.
+
+    A model with an ``add_to(times, trial, out)`` method (the library's stochastic and
+    per-channel-scaled ones) adds its samples without building them: on the simulator's
+    (2 N S + 1)-sample grids the temporaries cost more than the arithmetic. Any other
+    :class:`~quadilc.disturbances.base.Disturbance` goes through ``realize``. ``times`` is
+    validated float64 (:func:`~quadilc.disturbances.base.as_times`); ``out`` is
+    (len(times), 6) float64, C-contiguous; ``name`` is what an error about the part says.
+
+    Raises:
+        ValueError: ``realize`` returned another shape than ``out``'s.
+    """
+    add = getattr(part, "add_to", None)
+    if add is not None:
+        add(times, trial, out)
+        return
+    sample = np.asarray(part.realize(times, trial), dtype=np.float64)
+    # A wrongly shaped part would otherwise broadcast silently, e.g. a (6,) vector.
+    if sample.shape != out.shape:
+        raise ValueError(f"{name}: realize returned shape {sample.shape}, expected {out.shape}")
+    out += sample
 
 
 @dataclass(frozen=True)
@@ -41,6 +79,8 @@ class PaperDisturbance:
         frequency: sinusoid frequency in Hz, > 0.
     """
 
+    varies_by_trial: ClassVar[bool] = False  # trial is ignored
+
     gains: npt.ArrayLike = (1.0,) * N_CHANNELS
     offset: float = 10.0
     amplitude: float = 20.0
@@ -55,8 +95,15 @@ class PaperDisturbance:
     def realize(self, times: npt.ArrayLike, trial: int = 0) -> FloatArray:
         """Samples at ``times`` (s), shape ``(len(times), 6)``; ``trial`` is ignored."""
         t = as_times(times)
-        profile = self.offset + self.amplitude * np.sin(2.0 * math.pi * self.frequency * t)
-        return profile[:, None] * np.asarray(self.gains, dtype=np.float64)[None, :]
+        return self._profile(t)[:, None] * np.asarray(self.gains, dtype=np.float64)[None, :]
+
+    def add_to(self, times: FloatArray, trial: int, out: FloatArray) -> None:
+        """``out += realize(times)`` without building the sample (``times`` validated)."""
+        _add_outer(self._profile(times), np.asarray(self.gains, dtype=np.float64), out)
+
+    def _profile(self, t: FloatArray) -> FloatArray:
+        # numpy's sin, as before: the compiled one may round differently
+        return self.offset + self.amplitude * np.sin(2.0 * math.pi * self.frequency * t)
 
 
 @dataclass(frozen=True)
@@ -66,6 +113,8 @@ class Constant:
     Attributes:
         value: 6 finite values, N (world-frame forces) and N*m (torques); stored as a tuple.
     """
+
+    varies_by_trial: ClassVar[bool] = False  # trial is ignored
 
     value: npt.ArrayLike
 
@@ -88,6 +137,8 @@ class Sinusoid:
         phase: phase in rad, a scalar (broadcast) or 6 values; stored as a 6-tuple.
         offset: 6 finite values, N / N*m (default 0).
     """
+
+    varies_by_trial: ClassVar[bool] = False  # trial is ignored
 
     amplitude: npt.ArrayLike
     frequency: float
@@ -126,6 +177,8 @@ class Step:
         before: 6 finite values before the switch, N / N*m (default 0).
     """
 
+    varies_by_trial: ClassVar[bool] = False  # trial is ignored
+
     time: float
     value: npt.ArrayLike
     before: npt.ArrayLike = _ZEROS6
@@ -147,6 +200,8 @@ class Step:
 @dataclass(frozen=True)
 class Zero:
     """No disturbance: all-zero samples of shape ``(len(times), 6)``."""
+
+    varies_by_trial: ClassVar[bool] = False  # trial is ignored
 
     def realize(self, times: npt.ArrayLike, trial: int = 0) -> FloatArray:
         """Zeros of shape ``(len(times), 6)``; ``trial`` is ignored."""
@@ -181,18 +236,19 @@ class Sum:
                 )
         object.__setattr__(self, "parts", tuple(self.parts))
 
+    @property
+    def varies_by_trial(self) -> bool:
+        """Whether any part varies from trial to trial."""
+        return any(varies_by_trial(p) for p in self.parts)
+
     def realize(self, times: npt.ArrayLike, trial: int = 0) -> FloatArray:
         """Sum of the parts' samples at ``times`` (s), shape ``(len(times), 6)``."""
         t = as_times(times)
         total = np.zeros((t.size, N_CHANNELS), dtype=np.float64)
+        # each part added in turn, in order (a sum inside a sum is realized on its own
+        # first, as before: adding its parts here would round differently)
         for i, part in enumerate(self.parts):
-            sample = np.asarray(part.realize(t, trial), dtype=np.float64)
-            # A wrongly shaped part would otherwise broadcast silently, e.g. a (6,) vector.
-            if sample.shape != total.shape:
-                raise ValueError(
-                    f"parts[{i}]: realize returned shape {sample.shape}, expected {total.shape}"
-                )
-            total += sample
+            add_realization(part, t, trial, total, f"parts[{i}]")
         return total
 
 
@@ -215,6 +271,11 @@ class Scaled:
         if isinstance(f, bool) or not isinstance(f, int | float) or not np.isfinite(f) or f < 0:
             raise ValueError(f"factor: expected a finite number >= 0, got {f!r}")
         object.__setattr__(self, "factor", float(f))
+
+    @property
+    def varies_by_trial(self) -> bool:
+        """Whether the part varies from trial to trial."""
+        return varies_by_trial(self.part)
 
     def realize(self, times: npt.ArrayLike, trial: int = 0) -> FloatArray:
         """``factor`` × the part's samples, shape ``(len(times), 6)``."""

@@ -52,27 +52,49 @@ __all__ = ["DrydenGust"]
 _UNIFORM_RTOL = 1e-9
 
 
+#: What :func:`_gust_kernel` writes: the wind itself (n, 3); the force (n, 6); the force added
+#: to what ``out`` holds (n, 6).
+_WIND, _FORCE, _ADD_FORCE = 0, 1, 2
+
+
 @numba.njit(cache=True)
-def _ar1_kernel(w0, a, b, noise, out):  # type: ignore[no-untyped-def]
-    for j in range(w0.shape[0]):
-        out[0, j] = w0[j]
-    for k in range(a.shape[0]):
-        for j in range(w0.shape[0]):
-            out[k + 1, j] = a[k] * out[k, j] + b[k] * noise[k, j]
+def _gust_kernel(normals, sigma, a, b, mean, scale, out, mode):  # type: ignore[no-untyped-def]
+    """Run ``w[k+1] = a[k] w[k] + b[k] n[k+1]`` from ``w[0] = sigma n[0]`` and write it.
 
-
-def _ar1(w0: FloatArray, a: FloatArray, b: FloatArray, noise: FloatArray) -> FloatArray:
-    """Run ``w[k+1] = a[k] w[k] + b[k] noise[k]`` from ``w[0] = w0``.
-
-    Shapes: ``w0`` (3,), ``a`` and ``b`` (n-1,), ``noise`` (n-1, 3); returns (n, 3). Compiled:
-    the same products and sums, in the same order, as the IIR filter that ran here before
-    (``a w`` plus ``b noise``, so the realizations are unchanged bit for bit) at a tenth of
-    its cost on the simulator's (2 N S + 1)-sample grids.
+    ``normals`` (n, 3) standard normals; ``a``, ``b`` (n − 1,) the exact discretization, or
+    (1,) on a uniform grid (one coefficient for every step). ``mode`` _WIND writes ``w`` into
+    ``out`` (n, 3); _FORCE writes ``scale (w + mean)`` into ``out[:, :3]`` (n, 6; torques left
+    as they are); _ADD_FORCE adds it to ``out[:, :3]`` and adds 0.0 to the torques. One pass,
+    no temporaries: the same products and sums, in the same order, as the numpy expressions
+    ``-drag * (w + mean_wind)`` and ``total += sample`` this replaces, so the realizations are
+    unchanged bit for bit.
     """
-    out = np.empty((a.size + 1, w0.size), dtype=np.float64)
-    _ar1_kernel(np.ascontiguousarray(w0, dtype=np.float64), np.ascontiguousarray(a),
-                np.ascontiguousarray(b), np.ascontiguousarray(noise), out)
-    return out
+    n = normals.shape[0]
+    uniform = a.shape[0] == 1
+    w0 = sigma * normals[0, 0]
+    w1 = sigma * normals[0, 1]
+    w2 = sigma * normals[0, 2]
+    for k in range(n):
+        if k > 0:
+            c = 0 if uniform else k - 1
+            ak, bk = a[c], b[c]
+            w0 = ak * w0 + bk * normals[k, 0]
+            w1 = ak * w1 + bk * normals[k, 1]
+            w2 = ak * w2 + bk * normals[k, 2]
+        if mode == _WIND:
+            out[k, 0] = w0
+            out[k, 1] = w1
+            out[k, 2] = w2
+        elif mode == _FORCE:
+            out[k, 0] = scale * (w0 + mean[0])
+            out[k, 1] = scale * (w1 + mean[1])
+            out[k, 2] = scale * (w2 + mean[2])
+        else:
+            out[k, 0] += scale * (w0 + mean[0])
+            out[k, 1] += scale * (w1 + mean[1])
+            out[k, 2] += scale * (w2 + mean[2])
+            for j in range(3, out.shape[1]):
+                out[k, j] += 0.0  # the zero torques of the sample (turns a -0.0 into 0.0)
 
 
 @dataclass(frozen=True)
@@ -119,6 +141,11 @@ class DrydenGust:
         object.__setattr__(self, "mean_wind", as_vector("mean_wind", self.mean_wind, 3))
 
     @property
+    def varies_by_trial(self) -> bool:
+        """A gust is drawn per trial unless ``repeat``."""
+        return not self.repeat
+
+    @property
     def time_constant(self) -> float:
         """Correlation time ``T = length_scale / airspeed`` in s."""
         return self.length_scale / self.airspeed
@@ -134,25 +161,38 @@ class DrydenGust:
         grid that extends another one the common samples agree up to rounding.
         """
         t = as_times(times)
-        k = as_trial(trial)
+        out = np.empty((t.size, 3), dtype=np.float64)
+        self._run(t, as_trial(trial), out, _WIND)
+        return out
+
+    def realize(self, times: npt.ArrayLike, trial: int = 0) -> FloatArray:
+        """Force disturbance at ``times`` (s): shape (len(times), 6), N, torques zero."""
+        t = as_times(times)
+        out = np.zeros((t.size, N_CHANNELS), dtype=np.float64)
+        self._run(t, as_trial(trial), out, _FORCE)
+        return out
+
+    def add_to(self, times: FloatArray, trial: int, out: FloatArray) -> None:
+        """``out += realize(times, trial)`` without building the sample (``times`` already
+        validated, float64; ``out`` (len(times), 6) float64, C-contiguous)."""
+        self._run(times, as_trial(trial), out, _ADD_FORCE)
+
+    def _run(self, t: FloatArray, trial: int, out: FloatArray, mode: int) -> None:
         n = t.size
         if n == 0:
-            return np.zeros((0, 3), dtype=np.float64)
-        normals = make_rng(self.seed, k, self.repeat).standard_normal((n, 3))
+            return
+        normals = make_rng(self.seed, trial, self.repeat).standard_normal((n, 3))
         sigma = self.intensity
         dt = np.diff(t)
         if dt.size and np.ptp(dt) <= _UNIFORM_RTOL * float(np.max(dt)):
-            # Uniform grid: use one step for all samples so the coefficients are exactly equal.
-            dt = np.full(dt.size, (t[-1] - t[0]) / dt.size)
+            # Uniform grid: one step for all samples, so the coefficients are exactly equal
+            # (and computed once).
+            dt = np.full(1, (t[-1] - t[0]) / dt.size)
+        elif not dt.size:
+            dt = np.ones(1)  # one sample: no step (the coefficients are not read)
         ratio = dt / self.time_constant
         a = np.exp(-ratio)
         # 1 - a**2 via expm1 keeps precision when dt << T (a close to 1).
         b = sigma * np.sqrt(-np.expm1(-2.0 * ratio))
-        return _ar1(sigma * normals[0], a, b, normals[1:])
-
-    def realize(self, times: npt.ArrayLike, trial: int = 0) -> FloatArray:
-        """Force disturbance at ``times`` (s): shape (len(times), 6), N, torques zero."""
-        w = self.wind(times, trial) + np.asarray(self.mean_wind, dtype=np.float64)[None, :]
-        out = np.zeros((w.shape[0], N_CHANNELS), dtype=np.float64)
-        out[:, :3] = -self.drag * w
-        return out
+        _gust_kernel(normals, sigma, a, b, np.asarray(self.mean_wind, dtype=np.float64),
+                     -self.drag, out, mode)

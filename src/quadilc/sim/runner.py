@@ -8,6 +8,7 @@ Python controller's ``compute``. Both give the same result bit for bit.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
@@ -16,7 +17,9 @@ import numpy as np
 
 from quadilc._dispatch import entry_point
 from quadilc.control.base import CompiledController, CompiledFlight, Controller
-from quadilc.disturbances import Disturbance, MeasurementNoise, Zero
+from quadilc.disturbances import Disturbance, MeasurementNoise, Sum, Zero
+from quadilc.disturbances.base import varies_by_trial
+from quadilc.disturbances.deterministic import add_realization
 from quadilc.plant.flatness import thrust_and_attitude
 from quadilc.plant.integrators import STATE_SIZES, plant_kernel, reset
 from quadilc.plant.params import QuadrotorParams
@@ -24,7 +27,7 @@ from quadilc.references import Reference
 from quadilc.sim import loop
 from quadilc.sim.autopilot import AUTOPILOT_STATE, AutopilotSettings, DirectInput
 from quadilc.sim.external import ExternalPlant
-from quadilc.sim.faults import ActuatorSaturation, Fault, RotorLoss, schedule
+from quadilc.sim.faults import ActuatorSaturation, Fault, FaultSchedule, RotorLoss, schedule
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
 from quadilc.sim.sensing import (
@@ -216,15 +219,118 @@ class PreparedTrial:
         return log
 
 
+@dataclass(frozen=True)
+class _Shared:
+    """What every trial of a scenario shares, computed once (:func:`_shared`).
+
+    Attributes:
+        reference_position: desired position at the control instants, (N + 1, 3), m;
+            reference_yaw: desired yaw there, (N + 1,), rad.
+        state12: the initial 12-state before any per-trial variation.
+        forces: the rotor forces (4,), N, that hold it.
+        faults: the fault schedule (per period, and the extra force on the half-step grid).
+        effective: the plant step from which each period's command acts (N,) int64, or None
+            when the latency is drawn per trial (jitter).
+    """
+
+    reference_position: np.ndarray
+    reference_yaw: np.ndarray
+    state12: np.ndarray
+    forces: np.ndarray
+    faults: FaultSchedule
+    effective: np.ndarray | None
+
+
+def _shared_of(params: object, reference: Reference, grid: TimeGrid, initial: InitialCondition,
+               faults: tuple[Fault, ...], latency: Latency | None) -> _Shared:
+    ref = reference.evaluate(grid.times)
+    x12 = initial_state(params, reference, initial)  # type: ignore[arg-type]
+    forces = initial_rotor_forces(params, reference, x12, initial)  # type: ignore[arg-type]
+    schedule_ = schedule(faults, grid, float(getattr(params, "max_rotor_thrust", math.inf)))
+    effective = None
+    lat = latency if latency is not None else Latency()
+    if lat.jitter == 0.0:  # then the trial index is not read
+        effective = lat.effective_steps(grid.steps, grid.plant_substeps, grid.control_period, 0)
+    return _Shared(np.ascontiguousarray(ref.position, dtype=float),
+                   np.asarray(ref.yaw, dtype=float), x12, forces, schedule_, effective)
+
+
+_shared_cached = functools.lru_cache(maxsize=8)(_shared_of)
+
+
+def _shared(scenario: Scenario) -> _Shared:
+    """The trial-independent part of ``prepare``: the reference samples, initial state and
+    fault schedule are the same for every trial (every rollout of a batch) and cost about as
+    much Python time as realizing a gust, so they are computed once per scenario. Only
+    value-hashed parts (frozen dataclasses) are cached: an object hashed by identity could
+    change under the cache."""
+    key = (scenario.params, scenario.reference, scenario.grid, scenario.initial,
+           scenario.faults, scenario.latency)
+    if isinstance(scenario.params, ExternalPlant) or not all(map(_by_value, key)):
+        return _shared_of(*key)
+    try:
+        return _shared_cached(*key)
+    except TypeError:  # a part is not hashable after all (e.g. holds an array)
+        return _shared_of(*key)
+
+
+def _by_value(obj: object) -> bool:
+    return obj is None or type(obj).__hash__ is not object.__hash__
+
+
+@functools.lru_cache(maxsize=8)
+def _invariant_samples(disturbance: Disturbance, grid: TimeGrid, offset: float) -> np.ndarray:
+    return np.ascontiguousarray(disturbance.realize(grid.half_step_times + offset, 0),
+                                dtype=float)
+
+
+def _realize_disturbance(disturbance: Disturbance, grid: TimeGrid, offset: float,
+                         trial: int) -> np.ndarray:
+    """The disturbance at the half plant steps of trial ``trial`` (clock shifted by
+    ``offset`` s), (2 N S + 1, 6) float64, C-contiguous (a fresh array unless it is the one
+    a user's ``realize`` returned).
+
+    What does not vary from trial to trial (a deterministic model, or the leading
+    deterministic parts of a :class:`~quadilc.disturbances.Sum`, e.g. the paper's disturbance
+    under a gust) is realized once per grid and copied; the rest is added to the copy in the
+    sum's order, so the samples are the ones ``disturbance.realize`` gives, bit for bit.
+    """
+    parts: tuple[Disturbance, ...] = ()
+    if not varies_by_trial(disturbance):
+        invariant: Disturbance | None = disturbance
+    elif isinstance(disturbance, Sum):
+        m = 0
+        while m < len(disturbance.parts) and not varies_by_trial(disturbance.parts[m]):
+            m += 1
+        invariant = Sum(disturbance.parts[:m]) if m else None
+        parts = disturbance.parts[m:]
+    else:
+        invariant = None
+    samples = None
+    if invariant is not None and _by_value(invariant):
+        try:
+            samples = _invariant_samples(invariant, grid, float(offset)).copy()
+        except TypeError:  # not hashable after all
+            samples = None
+    if samples is None:
+        return np.ascontiguousarray(disturbance.realize(grid.half_step_times + offset, trial),
+                                    dtype=float)
+    if parts:
+        times = grid.half_step_times + offset
+        for i, part in enumerate(parts, start=len(disturbance.parts) - len(parts)):
+            add_realization(part, times, trial, samples, f"disturbance.parts[{i}]")
+    return samples
+
+
 def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
     """Realize trial ``trial`` of ``scenario`` (disturbance, noise, faults) for the loop."""
     params, grid = scenario.params, scenario.grid
     n, n_sub = grid.steps, grid.plant_substeps
+    shared = _shared(scenario)
     deviation, offset, thrust_scale = np.zeros(12), 0.0, 1.0
     if scenario.variation is not None:
         deviation, offset, thrust_scale = scenario.variation.realize(trial)
-    d_half = np.ascontiguousarray(
-        scenario.disturbance.realize(grid.half_step_times + offset, trial), dtype=float)
+    d_half = _realize_disturbance(scenario.disturbance, grid, offset, trial)
     if d_half.shape != (2 * n * n_sub + 1, 6):
         raise ValueError(f"disturbance: realize() returned shape {d_half.shape}, "
                          f"expected {(2 * n * n_sub + 1, 6)}")
@@ -235,17 +341,19 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
         chain = DirectSensor(np.ascontiguousarray(scenario.noise.sample(n, trial), dtype=float)
                              if scenario.noise is not None else np.zeros((n, 12)))
     latency = scenario.latency if scenario.latency is not None else Latency()
-    effective = latency.effective_steps(n, n_sub, grid.control_period, trial)
+    effective = (shared.effective.copy() if shared.effective is not None
+                 else latency.effective_steps(n, n_sub, grid.control_period, trial))
     pending = int(math.ceil((latency.delay + latency.jitter) / grid.control_period)) + 2
-    faults = schedule(scenario.faults, grid, float(getattr(params, "max_rotor_thrust", math.inf)))
+    faults = shared.faults
     if scenario.faults:
-        d_half = d_half.copy()
+        d_half = d_half.copy()  # a user's realize() may hand out an array it keeps
         d_half[:, :3] += faults.extra_force
-    x12 = initial_state(params, scenario.reference, scenario.initial)
-    forces = initial_rotor_forces(params, scenario.reference, x12, scenario.initial)
+    x12 = shared.state12.copy()
+    forces = shared.forces.copy()
+    efficiency = faults.efficiency.copy()
     if scenario.variation is not None:
         x12 = x12 + deviation
-        faults = replace(faults, efficiency=faults.efficiency * thrust_scale)
+        efficiency = efficiency * thrust_scale
     if isinstance(params, ExternalPlant):  # flown from Python: its state is its own
         plant, plant0, actuator0 = None, x12.copy(), forces.copy()
     else:
@@ -253,19 +361,18 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
         size, act_size = STATE_SIZES[type(plant)]
         plant0, actuator0 = np.empty(size), np.empty(act_size)
         reset(plant, plant0, actuator0, x12, forces)
-    ref = scenario.reference.evaluate(grid.times)
     data = loop.LoopData(
         plant=plant, disturbance=d_half, plant_dt=grid.plant_dt, substeps=n_sub,
-        sensor=loop.Sensor(chain, faults.measurement),
-        actuation=loop.Actuation(faults.efficiency, faults.max_rotor_thrust, effective),
-        reference=np.ascontiguousarray(ref.position, dtype=float),
+        sensor=loop.Sensor(chain, faults.measurement.copy()),
+        actuation=loop.Actuation(efficiency, faults.max_rotor_thrust.copy(), effective),
+        reference=shared.reference_position.copy(),
         bounds=scenario.bounds.kernel(),
         autopilot=(DirectInput() if scenario.autopilot is None
                    else scenario.autopilot.bundle(params, grid.plant_dt)))
     command0 = np.array([forces.sum(), 0.0, 0.0, 0.0])
     if scenario.autopilot is not None:  # the setpoint that holds the initial state
         command0[1:] = x12[3:6] if scenario.autopilot.mode == "attitude" else 0.0
-    return PreparedTrial(data, x12, plant0, actuator0, np.asarray(ref.yaw, dtype=float),
+    return PreparedTrial(data, x12, plant0, actuator0, shared.reference_yaw.copy(),
                          ESTIMATOR_STATE if scenario.estimator is not None else 0,
                          command0, pending)
 
