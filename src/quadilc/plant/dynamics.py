@@ -49,26 +49,31 @@ def paper_plant(params: QuadrotorParams) -> PaperPlant:
 
 
 @numba.njit(cache=True, inline="always")
-def state_derivative(x, u1, u2, u3, u4, d, p, out):  # type: ignore[no-untyped-def]
-    """Write dX/dt into ``out`` (shape (12,)); ``p`` is a :class:`PaperPlant`."""
+def derivative(x, u1, u2, u3, u4, d, p):  # type: ignore[no-untyped-def]
+    """dX/dt as a 12-tuple; ``x`` the 12-state (an array or a 12-tuple), ``d`` the
+    disturbance (6,), ``p`` a :class:`PaperPlant`. A tuple stays in registers: the RK4 stages
+    of :mod:`quadilc.plant.integrators` allocate nothing."""
     m, arm, ix, iy, iz, g = p.mass, p.arm_length, p.Ix, p.Iy, p.Iz, p.gravity
     phi, theta, psi = x[3], x[4], x[5]
     p_dot, q_dot, r_dot = x[9], x[10], x[11]
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
-    out[0] = x[6]
-    out[1] = x[7]
-    out[2] = x[8]
-    out[3] = p_dot
-    out[4] = q_dot
-    out[5] = r_dot
-    out[6] = (cphi * sth * cpsi + sphi * spsi) * u1 / m - d[0] / m
-    out[7] = (cphi * sth * spsi - sphi * cpsi) * u1 / m - d[1] / m
-    out[8] = cphi * cth * u1 / m - g - d[2] / m
-    out[9] = ((iy - iz) * q_dot * r_dot + u2 * arm) / ix - d[3] / ix
-    out[10] = ((iz - ix) * p_dot * r_dot + u3 * arm) / iy - d[4] / iy
-    out[11] = ((ix - iy) * q_dot * p_dot + u4) / iz - d[5] / iz
+    return (x[6], x[7], x[8], p_dot, q_dot, r_dot,
+            (cphi * sth * cpsi + sphi * spsi) * u1 / m - d[0] / m,
+            (cphi * sth * spsi - sphi * cpsi) * u1 / m - d[1] / m,
+            cphi * cth * u1 / m - g - d[2] / m,
+            ((iy - iz) * q_dot * r_dot + u2 * arm) / ix - d[3] / ix,
+            ((iz - ix) * p_dot * r_dot + u3 * arm) / iy - d[4] / iy,
+            ((ix - iy) * q_dot * p_dot + u4) / iz - d[5] / iz)
+
+
+@numba.njit(cache=True, inline="always")
+def state_derivative(x, u1, u2, u3, u4, d, p, out):  # type: ignore[no-untyped-def]
+    """Write dX/dt into ``out`` (shape (12,)); ``p`` is a :class:`PaperPlant`."""
+    dx = derivative(x, u1, u2, u3, u4, d, p)
+    for i in range(12):
+        out[i] = dx[i]
 
 
 @numba.njit(cache=True)

@@ -27,7 +27,7 @@ import numba
 import numpy as np
 
 from quadilc._dispatch import implements
-from quadilc.plant.dynamics import PaperPlant, paper_plant, state_derivative
+from quadilc.plant.dynamics import PaperPlant, derivative, paper_plant
 from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
 from quadilc.plant.params import QuadrotorParams
 
@@ -55,11 +55,47 @@ def plant_reset(plant, x, actuator, state12, forces):  # type: ignore[no-untyped
 
 
 @numba.njit(cache=True, inline="always")
+def _mixed(f0, f1, f2, f3, k):  # type: ignore[no-untyped-def]
+    """The paper input (u1 N, u2 N, u3 N, u4 N·m) of rotor forces f0..f3 (N), a 4-tuple."""
+    return (f0 + f1 + f2 + f3, f3 - f1, f2 - f0, k * (f3 + f1 - f0 - f2))
+
+
+@numba.njit(cache=True, inline="always")
 def _mix(f, k, out):  # type: ignore[no-untyped-def]
-    out[0] = f[0] + f[1] + f[2] + f[3]
-    out[1] = f[3] - f[1]
-    out[2] = f[2] - f[0]
-    out[3] = k * (f[3] + f[1] - f[0] - f[2])
+    u = _mixed(f[0], f[1], f[2], f[3], k)
+    for i in range(4):
+        out[i] = u[i]
+
+
+@numba.njit(cache=True, inline="always")
+def _stage(x, h, dx):  # type: ignore[no-untyped-def]
+    """``x + h dx`` for 12-tuples (an RK4 stage's state)."""
+    return (x[0] + h * dx[0], x[1] + h * dx[1], x[2] + h * dx[2], x[3] + h * dx[3],
+            x[4] + h * dx[4], x[5] + h * dx[5], x[6] + h * dx[6], x[7] + h * dx[7],
+            x[8] + h * dx[8], x[9] + h * dx[9], x[10] + h * dx[10], x[11] + h * dx[11])
+
+
+@numba.njit(cache=True, inline="always")
+def _rk4_step(x, dt, u0, um, ue, d0, dm, de, plant):  # type: ignore[no-untyped-def]
+    """One classical RK4 step of the paper model from the 12-tuple ``x``: the input (4-tuples)
+    and disturbance ((6,) rows) at the step's start, middle and end. Returns the new state."""
+    k1 = derivative(x, u0[0], u0[1], u0[2], u0[3], d0, plant)
+    k2 = derivative(_stage(x, 0.5 * dt, k1), um[0], um[1], um[2], um[3], dm, plant)
+    k3 = derivative(_stage(x, 0.5 * dt, k2), um[0], um[1], um[2], um[3], dm, plant)
+    k4 = derivative(_stage(x, dt, k3), ue[0], ue[1], ue[2], ue[3], de, plant)
+    h = dt / 6.0
+    return (x[0] + h * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            x[1] + h * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            x[2] + h * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            x[3] + h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            x[4] + h * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            x[5] + h * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+            x[6] + h * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+            x[7] + h * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+            x[8] + h * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
+            x[9] + h * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
+            x[10] + h * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]),
+            x[11] + h * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]))
 
 
 @implements(plant_period, PaperPlant)
@@ -77,41 +113,28 @@ def _paper_period(plant, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficie
             rotor[i] = target[i]
     applied = np.empty(4)
     _mix(rotor, k, applied)
-    k1 = np.empty(12)
-    k2 = np.empty(12)
-    k3 = np.empty(12)
-    k4 = np.empty(12)
-    xs = np.empty(12)
-    f_mid = np.empty(4)
-    f_end = np.empty(4)
-    u0 = np.empty(4)
-    um = np.empty(4)
-    ue = np.empty(4)
     a_half = math.exp(-0.5 * dt / tau) if tau > 0.0 else 0.0
+    t0, t1, t2, t3 = target[0], target[1], target[2], target[3]
+    r0, r1, r2, r3 = rotor[0], rotor[1], rotor[2], rotor[3]
+    # the state and rotor forces live in registers over the period (tuples, no allocation);
+    # the arithmetic is the array version's, operation for operation
+    xt = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
     for s in range(n_sub):
-        for i in range(4):
-            f_mid[i] = target[i] + (rotor[i] - target[i]) * a_half
-            f_end[i] = target[i] + (f_mid[i] - target[i]) * a_half
-        _mix(rotor, k, u0)
-        _mix(f_mid, k, um)
-        _mix(f_end, k, ue)
-        d0 = d_half[2 * s]
-        dm = d_half[2 * s + 1]
-        de = d_half[2 * s + 2]
-        state_derivative(x, u0[0], u0[1], u0[2], u0[3], d0, plant, k1)
-        for i in range(12):
-            xs[i] = x[i] + 0.5 * dt * k1[i]
-        state_derivative(xs, um[0], um[1], um[2], um[3], dm, plant, k2)
-        for i in range(12):
-            xs[i] = x[i] + 0.5 * dt * k2[i]
-        state_derivative(xs, um[0], um[1], um[2], um[3], dm, plant, k3)
-        for i in range(12):
-            xs[i] = x[i] + dt * k3[i]
-        state_derivative(xs, ue[0], ue[1], ue[2], ue[3], de, plant, k4)
-        for i in range(12):
-            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        for i in range(4):
-            rotor[i] = f_end[i]
+        m0 = t0 + (r0 - t0) * a_half
+        m1 = t1 + (r1 - t1) * a_half
+        m2 = t2 + (r2 - t2) * a_half
+        m3 = t3 + (r3 - t3) * a_half
+        e0 = t0 + (m0 - t0) * a_half
+        e1 = t1 + (m1 - t1) * a_half
+        e2 = t2 + (m2 - t2) * a_half
+        e3 = t3 + (m3 - t3) * a_half
+        xt = _rk4_step(xt, dt, _mixed(r0, r1, r2, r3, k), _mixed(m0, m1, m2, m3, k),
+                       _mixed(e0, e1, e2, e3, k), d_half[2 * s], d_half[2 * s + 1],
+                       d_half[2 * s + 2], plant)
+        r0, r1, r2, r3 = e0, e1, e2, e3
+    for i in range(12):
+        x[i] = xt[i]
+    rotor[0], rotor[1], rotor[2], rotor[3] = r0, r1, r2, r3
     return applied
 
 
