@@ -38,19 +38,16 @@ def test_each_trial_gets_its_own_realization_bit_for_bit():
 def test_what_trials_share_is_not_shared_between_their_arrays():
     sc = Scenario(P, Lemniscate(), PAPER, GRID)
     first = prepare(sc, 0)
-    want = prepare(sc, 0)
-    for arr in (first.data.disturbance, first.data.reference, first.reference_yaw,
-                first.state0, first.data.actuation.efficiency, first.data.actuation.ceiling,
-                first.data.actuation.effective, first.data.sensor.mode):
+    want = [a.copy() for a in inputs(prepare(sc, 0))]
+    for arr in inputs(first):
         arr[...] = 7  # a caller scribbling over one trial's inputs
-    again = prepare(sc, 0)
-    for name in ("disturbance", "reference"):
-        assert same_bits(getattr(again.data, name), getattr(want.data, name))
-    assert same_bits(again.state0, want.state0)
-    assert same_bits(again.reference_yaw, want.reference_yaw)
-    for a, b in zip(again.data.actuation, want.data.actuation, strict=True):
+    for a, b in zip(inputs(prepare(sc, 0)), want, strict=True):
         assert same_bits(a, b)
-    assert same_bits(again.data.sensor.mode, want.data.sensor.mode)
+
+
+def inputs(prep):
+    return (prep.data.disturbance, prep.data.reference, prep.reference_yaw, prep.state0,
+            *prep.data.actuation, prep.data.sensor.mode)
 
 
 @dataclass(frozen=True)
