@@ -197,38 +197,54 @@ def violation(x, ref, b):  # type: ignore[no-untyped-def]
 @numba.njit(cache=True)
 def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
     """Fly period ``k`` under the command ``u`` (4,); log it; the stop code of instant k + 1."""
-    # every read of a bundle's array field costs an atomic reference count increment and
-    # decrement: each is read once per period, into a local
     s = data.substeps
-    inputs = log.inputs
-    for i in range(4):
-        inputs[k, i] = u[i]
     cmd = st.commands
+    _queue(k, data, cmd, u, log)
     act = data.actuation
-    push_command(cmd, u, act.effective[k])
     ceiling = act.ceiling[k]
     efficiency = act.efficiency[k]
-    disturbance = data.disturbance
-    autopilot, plant, dt = data.autopilot, data.plant, data.plant_dt
-    active = cmd.active
     step, end = k * s, (k + 1) * s
     while step < end:  # one segment per command acting within the period
-        stop = min(end, next_switch(cmd, step))
-        applied = drive(autopilot, plant, st, active, disturbance[2 * step: 2 * stop + 1], dt,
-                        stop - step, ceiling, efficiency)
+        stop = _switch(cmd, step, end)
+        applied = drive(data.autopilot, data.plant, st, cmd.active,
+                        data.disturbance[2 * step: 2 * stop + 1], data.plant_dt, stop - step,
+                        ceiling, efficiency)
         if step == k * s:
-            log_applied = log.applied
-            for i in range(4):
-                log_applied[k, i] = applied[i]
+            _log_applied(k, applied, log)
         step = stop
-    actuator, x_plant = st.actuator, st.plant
-    log_actuator, log_plant = log.actuator, log.plant_states
+    return _settle(k, data, st, log)
+
+
+# The period's bookkeeping, compiled without reference counting: in a kernel compiled with
+# it, every read of a bundle's array field costs an atomic increment and decrement, which
+# made this bookkeeping cost about half as much as the plant's ten RK4 steps. These allocate
+# nothing, so they need no reference counts.
+@numba.njit(cache=True, _nrt=False)
+def _queue(k, data, cmd, u, log):  # type: ignore[no-untyped-def]
     for i in range(4):
-        log_actuator[k + 1, i] = actuator[i]
-    for i in range(x_plant.shape[0]):
-        log_plant[k + 1, i] = x_plant[i]
+        log.inputs[k, i] = u[i]
+    push_command(cmd, u, data.actuation.effective[k])
+
+
+@numba.njit(cache=True, _nrt=False)
+def _switch(cmd, step, end):  # type: ignore[no-untyped-def]
+    return min(end, next_switch(cmd, step))
+
+
+@numba.njit(cache=True, _nrt=False)
+def _log_applied(k, applied, log):  # type: ignore[no-untyped-def]
+    for i in range(4):
+        log.applied[k, i] = applied[i]
+
+
+@numba.njit(cache=True, _nrt=False)
+def _settle(k, data, st, log):  # type: ignore[no-untyped-def]
+    for i in range(4):
+        log.actuator[k + 1, i] = st.actuator[i]
+    for i in range(st.plant.shape[0]):
+        log.plant_states[k + 1, i] = st.plant[i]
     x = log.states[k + 1]
-    plant_observe(plant, x_plant, x)
+    plant_observe(data.plant, st.plant, x)
     return violation(x, data.reference[k + 1], data.bounds)
 
 
