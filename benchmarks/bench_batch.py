@@ -8,8 +8,9 @@ wall time includes starting the workers and collecting every result. The
 peer, interleaved: the same kind of jobs flown in this process (``workers=1``), on a quarter of
 the rollouts, scaled to the full count. Parallel efficiency = serial time / (workers × parallel
 time); the CPU time of all processes beside it (serial CPU / parallel CPU bounds the efficiency
-the pool's own overhead allows on idle cores). One result is checked bit for bit against
-``run_trial``.
+the pool's own overhead allows on idle cores), and where a serial rollout's time goes: its
+inputs built in Python (``prepare``: the gust realized, what trials share copied; it holds
+the GIL) against the whole rollout. One result is checked bit for bit against ``run_trial``.
 
 ``python benchmarks/bench_batch.py [--rollouts N] [--workers W] [--pool threads|processes]
 [--repeats N] [--json PATH]``
@@ -30,7 +31,7 @@ from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Lemniscate
 from quadilc.sim.batch import BatchJob, simulate_batch
 from quadilc.sim.grid import TimeGrid
-from quadilc.sim.runner import Scenario, run_trial
+from quadilc.sim.runner import Scenario, prepare, run_trial
 
 PAPER_GAINS = (0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011)
 PER_JOB = 10
@@ -80,6 +81,12 @@ def main(argv: list[str] | None = None) -> int:
         ser.append(scale * (time.perf_counter() - t0))
         c2 = os.times()
         cpu_ser.append(scale * (c2.user + c2.system - c1.user - c1.system))
+    preps = []
+    for t in range(min(20, args.rollouts)):  # the Python part of a rollout
+        t0 = time.perf_counter()
+        prepare(scenario, t)
+        preps.append(time.perf_counter() - t0)
+    tprep = Timing("prepare", tuple(preps))
     tp, ts = Timing("parallel", tuple(par)), Timing("serial", tuple(ser))
     eff = [s / (args.workers * q) for s, q in zip(ser, par, strict=True)]
     completed = sum(r.status.ok for r in results)
@@ -98,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  CPU time: parallel {np.median(cpu_par):.1f} s (all processes), serial "
           f"{np.median(cpu_ser):.1f} s -> the pool's own overhead leaves at most "
           f"{100 * float(np.median(cpu_eff)):.0f} % efficiency on idle cores")
+    per_rollout = ts.median / args.rollouts
+    print(f"  per serial rollout {1e3 * per_rollout:.2f} ms, of which its inputs built in Python "
+          f"(prepare, holds the GIL) {tprep.text()} ({100 * tprep.median / per_rollout:.0f} %)")
     print(f"  completed {completed}/{args.rollouts}; 3-D RMSE median "
           f"{1e3 * float(np.median(rmse)):.2f} mm; trial 0 bit-identical to run_trial: "
           f"{identical}")
@@ -105,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                            "parallel_s": tp.summary(), "serial_s": ts.summary(),
                            "efficiency": {"median": float(np.median(eff)), "min": min(eff),
                                           "max": max(eff)},
+                           "prepare_s": tprep.summary(),
                            "cpu_parallel_s": cpu_par, "cpu_serial_s": cpu_ser,
                            "completed": completed, "bit_identical": identical})
     return 0
