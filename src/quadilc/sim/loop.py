@@ -198,20 +198,47 @@ def violation(x, ref, b):  # type: ignore[no-untyped-def]
 def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
     """Fly period ``k`` under the command ``u`` (4,); log it; the stop code of instant k + 1."""
     s = data.substeps
-    for i in range(4):
-        log.inputs[k, i] = u[i]
     cmd = st.commands
-    push_command(cmd, u, data.actuation.effective[k])
+    _queue(k, data, cmd, u, log)
+    act = data.actuation
+    ceiling = act.ceiling[k]
+    efficiency = act.efficiency[k]
     step, end = k * s, (k + 1) * s
     while step < end:  # one segment per command acting within the period
-        stop = min(end, next_switch(cmd, step))
+        stop = _switch(cmd, step, end)
         applied = drive(data.autopilot, data.plant, st, cmd.active,
                         data.disturbance[2 * step: 2 * stop + 1], data.plant_dt, stop - step,
-                        data.actuation.ceiling[k], data.actuation.efficiency[k])
+                        ceiling, efficiency)
         if step == k * s:
-            for i in range(4):
-                log.applied[k, i] = applied[i]
+            _log_applied(k, applied, log)
         step = stop
+    return _settle(k, data, st, log)
+
+
+# The period's bookkeeping, compiled without reference counting: in a kernel compiled with
+# it, every read of a bundle's array field costs an atomic increment and decrement, which
+# made this bookkeeping cost about half as much as the plant's ten RK4 steps. These allocate
+# nothing, so they need no reference counts.
+@numba.njit(cache=True, _nrt=False)
+def _queue(k, data, cmd, u, log):  # type: ignore[no-untyped-def]
+    for i in range(4):
+        log.inputs[k, i] = u[i]
+    push_command(cmd, u, data.actuation.effective[k])
+
+
+@numba.njit(cache=True, _nrt=False)
+def _switch(cmd, step, end):  # type: ignore[no-untyped-def]
+    return min(end, next_switch(cmd, step))
+
+
+@numba.njit(cache=True, _nrt=False)
+def _log_applied(k, applied, log):  # type: ignore[no-untyped-def]
+    for i in range(4):
+        log.applied[k, i] = applied[i]
+
+
+@numba.njit(cache=True, _nrt=False)
+def _settle(k, data, st, log):  # type: ignore[no-untyped-def]
     for i in range(4):
         log.actuator[k + 1, i] = st.actuator[i]
     for i in range(st.plant.shape[0]):
