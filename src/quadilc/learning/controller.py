@@ -26,6 +26,7 @@ from quadilc.control.base import (
 )
 from quadilc.control.controllers import FeedbackController
 from quadilc.learning import inner_loop
+from quadilc.learning.drag import DragModelPlant, identify_with_drag
 from quadilc.learning.identification import IdentificationSettings, VehicleEstimate, identify
 from quadilc.learning.laws import LawMemory, LearningLaw, LearningStep, TrialRecord
 from quadilc.learning.lifted import LTVModel, linearize_closed_loop
@@ -124,6 +125,8 @@ class LearningController:
         self.identification = identification
         #: the vehicle identified from the last trial linearized (None: none yet, or off)
         self.identified: VehicleEstimate | None = None
+        #: the body-frame linear drag per unit mass identified with it, 1/s, (3,)
+        self.identified_drag = np.zeros(3)
         self._feedforward_bound = self.safety.max_feedforward * _command_scale(feedback)
         self.feedforward = np.zeros((steps, self.feedforward_size))
         self.events: list[LearningEvent] = []
@@ -268,11 +271,15 @@ class LearningController:
         mode = getattr(self.feedback.bundle, "output", 0)
         if not mode and self.identification is not None:
             model = self.feedback.model
-            est = identify(record.states, record.commands, self.nominal_model,
-                           self.control_period, self.identification)
-            if est is not None:
-                self.identified = est
-                plant = paper_plant(replace(est.params(model), motor_time_constant=0.0))
+            # mass and drag together: a mass fitted alone absorbs the drag (+19 % on the
+            # lemniscate with the paper vehicle's rotor drag; learning/drag.py)
+            found = identify_with_drag(record.states, record.commands, self.nominal_model,
+                                       self.control_period, self.identification)
+            if found is not None:
+                self.identified, self.identified_drag = found.vehicle, found.drag
+                paper = paper_plant(replace(found.vehicle.params(model),
+                                            motor_time_constant=0.0))
+                plant = DragModelPlant(paper, found.drag) if np.any(found.drag) else paper
         elif mode:
             a, c = inner_loop.identify(record.states, record.commands, mode,
                                        self.control_period)
