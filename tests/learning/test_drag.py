@@ -1,0 +1,91 @@
+"""Learning under unmodelled rotor drag: mass and drag identified together (learning/drag.py)."""
+
+import numpy as np
+import pytest
+
+from quadilc.control.controllers import drag_from_vehicle
+from quadilc.experiments.config import parse_config, read_toml
+from quadilc.learning.drag import DragModelPlant, identify_with_drag
+from quadilc.learning.identification import identify
+from quadilc.plant.dynamics import paper_plant
+from quadilc.plant.integrators import advance
+from quadilc.sim.runner import run_trial
+
+
+def _rigid_body(seconds=6.0, mass=0.8, drag_scale=1.0):
+    """The rigid-body plant (paper vehicle, rotor drag, no motor lag) with the paper
+    disturbance; the controllers' model keeps 0.8 kg and no drag."""
+    raw = read_toml("configs/rigid-body.toml")
+    raw["vehicle"] = {**raw["vehicle"], "motor_time_constant": 0.0, "mass": mass,
+                      "thrust_to_weight": 2.5 * 0.8 / mass, "drag_scale": drag_scale}
+    raw["model"] = {"mass_scale": 0.8 / mass}
+    raw["grid"] = {"duration": seconds}
+    raw["experiment"] = {**raw["experiment"], "controllers": ["mpc-ilc"]}
+    return parse_config(raw, "drag")
+
+
+@pytest.mark.parametrize("mass", [0.8, 0.64])
+def test_mass_and_drag_are_identified_together(mass):
+    cfg = _rigid_body(mass=mass)
+    learner = cfg.controller("mpc-ilc")
+    run_trial(cfg.scenario, learner, trial=0)
+    rec = learner.last_record
+    model = learner.nominal_model
+    found = identify_with_drag(rec.states, rec.commands, model, rec.control_period)
+    assert found is not None
+    # within the identification's deadband (what the learner takes as no mismatch); the
+    # plant's translational lift, unmodelled here, makes a vehicle look lighter
+    assert found.vehicle.mass == pytest.approx(mass, rel=0.03)
+    # the mass fitted alone takes the drag for mass: off by more than its 3 % deadband
+    alone = identify(rec.states, rec.commands, model, rec.control_period)
+    assert abs(alone.mass / mass - 1.0) > 0.03
+    # the vehicle description's linear rotor drag (the plant adds frame drag, inflow)
+    ref = np.array(drag_from_vehicle(cfg.scenario.params))
+    assert found.drag[:2] == pytest.approx(ref[:2], rel=0.15)
+    assert found.drag[2] == pytest.approx(ref[2], rel=0.25)
+    # and the learner linearized about that vehicle
+    assert learner.identified.mass == found.vehicle.mass
+    assert np.allclose(learner.identified_drag, found.drag)
+
+
+def test_no_drag_is_identified_where_there_is_none():
+    cfg = parse_config({**read_toml("configs/paper.toml"), "grid": {"duration": 6.0}}, "paper")
+    learner = cfg.controller("mpc-ilc")
+    run_trial(cfg.scenario, learner, trial=0)
+    rec = learner.last_record
+    found = identify_with_drag(rec.states, rec.commands, learner.nominal_model,
+                               rec.control_period)
+    assert found is not None and not np.any(found.drag)
+    assert found.vehicle.mass == learner.nominal_model.mass
+
+
+def test_the_drag_model_plant_decelerates_as_its_drag_says():
+    model = parse_config(read_toml("configs/paper.toml"), "paper").model
+    paper = paper_plant(model)
+    drag = np.array([0.5, 0.5, 1.0])
+    x = np.zeros(12)
+    x[6:9] = [2.0, -1.0, 0.5]
+    hover = np.array([model.mass * model.gravity, 0.0, 0.0, 0.0])
+    out = []
+    for bundle in (paper, DragModelPlant(paper, drag)):
+        xs = x.copy()
+        advance(bundle, xs, np.zeros(4), hover, np.zeros((21, 6)), 0.001, 10,
+                model.max_rotor_thrust, np.ones(4))
+        out.append(xs)
+    dv = (out[1][6:9] - out[0][6:9]) / 0.01
+    assert dv == pytest.approx(-drag * x[6:9], rel=0.02)
+    assert np.array_equal(out[1][:6] - out[0][:6] != 0, [True] * 3 + [False] * 3)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 13 item 4 under drag not met: the start "
+                   "transient (yaw moment at its limit, feedforward at its bound) stays")
+@pytest.mark.parametrize("drag_scale", [1.0])
+def test_mpc_ilc_under_unmodelled_drag_meets_the_mismatch_targets(drag_scale):
+    """Issue 13, item 4: never worse than the trial before (2 %, no rollback), <= 10 mm
+    3-D at trial 5, <= 5 mm at trial 10."""
+    cfg = _rigid_body(seconds=20.0, drag_scale=drag_scale)
+    ctl = cfg.controller("mpc-ilc")
+    r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
+    assert not any(e.rolled_back for e in ctl.events)
+    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
+    assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
