@@ -89,3 +89,23 @@ def test_mpc_ilc_under_unmodelled_drag_meets_the_mismatch_targets(drag_scale):
     assert not any(e.rolled_back for e in ctl.events)
     assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
     assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
+
+
+def test_mass_and_drag_identified_on_rotorpy():
+    """RotorPy's plant (rotor drag, induced inflow, 30 ms rotor lag): the mass fit alone
+    read the drag as mass; fitted together the mass is the vehicle's."""
+    pytest.importorskip("rotorpy.vehicles.multirotor")
+    raw = read_toml("configs/rotorpy.toml")
+    raw["grid"] = {"duration": 10.0}
+    raw["experiment"] = {**raw["experiment"], "controllers": ["mpc-ilc"], "trials": 1}
+    cfg = parse_config(raw, "rotorpy")
+    learner = cfg.controller("mpc-ilc")
+    run_trial(cfg.scenario, learner, trial=0)
+    rec = learner.last_record
+    model = learner.nominal_model
+    found = identify_with_drag(rec.states, rec.commands, model, rec.control_period)
+    assert found is not None
+    assert found.vehicle.mass == pytest.approx(0.8, rel=0.03)
+    alone = identify(rec.states, rec.commands, model, rec.control_period)
+    assert abs(alone.mass / 0.8 - 1.0) > 0.03
+    assert found.drag[0] > 0.0 and found.drag[2] > 0.0

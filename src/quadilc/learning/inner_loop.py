@@ -26,9 +26,10 @@ import numpy as np
 
 from quadilc._dispatch import implements
 from quadilc.control.cascade import OUTPUT_ATTITUDE, OUTPUT_RATES
+from quadilc.learning.drag import add_body_drag
 from quadilc.plant.dynamics import PaperPlant
 from quadilc.plant.integrators import STATE_SIZES, plant_observe, plant_period, plant_reset
-from quadilc.plant.rotations import euler_rates, rotation_zyx
+from quadilc.plant.rotations import euler_rates
 
 
 class InnerLoopModel(NamedTuple):
@@ -135,19 +136,6 @@ def _euler_rate_setpoints(states: np.ndarray, commands: np.ndarray) -> np.ndarra
 
 
 @numba.njit(cache=True, inline="always")
-def _add_drag(d, x, out):  # type: ignore[no-untyped-def]
-    # −R diag(d) Rᵀ v onto the accelerations out[6:9]
-    if d[0] == 0.0 and d[1] == 0.0 and d[2] == 0.0:
-        return
-    r = np.empty((3, 3))
-    rotation_zyx(x[3], x[4], x[5], r)
-    for i in range(3):
-        vb = r[0, i] * x[6] + r[1, i] * x[7] + r[2, i] * x[8]
-        for j in range(3):
-            out[6 + j] -= r[j, i] * d[i] * vb
-
-
-@numba.njit(cache=True, inline="always")
 def _derivative(m, x, u, out):  # type: ignore[no-untyped-def]
     p = m.plant
     phi, theta, psi = x[3], x[4], x[5]
@@ -160,7 +148,7 @@ def _derivative(m, x, u, out):  # type: ignore[no-untyped-def]
     out[6] = (cphi * sth * cpsi + sphi * spsi) * u1 / p.mass
     out[7] = (cphi * sth * spsi - sphi * cpsi) * u1 / p.mass
     out[8] = cphi * cth * u1 / p.mass - p.gravity
-    _add_drag(m.drag, x, out)
+    add_body_drag(m.drag, x, out)
     sp = np.empty(3)
     if m.mode == OUTPUT_RATES:
         euler_rates(phi, theta, u[1], u[2], u[3], sp)
