@@ -27,7 +27,7 @@ from quadilc.control.base import (
 from quadilc.control.controllers import FeedbackController
 from quadilc.learning import inner_loop
 from quadilc.learning.drag import DragModelPlant, identify_with_drag
-from quadilc.learning.identification import IdentificationSettings, VehicleEstimate, identify
+from quadilc.learning.identification import IdentificationSettings, VehicleEstimate
 from quadilc.learning.laws import LawMemory, LearningLaw, LearningStep, TrialRecord
 from quadilc.learning.lifted import LTVModel, linearize_closed_loop
 from quadilc.plant.dynamics import paper_plant
@@ -295,12 +295,12 @@ class LearningController:
         ident = self.identification
         if ident is None or not ident.feedback or self._setpoints():
             return False
-        est = identify(record.states, record.commands, self.nominal_model,
-                       self.control_period, ident)
+        found = identify_with_drag(record.states, record.commands, self.nominal_model,
+                                   self.control_period, ident)
         current = self.feedback.model
-        if est is None:
+        if found is None:
             return False
-        self.identified = est
+        est = self.identified = found.vehicle
         found = est.params(current)
         # a parameter moves only when it moved by more than the hysteresis from the
         # feedback's current value (the fit's scatter does not rebuild it every trial)
