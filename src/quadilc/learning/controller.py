@@ -27,7 +27,8 @@ from quadilc.control.base import (
 )
 from quadilc.control.controllers import FeedbackController
 from quadilc.learning import inner_loop, rehearsal
-from quadilc.learning.identification import IdentificationSettings, VehicleEstimate, identify
+from quadilc.learning.drag import DragModelPlant, identify_with_drag
+from quadilc.learning.identification import IdentificationSettings, VehicleEstimate
 from quadilc.learning.laws import (
     LawMemory,
     LearningLaw,
@@ -137,6 +138,8 @@ class LearningController:
         self.identification = identification
         #: the vehicle identified from the last trial linearized (None: none yet, or off)
         self.identified: VehicleEstimate | None = None
+        #: the body-frame linear drag per unit mass identified with it, 1/s, (3,)
+        self.identified_drag = np.zeros(3)
         #: (trial, fitted mass kg) of the last trials learned from, and the drift they
         #: showed as a factor on the feedback's mass
         self._fits: tuple[tuple[float, float], ...] = ()
@@ -290,11 +293,15 @@ class LearningController:
         mode = getattr(self.feedback.bundle, "output", 0)
         if not mode and self.identification is not None:
             model = self.feedback.model
-            est = identify(record.states, record.commands, self.nominal_model,
-                           self.control_period, self.identification, self._drag())
-            if est is not None:
-                self.identified = est
-                plant = paper_plant(replace(est.params(model), motor_time_constant=0.0))
+            # mass and drag together: a mass fitted alone absorbs the drag (+19 % on the
+            # lemniscate with the paper vehicle's rotor drag; learning/drag.py)
+            found = identify_with_drag(record.states, record.commands, self.nominal_model,
+                                       self.control_period, self.identification)
+            if found is not None:
+                self.identified, self.identified_drag = found.vehicle, found.drag
+                paper = paper_plant(replace(found.vehicle.params(model),
+                                            motor_time_constant=0.0))
+                plant = DragModelPlant(paper, found.drag) if np.any(found.drag) else paper
         elif mode:
             a, c = inner_loop.identify(record.states, record.commands, mode,
                                        self.control_period)
@@ -422,12 +429,12 @@ class LearningController:
         ident = self.identification
         if ident is None or not ident.feedback or self._setpoints():
             return False
-        est = identify(record.states, record.commands, self.nominal_model,
-                       self.control_period, ident, self._drag())
+        found = identify_with_drag(record.states, record.commands, self.nominal_model,
+                                   self.control_period, ident)
         current = self.feedback.model
-        if est is None:
+        if found is None:
             return False
-        self.identified = est
+        est = self.identified = found.vehicle
         found = est.params(current)
         # a parameter moves only when it moved by more than the hysteresis from the
         # feedback's current value (the fit's scatter does not rebuild it every trial)
@@ -445,11 +452,6 @@ class LearningController:
                                            fb.control_period, fb.name,
                                            fb.steps * fb.control_period)
         self._feedforward_bound = self.safety.max_feedforward * _command_scale(self.feedback)
-
-    def _drag(self) -> tuple[float, float, float]:
-        """The feedback's drag model, body-frame linear drag per unit mass, 1/s."""
-        d = getattr(self.feedback.settings, "drag", None)
-        return (0.0, 0.0, 0.0) if d is None else (float(d[0]), float(d[1]), float(d[2]))
 
     def _setpoints(self) -> bool:
         """The feedback commands an autopilot's setpoints (not the paper's inputs)."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
 
 
 @numba.njit(cache=True, inline="always")
@@ -42,3 +43,13 @@ def euler_rates(phi, theta, p, q, r, out):  # type: ignore[no-untyped-def]
     out[0] = p + sf * tt * q + cf * tt * r
     out[1] = cf * q - sf * r
     out[2] = (sf * q + cf * r) / ct
+
+
+def rotations_zyx(angles: np.ndarray) -> np.ndarray:
+    """Body-to-world rotations ``Rz(ψ) Ry(θ) Rx(φ)`` for many Z-Y-X angles (N, 3) → (N, 3, 3)."""
+    cf, sf = np.cos(angles[:, 0]), np.sin(angles[:, 0])
+    ct, st = np.cos(angles[:, 1]), np.sin(angles[:, 1])
+    cp, sp = np.cos(angles[:, 2]), np.sin(angles[:, 2])
+    return np.stack([np.stack([ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp], -1),
+                     np.stack([ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp], -1),
+                     np.stack([-st, sf * ct, cf * ct], -1)], axis=1)
