@@ -85,6 +85,9 @@ class CascadeData(NamedTuple):
         yaw_rate_budget: bound on |yaw-rate setpoint − measured body yaw rate|, rad/s
             (rates output; inf: none).
         attitude_lead: lead time of the attitude setpoints, s (attitude output).
+        tilt_rate_budget: a time, s: |roll- or pitch-rate setpoint − measured body rate| is
+            kept within that axis's angular-acceleration limit (``attitude_limits``) times
+            it (rates output; inf: none).
         drag: (3,) the model's body-frame linear drag per unit mass, ``diag(d_x, d_y, d_z)``
             in 1/s (Faessler, Franchi & Scaramuzza 2018: ``a_drag = −R D Rᵀ v``), at hover
             thrust; zeros for no drag model (:func:`drag_compensation`).
@@ -117,6 +120,7 @@ class CascadeData(NamedTuple):
     invert_at_measured_yaw: bool
     yaw_rate_budget: float
     attitude_lead: float
+    tilt_rate_budget: float = math.inf
 
 
 @numba.njit(cache=True, inline="always")
@@ -373,7 +377,7 @@ def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-de
     body_rates(x[3], x[4], rates, body)
     for i in range(3):
         u_out[1 + i] = min(c.max_rate, max(-c.max_rate, body[i]))
-    _yaw_rate_budget(c, x, u_out)
+    _rate_budget(c, x, u_out)
 
 
 @numba.njit(cache=True, inline="always")
@@ -394,20 +398,29 @@ def _attitude_setpoint(c, k, angle_cmd, u_out):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True, inline="always")
-def _yaw_rate_budget(c, x, u_out):  # type: ignore[no-untyped-def]
+def _rate_budget(c, x, u_out):  # type: ignore[no-untyped-def]
     """Keep the body yaw-rate setpoint within ``c.yaw_rate_budget`` rad/s of the measured
-    body yaw rate.
+    body yaw rate, and the roll- and pitch-rate setpoints within their angular-acceleration
+    limits times ``c.tilt_rate_budget`` s of the measured ones.
 
     An autopilot's rate loop asks for a yaw moment in proportion to the yaw-rate error, and
     the yaw authority (rotor drag) is a small fraction of the roll/pitch one; an autopilot
     that clips each rotor on its own (RotorPy's ``cmd_ctbr``) then takes roll and pitch away
     with a saturated yaw. The budget is the yaw acceleration the rotors can give
     (``attitude_limits``) times a time (``CascadeSettings.yaw_budget_time``): a yaw-rate
-    change the vehicle can make in that time.
+    change the vehicle can make in that time. Roll and pitch have far more authority, but a
+    rate error the proportional loop turns into more than it (the learned feedforward's
+    start-up transients) clips rotors there too, and the collective thrust goes with them.
     """
     b = c.yaw_rate_budget
-    if not b < math.inf:
+    tb = c.tilt_rate_budget
+    if not (b < math.inf or tb < math.inf):
         return
     meas = np.empty(3)
     body_rates(x[3], x[4], x[9:12], meas)
-    u_out[3] = min(meas[2] + b, max(meas[2] - b, u_out[3]))
+    if b < math.inf:
+        u_out[3] = min(meas[2] + b, max(meas[2] - b, u_out[3]))
+    if tb < math.inf:
+        for i in range(2):
+            bi = c.attitude_limits[i, 1] * tb
+            u_out[1 + i] = min(meas[i] + bi, max(meas[i] - bi, u_out[1 + i]))

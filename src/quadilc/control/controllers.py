@@ -104,9 +104,17 @@ class CascadeSettings:
             measured yaw rather than the reference's.
         yaw_budget_time: with body-rate setpoints, keep the yaw-rate setpoint within the
             yaw acceleration the rotors can give (``yaw_authority``) times this time (s) of
-            the measured yaw rate (0: no bound); see the cascade's ``_yaw_rate_budget``.
+            the measured yaw rate (0: no bound); see the cascade's ``_rate_budget``.
             0.1 s is about the time constant of common autopilots' rate loops (P gains near
             10 1/s), so the yaw moment they ask for stays near the rotors' yaw authority.
+        tilt_budget_time: with body-rate setpoints, keep the roll- and pitch-rate setpoints
+            within the angular acceleration the attitude loop may ask for
+            (``attitude_authority``) times this time (s) of the measured body rates (0: no
+            bound). An autopilot's proportional rate loop (gain k) asks for ``k I e`` for a
+            rate error e: with e bounded by ``α τ`` and τ near 1/k it asks for no more than
+            the authority α, so a loop that clips each rotor on its own (RotorPy's
+            ``cmd_ctbr``) keeps its collective thrust (docs/plants.md: 0.05 s, 0.1 s, 0.15 s
+            gave 41.6, 14.0, 22.6 mm at trial 5 on RotorPy's 10 s lemniscate).
         attitude_lead: with attitude setpoints, the lag (s) of the autopilot's attitude
             loop that the setpoints lead by (the reference's attitude rate times it). 0.15 s:
             common autopilots' attitude P gains are 5 to 7 1/s (PX4's default 6.5); on the
@@ -134,6 +142,7 @@ class CascadeSettings:
     invert_at_measured_yaw: bool = False
     yaw_budget_time: float = 0.1
     attitude_lead: float = 0.15
+    tilt_budget_time: float = 0.1
 
     def __post_init__(self) -> None:
         drag = np.asarray(self.drag, dtype=float)
@@ -144,7 +153,7 @@ class CascadeSettings:
             raise ValueError(f"output: expected one of {', '.join(OUTPUTS)}, "
                              f"got {self.output!r}")
         positive("rate_gain", self.rate_gain)
-        for name in ("yaw_budget_time", "attitude_lead"):
+        for name in ("yaw_budget_time", "tilt_budget_time", "attitude_lead"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
@@ -198,7 +207,8 @@ class CascadeSettings:
             if self.dynamic_authority and model.has_rotor_limits else (0.0, 0.0),
             np.array(self.drag), bool(self.invert_at_measured_yaw),
             float(att_lim[2, 1] * self.yaw_budget_time) if self.yaw_budget_time > 0.0
-            else math.inf, float(self.attitude_lead))
+            else math.inf, float(self.attitude_lead),
+            float(self.tilt_budget_time) if self.tilt_budget_time > 0.0 else math.inf)
         return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE,
                            6 if self.moment_feedforward else 3)
 

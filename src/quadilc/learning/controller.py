@@ -277,7 +277,10 @@ class LearningController:
             a, c = inner_loop.identify(record.states, record.commands, mode,
                                        self.control_period)
             model = replace(self.feedback.model, motor_time_constant=0.0)
-            plant = inner_loop.InnerLoopModel(paper_plant(model), mode, a, c)
+            # the vehicle's drag, as flown, is part of the loop the learning steps through
+            drag = inner_loop.identify_drag(record.states, record.commands, model.mass,
+                                            model.gravity, self.control_period)
+            plant = inner_loop.InnerLoopModel(paper_plant(model), mode, a, c, drag)
         return linearize_closed_loop(self.feedback, record.states, record.controller_states,
                                      record.feedforward, plant=plant)
 
