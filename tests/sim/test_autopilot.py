@@ -75,3 +75,35 @@ def test_mpc_ilc_learns_around_an_attitude_autopilot_every_trial():
     rmse = [run_trial(sc, ctl, j).rmse_3d() for j in range(5)]
     assert all(b <= a for a, b in zip(rmse, rmse[1:], strict=False)), rmse  # every trial
     assert rmse[4] <= 0.010, rmse
+
+
+@pytest.mark.parametrize("budget", [0.1, 0.05])
+def test_rate_setpoints_stay_within_what_the_rotors_can_give(budget):
+    # a proportional rate loop asks for k I (ω_sp − ω): the cascade keeps each roll/pitch
+    # rate error within the attitude loop's angular-acceleration limit times the budget time
+    # (and yaw within its own), whatever the attitude error asks for
+    from dataclasses import replace
+
+    from quadilc.control.controllers import CascadeSettings, FeedbackController, command_limits
+    from quadilc.experiments.registry import feedback_settings
+    from quadilc.plant.rotations import body_rates
+    from quadilc.sim.runner import initial_state
+
+    ref = Lemniscate()
+    base = feedback_settings("mpc", "rates")
+    assert isinstance(base, CascadeSettings)
+    settings = replace(base, tilt_budget_time=budget)
+    _, att = command_limits(P, settings)
+    free = FeedbackController(ref, P, replace(settings, tilt_budget_time=0.0), 0.01, "mpc", 2.0)
+    bounded = FeedbackController(ref, P, settings, 0.01, "mpc", 2.0)
+    x = initial_state(P, ref, "reference")
+    x[3] += 0.4  # a roll error the attitude gain turns into a large rate error
+    x[4] -= 0.3
+    meas = np.empty(3)
+    body_rates(x[3], x[4], x[9:12], meas)
+    u_free = free.compute(0.0, x.copy())
+    u = bounded.compute(0.0, x.copy())
+    limit = att[:2, 1] * budget
+    assert np.all(np.abs(u_free[1:3] - meas[:2]) > limit)  # the case binds
+    assert np.all(np.abs(u[1:3] - meas[:2]) <= limit * (1 + 1e-12)), (u, meas, limit)
+    assert u[0] == u_free[0]  # thrust is not touched

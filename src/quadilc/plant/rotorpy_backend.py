@@ -170,11 +170,22 @@ class RotorPyPlant:
 
     # ------------------------------------------------------------------ state
     def reset(self, state12: np.ndarray, t: float = 0.0,
-              rotor_speeds: np.ndarray | None = None) -> None:
+              rotor_speeds: np.ndarray | None = None,
+              rotor_forces: np.ndarray | None = None) -> None:
         """Place the vehicle at the paper 12-state ``state12`` at time ``t`` (s).
 
-        ``rotor_speeds`` (4,) rad/s default to the level-hover speed.
+        The rotors spin at ``rotor_speeds`` (4,) rad/s, or at the speeds that give
+        ``rotor_forces`` (4,) N (``k_η Ω² = f``: what the compiled plants start from), or
+        else at the level-hover speed.
         """
+        if rotor_speeds is not None and rotor_forces is not None:
+            raise ValueError("rotor_forces: give rotor_speeds or rotor_forces, not both")
+        if rotor_forces is not None:
+            f = array_shape("rotor_forces", rotor_forces, (4,)).reshape(4)
+            if not np.all(np.isfinite(f)) or np.any(f < 0.0):
+                raise ValueError(f"rotor_forces: expected four finite forces >= 0 N, got "
+                                 f"{f.tolist()}")
+            rotor_speeds = np.sqrt(f / self.params.thrust_coefficient)
         w = (np.full(4, self.params.hover_rotor_speed) if rotor_speeds is None
              else array_shape("rotor_speeds", rotor_speeds, (4,)).reshape(4))
         x = paper_state_to_rigid(state12, w)

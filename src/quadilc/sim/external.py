@@ -18,6 +18,7 @@ start of the period. Rotor faults and latency need a compiled plant and are refu
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -46,6 +47,15 @@ class ExternalPlant:
         if self.command not in COMMANDS:
             raise ValueError(f"command: expected one of {', '.join(COMMANDS)}, "
                              f"got {self.command!r}")
+
+    def reset(self, state12: np.ndarray, rotor_forces: np.ndarray) -> None:
+        """Place the plant at the paper 12-state ``state12`` at t = 0 with its rotors giving
+        ``rotor_forces`` (4,) N, as the compiled plants start, when its ``reset`` takes them
+        (``rotor_forces=``); else as its own ``reset(state12, t)`` places it."""
+        if "rotor_forces" in inspect.signature(self.plant.reset).parameters:
+            self.plant.reset(state12, 0.0, rotor_forces=rotor_forces)
+        else:
+            self.plant.reset(state12, 0.0)
 
     def advance(self, u: np.ndarray, d_half: np.ndarray, dt: float, n_sub: int) -> np.ndarray:
         """Fly one period under command ``u`` (4,); the applied input at its start."""

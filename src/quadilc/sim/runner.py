@@ -347,7 +347,7 @@ def _fly_external(prep: PreparedTrial, plant: ExternalPlant, controller: Control
     data, st = prep.data, prep.new_state()
     s = data.substeps
     period = data.plant_dt * s
-    plant.plant.reset(prep.state0, 0.0)
+    plant.reset(prep.state0, prep.actuator0)
     meas = np.empty(12)
     log.actuator[:] = np.nan  # the plant's own actuator state is not observed
     for k in range(prep.steps):
