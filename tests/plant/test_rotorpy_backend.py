@@ -202,3 +202,23 @@ def test_rigid_params_drive_the_backend_too():
     p.reset(np.zeros(12))
     p.advance(np.array([weight(p), 0.01, 0.0, 0.0]), None, 0.001, 10)
     assert p.body_rates()[0] > 0.0  # positive u2 rolls positive on the X layout too
+
+
+def test_an_external_plant_starts_with_the_rotor_forces_the_compiled_plants_start_with():
+    # the runner gives every plant the start's rotor forces (the tilted start's thrust);
+    # RotorPy would otherwise start at the level-hover speed, short of that thrust
+    from quadilc.sim.external import ExternalPlant
+    from quadilc.sim.runner import initial_rotor_forces, initial_state
+
+    rp = RotorPyPlant.paper()
+    ref = Lemniscate()
+    x12 = initial_state(PAPER, ref, "reference")
+    forces = initial_rotor_forces(PAPER, ref, x12, "reference")
+    assert forces.sum() > weight(rp) * 1.05  # the lemniscate starts tilted
+    ExternalPlant(rp, "rates", PAPER.mass, PAPER.gravity).reset(x12, forces)
+    np.testing.assert_allclose(rp.applied_input()[0], forces.sum(), rtol=1e-12)
+    np.testing.assert_allclose(rp.state12(), x12, atol=1e-12)
+    with pytest.raises(ValueError, match="^rotor_forces"):
+        rp.reset(x12, rotor_forces=np.array([1.0, 1.0, -1.0, 1.0]))
+    with pytest.raises(ValueError, match="^rotor_forces"):
+        rp.reset(x12, rotor_speeds=np.full(4, 400.0), rotor_forces=forces)
