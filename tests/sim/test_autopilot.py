@@ -101,6 +101,8 @@ def test_rate_setpoints_stay_within_what_the_rotors_can_give(budget):
     x[4] -= 0.3
     meas = np.empty(3)
     body_rates(x[3], x[4], x[9:12], meas)
+    free.begin_trial()
+    bounded.begin_trial()
     u_free = free.compute(0.0, x.copy())
     u = bounded.compute(0.0, x.copy())
     limit = att[:2, 1] * budget
