@@ -52,7 +52,7 @@ def replay_states(scenario: Scenario, trial: TrialResult) -> np.ndarray:
     plant = scenario.params
     if isinstance(plant, ExternalPlant):
         s, data = prep.data.substeps, prep.data
-        plant.plant.reset(prep.state0, 0.0)
+        plant.reset(prep.state0, prep.actuator0)  # as the runner starts it
         for k in range(k_flown):
             plant.advance(commands[k], data.disturbance[2 * k * s: 2 * (k + 1) * s + 1],
                           data.plant_dt, s)
