@@ -11,9 +11,11 @@ follow the plant's own interface:
 - ``"attitude"``: thrust and Z-Y-X angles to its attitude loop
   (``plant.advance_ctatt(thrust, quaternion, ...)``, RotorPy's ``cmd_ctatt``).
 
-The plant must offer ``reset(state12, t)``, ``state12()`` and the ``advance*`` method of its
-command interface, each ``advance*`` returning the input (4,) the rotors produced at the
-start of the period. Rotor faults and latency need a compiled plant and are refused here.
+The plant must offer ``reset(state12, t)`` (with a ``rotor_forces=`` keyword, (4,) N, if it
+can start its rotors at the start's thrust as the compiled plants do), ``state12()`` and the
+``advance*`` method of its command interface, each ``advance*`` returning the input (4,) the
+rotors produced at the start of the period. Rotor faults and latency need a compiled plant
+and are refused here.
 """
 
 from __future__ import annotations
