@@ -10,3 +10,8 @@ from hypothesis import settings
 
 settings.register_profile("ci", derandomize=True, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+
+def pytest_configure(config):  # type: ignore[no-untyped-def]
+    # flights of minutes (RotorPy's Python plant); deselect them with -m "not slow"
+    config.addinivalue_line("markers", "slow: a test of minutes (RotorPy flights)")
