@@ -42,7 +42,7 @@ from quadilc.sim.autopilot import AutopilotSettings
 from quadilc.sim.external import ExternalPlant
 from quadilc.sim.faults import make_fault
 from quadilc.sim.grid import TimeGrid
-from quadilc.sim.runner import SafetyBounds, Scenario
+from quadilc.sim.runner import INITIAL_CONDITIONS, SafetyBounds, Scenario
 from quadilc.sim.sensing import Latency, StateEstimator, TrialVariation
 
 
@@ -389,8 +389,9 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
     grid = _grid(_table(raw, "grid"), limits, trials, controllers)
     grid_t = _table(raw, "grid")
     initial = grid_t.get("initial", "reference")
-    if initial not in ("reference", "rest"):
-        raise ConfigError(f"grid.initial: expected 'reference' or 'rest', got {initial!r}")
+    if initial not in INITIAL_CONDITIONS:
+        raise ConfigError(f"grid.initial: expected one of {', '.join(INITIAL_CONDITIONS)}, "
+                          f"got {initial!r}")
 
     bounds = _bounds(_table(raw, "bounds"))
     fault_specs = raw.get("faults", [])

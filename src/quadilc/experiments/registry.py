@@ -75,8 +75,11 @@ LEARNING: dict[str, LearningPreset] = {
         "mpc-ilc whose feedback is also given the mass identified from each trial",
         IdentificationSettings(feedback=True)),
     "mpc-ilc-moments": LearningPreset(
-        "mpc-moments", AuthorityMaskedNormOptimalLaw, SafetySettings(),
-        "mpc-ilc learning the three moments too, where the attitude loop's authority limits"),
+        "mpc-moments",
+        lambda: AuthorityMaskedNormOptimalLaw(NormOptimalLaw(trust=TrustRegion())),
+        SafetySettings(),
+        "mpc-ilc learning the three moments too, where the attitude loop's authority limits",
+        IdentificationSettings()),
     "mpc-ilc-kf": LearningPreset(
         "mpc", lambda: NormOptimalLaw(kalman=TrialKalman()), SafetySettings(),
         "mpc-ilc learning from a Kalman estimate of the repeating error across trials"),

@@ -14,14 +14,14 @@ leaves them at zero.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from quadilc._validate import nonnegative, positive
 from quadilc.learning import maps
-from quadilc.learning.laws import LawMemory, LawUpdate, LearningStep, NormOptimalLaw, TrialRecord
-from quadilc.learning.lifted import LTVModel, norm_optimal_step
+from quadilc.learning.laws import LawUpdate, LearningStep, NormOptimalLaw, TrialRecord
+from quadilc.learning.lifted import LTVModel
 
 
 def authority_windows(commands: np.ndarray, control_period: float, plateau: float = 0.05,
@@ -60,17 +60,26 @@ class AuthorityMaskedNormOptimalLaw:
     def update(self, ff: np.ndarray, record: TrialRecord, step: LearningStep) -> LawUpdate:
         if ff.shape[1] != 6:
             return self.base.update(ff, record, step)
-        model = step.linearize(record)
         mask = authority_windows(record.commands, record.control_period, self.plateau,
                                  self.margin)
-        b = model.b.copy()
-        b[:, :, 3:6] *= mask[:, None, :]
-        masked = LTVModel(model.a, b)
-        gain = 1.0 if step.previous is None else self.base.later_gain
-        delta = step.gain_scale * gain * norm_optimal_step(
-            masked, record.error, self.base.regularization, self.base.smoothness)
+
+        def linearize(rec: TrialRecord) -> LTVModel:
+            model = step.linearize(rec)
+            b = model.b.copy()
+            b[:, :, 3:6] *= mask[:, None, :]
+            return LTVModel(model.a, b)
+
+        # the base law's update (its step sizing, trust region, memory) on the masked model
+        scale = step.gain_scale
+        if step.previous is None and self.base.trust is not None:
+            # the first step too is sized like the trust region's first: the windows this
+            # law learns in are where the rotors are at their limits, where the linearized
+            # loop is least valid (a full first step overshot at the full feasible torque)
+            scale *= self.base.trust.initial
+        out = self.base.update(ff, record, replace(step, linearize=linearize, gain_scale=scale))
+        delta = out.feedforward - ff
         delta[:, 3:6] *= mask
-        return LawUpdate(ff + delta, LawMemory(masked, step.memory.estimate))
+        return replace(out, feedforward=ff + delta)
 
     def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
                later: bool = False) -> maps.LiftedLaw:

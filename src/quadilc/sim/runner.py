@@ -36,7 +36,9 @@ from quadilc.sim.sensing import (
     new_commands,
 )
 
-InitialCondition = Literal["reference", "rest"]
+InitialCondition = Literal["reference", "trim", "rest"]
+#: The start modes, as a scenario file names them.
+INITIAL_CONDITIONS = ("reference", "trim", "rest")
 
 
 @dataclass(frozen=True)
@@ -93,8 +95,11 @@ class Scenario:
         disturbance: external forces and torques acting on the plant.
         grid: time grid.
         initial: "reference" starts on the reference with the position, velocity, attitude
-            and angular rates consistent with it; "rest" starts at the reference's first
-            point, level and still.
+            and angular rates consistent with it (no disturbance); "trim" the same, in the
+            trim the disturbance acting at the start gives (the attitude, rates and
+            thrust of the exact inversion with its force, as if the vehicle had been
+            flying in it: docs/paper-scenario.md); "rest" starts at the reference's
+            first point, level and still.
         noise: measurement noise added to the state the controller sees.
         bounds: divergence and crash bounds.
         faults: events within the trial (:mod:`quadilc.sim.faults`).
@@ -121,8 +126,9 @@ class Scenario:
     autopilot: AutopilotSettings | None = None
 
     def __post_init__(self) -> None:
-        if self.initial not in ("reference", "rest"):
-            raise ValueError(f"initial: expected 'reference' or 'rest', got {self.initial!r}")
+        if self.initial not in INITIAL_CONDITIONS:
+            raise ValueError(f"initial: expected one of {', '.join(INITIAL_CONDITIONS)}, "
+                             f"got {self.initial!r}")
         if isinstance(self.params, ExternalPlant):
             refused = [f.describe() for f in self.faults
                        if isinstance(f, RotorLoss | ActuatorSaturation)]
@@ -138,8 +144,13 @@ class Scenario:
 
 
 def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCondition,
-                  t0: float = 0.0) -> np.ndarray:
-    """The 12-state at ``t0``: on the reference (flat inversion, no disturbance) or at rest."""
+                  t0: float = 0.0, force: np.ndarray | None = None) -> np.ndarray:
+    """The 12-state at ``t0``: on the reference (flat inversion), in its trim under the
+    disturbance force ``force`` ((3, 3), N, world frame, at t0, t0 + h, t0 + 2h with
+    h = :data:`TRIM_STEP`; mode "trim", where it is required), or at rest."""
+    if mode == "trim" and (force is None or np.shape(force) != (3, 3)):
+        raise ValueError("force: the trim start needs the disturbance force (3, 3) at "
+                         "t0, t0 + h, t0 + 2h")
     ref = reference.evaluate(t0)
     x = np.zeros(12)
     x[:3] = ref.position[0]
@@ -147,6 +158,16 @@ def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCo
     if mode == "rest":
         return x
     x[6:9] = ref.velocity[0]
+    if mode == "trim":
+        # one-sided differences: a disturbance need not be defined before the trial starts
+        samples = reference.evaluate(t0 + TRIM_STEP * np.arange(3.0))
+        _, phi, theta = thrust_and_attitude(samples.acceleration, samples.yaw, params.mass,
+                                            params.gravity, force)
+        x[3], x[4] = phi[0], theta[0]
+        x[9] = (-3 * phi[0] + 4 * phi[1] - phi[2]) / (2 * TRIM_STEP)
+        x[10] = (-3 * theta[0] + 4 * theta[1] - theta[2]) / (2 * TRIM_STEP)
+        x[11] = ref.yaw_rate[0]
+        return x
     h = 1e-5  # attitude rates by central difference of the exact inversion
     samples = reference.evaluate(np.array([t0 - h, t0, t0 + h]))
     _, phi, theta = thrust_and_attitude(samples.acceleration, samples.yaw, params.mass,
@@ -158,12 +179,18 @@ def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCo
     return x
 
 
+#: Step of the one-sided differences giving the initial attitude rates, s.
+TRIM_STEP = 1e-5
+
+
 def initial_rotor_forces(params: QuadrotorParams, reference: Reference, state: np.ndarray,
-                         mode: InitialCondition) -> np.ndarray:
-    """Rotor forces (4,), N, that hold the initial state's thrust (level at rest): equal,
-    a quarter of the thrust each."""
+                         mode: InitialCondition, force: np.ndarray | None = None
+                         ) -> np.ndarray:
+    """Rotor forces (4,), N, that hold the initial state's thrust (level at rest; with the
+    disturbance force ``force`` (3,) N in mode "trim"): equal, a quarter of it each."""
     acc = np.zeros(3) if mode == "rest" else reference.evaluate(0.0).acceleration[0]
-    thrust, _, _ = thrust_and_attitude(acc, state[5], params.mass, params.gravity)
+    d = force if mode == "trim" else None
+    thrust, _, _ = thrust_and_attitude(acc, state[5], params.mass, params.gravity, d)
     return np.full(4, 0.25 * float(thrust))
 
 
@@ -241,8 +268,13 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
     if scenario.faults:
         d_half = d_half.copy()
         d_half[:, :3] += faults.extra_force
-    x12 = initial_state(params, scenario.reference, scenario.initial)
-    forces = initial_rotor_forces(params, scenario.reference, x12, scenario.initial)
+    force0 = None
+    if scenario.initial == "trim":  # the disturbance force the vehicle starts in
+        times = offset + TRIM_STEP * np.arange(3.0)
+        force0 = np.asarray(scenario.disturbance.realize(times, trial), dtype=float)[:, :3]
+    x12 = initial_state(params, scenario.reference, scenario.initial, force=force0)
+    forces = initial_rotor_forces(params, scenario.reference, x12, scenario.initial,
+                                  None if force0 is None else force0[0])
     if scenario.variation is not None:
         x12 = x12 + deviation
         faults = replace(faults, efficiency=faults.efficiency * thrust_scale)
