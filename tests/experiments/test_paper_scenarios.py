@@ -4,13 +4,19 @@ Thresholds are the issue's targets (the paper's MPC-ILC row, 5 mm, 1 mm / 0.5 mm
 measured figures; a target not met yet is a strict xfail that states what was measured.
 """
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from quadilc.control.base import ControlDiagnostics
+from quadilc.disturbances import Constant
 from quadilc.experiments.config import load_config
-from quadilc.sim.runner import run_trial
+from quadilc.plant.params import QuadrotorParams
+from quadilc.references import Hover
+from quadilc.sim.grid import TimeGrid
+from quadilc.sim.runner import Scenario, initial_state, run_trial
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 #: The paper's table, MPC-ILC row at trial 5: RMSE x, y, z in m.
@@ -40,10 +46,14 @@ def test_mpc_ilc_reaches_the_papers_row_on_the_papers_literal_scenario(controlle
     assert np.all(np.diff(rmse, axis=0) <= 0.0), rmse
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 item 3 not met. mpc-ilc rolls back and "
-                   "stalls: 3-D 172, 686, 172, 189, 180 mm, trial 5 173 / 14 / 49 mm; "
-                   "mpc-ilc-moments: 3-D 64, 79, 64, 53, 48 mm, trial 5 42 / 13 / 19 mm")
-@pytest.mark.parametrize("controller", ["mpc-ilc", "mpc-ilc-moments"])
+@pytest.mark.parametrize("controller", [
+    # the attitude-channel learning (moments where the rotors' authority limits) is what the
+    # item asks for; plain mpc-ilc learns the position loop's acceleration only
+    pytest.param("mpc-ilc", marks=pytest.mark.xfail(
+        strict=True, reason="plain mpc-ilc rolls back at the full feasible torque (3-D 179, "
+        "1259, 179, 173, 160 mm): a learned acceleration cannot turn the vehicle faster "
+        "than its saturated attitude loop")),
+    "mpc-ilc-moments"])
 def test_mpc_ilc_converges_at_the_full_feasible_torque_disturbance(controller):
     trials = _fly("paper-full-torque.toml", controller, 5)
     rmse = np.array([t.rmse() for t in trials])
@@ -52,15 +62,57 @@ def test_mpc_ilc_converges_at_the_full_feasible_torque_disturbance(controller):
     assert np.all(rmse[4] <= 0.005), rmse[4]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 item 4 not met: paper preset mpc-ilc "
-                   "1.9 / 2.3 / 1.4 mm at trial 5 and 1.37 / 1.78 / 0.94 mm at trial 10; "
-                   "mpc-ilc-moments 1.43 / 1.86 / 1.43 and 1.07 / 1.35 / 0.69 mm")
 @pytest.mark.parametrize("controller", ["mpc-ilc", "mpc-ilc-moments"])
 def test_mpc_ilc_reaches_1_mm_on_the_paper_preset(controller):
     trials = _fly("paper.toml", controller, 10)
     rmse = np.array([t.rmse() for t in trials])
     assert np.all(rmse[4] <= 0.001), rmse[4]
     assert np.all(rmse[9] <= 0.0005), rmse[9]
+
+
+def test_the_trim_start_holds_the_flight_the_disturbance_at_t0_asks_for():
+    # a constant force on a hover: started in its trim, the thrust that cancels it keeps the
+    # vehicle on the point; started on the undisturbed reference (level) it drifts at once
+    force = np.array([0.4, -0.3, 0.2])
+    sc = Scenario(params=QuadrotorParams.paper(), reference=Hover(point=(0, 0, 1)),
+                  disturbance=Constant(np.r_[force, 0.0, 0.0, 0.0]),
+                  grid=TimeGrid(0.5, 0.01, 10), initial="trim")
+    x0 = initial_state(sc.params, sc.reference, "trim", force=np.tile(force, (3, 1)))
+    thrust = float(np.linalg.norm(force + sc.params.weight * np.array([0.0, 0.0, 1.0])))
+    hold = _Hold(thrust)
+    trim = run_trial(sc, hold)
+    level = run_trial(replace(sc, initial="reference"), hold)
+    assert np.abs(x0[3:5]).min() > 0.02  # it does tilt against the force
+    assert np.abs(trim.position_error).max() < 1e-6
+    assert np.abs(level.position_error).max() > 1e-2
+
+
+def test_the_trim_start_needs_the_force():
+    with pytest.raises(ValueError, match="force"):
+        initial_state(QuadrotorParams.paper(), Hover(), "trim")
+
+
+class _Hold:
+    """Holds a thrust with zero moments (an open-loop controller)."""
+
+    name = "hold"
+    control_period = 0.01
+
+    def __init__(self, thrust):
+        self.thrust = thrust
+
+    def begin_trial(self):
+        pass
+
+    def compute(self, t, state):
+        return np.array([self.thrust, 0.0, 0.0, 0.0])
+
+    def end_trial(self):
+        pass
+
+    @property
+    def diagnostics(self):
+        return ControlDiagnostics()
 
 
 def test_moment_learning_converges_monotonically_on_the_paper_preset():
