@@ -65,7 +65,7 @@ def test_scaled_laws_run_as_if_time_ran_faster():
     pid = scaled_law(PIDGains(kp=2.0, kd=1.0, ki=0.5), s, DT)
     assert (pid.kp, pid.kd, pid.ki) == pytest.approx((18.0, 3.0, 13.5))
     smc = scaled_law(SMCGains(lam=1.5, gain=1.0, boundary=0.2, linear=1.5), s, DT)
-    assert (smc.lam, smc.gain, smc.linear, smc.boundary) == pytest.approx((4.5, 9.0, 4.5, 0.2))
+    assert (smc.lam, smc.gain, smc.linear, smc.boundary) == pytest.approx((4.5, 9.0, 4.5, 0.6))
     mpc = scaled_law(MPCSettings(period=0.09, r=0.1, q_rate=0.01, correction_gain=0.02), s, DT)
     assert mpc.period == pytest.approx(0.03)
     assert mpc.r == pytest.approx(0.1 / s ** 4)

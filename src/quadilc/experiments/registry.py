@@ -43,8 +43,14 @@ ATTITUDE_PD = PIDGains(kp=36.0, kd=8.3)
 FEEDBACK: dict[str, FeedbackLaw] = {
     "mpc": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC),
     "pid": CascadeSettings(position=PIDGains(kp=2.5, kd=1.6, ki=0.5), attitude=ATTITUDE_PD),
-    "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=0.2, linear=1.5),
-                           attitude=ATTITUDE_PD),
+    # in its boundary layer the sliding mode is the PD ë = −(λ + c) ė − λ c e, c = K/Φ + k_s:
+    # both poles (−λ, −c) at 1.5 rad/s, the position PID's time-scale separation below the
+    # 6 rad/s attitude loop (c was 6.5 rad/s, on the attitude loop: spectral radius 1.004 at
+    # hover); the MPC cascade's disturbance estimates on both loops (docs/paper-scenario.md)
+    "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=1.0, linear=0.5,
+                                             correction_gain=POSITION_MPC.correction_gain),
+                           attitude=replace(ATTITUDE_PD,
+                                            correction_gain=ATTITUDE_MPC.correction_gain)),
     # the MPC cascade with the attitude limits at the thrust commanded and a 6-channel
     # feedforward (moments after the attitude loop's limits), for mpc-ilc-moments
     "mpc-moments": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC,
