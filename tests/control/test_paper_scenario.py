@@ -173,3 +173,18 @@ def test_moment_feedforward_reaches_the_moments_after_the_attitude_loop():
     assert u1[2] - u0[2] == pytest.approx(-model.Iy * 1.0 / model.arm_length)
     with pytest.raises(ValueError, match="moment_feedforward"):
         replace(FEEDBACK["mpc"], moment_feedforward=True, output="rates")
+
+
+@pytest.mark.parametrize("vehicle", [QuadrotorParams.paper(), QuadrotorParams.paper_literal()],
+                         ids=["paper", "literal"])
+@pytest.mark.parametrize("name", ["smc", "pid", "mpc"])
+def test_the_cascades_are_stable_at_hover_on_bounded_and_unbounded_vehicles(name, vehicle):
+    # the sliding mode's boundary-layer loop once sat on the attitude loop's bandwidth
+    # (spectral radius 1.004 at hover, 2.5 without rotor limits)
+    from quadilc.analysis.loops import LoopSettings, linear_loop
+    from quadilc.experiments.registry import make_controller
+    from quadilc.references import Lemniscate
+
+    ctl = make_controller(name, Lemniscate(), vehicle)
+    loop, _ = linear_loop(ctl, vehicle, 10, LoopSettings())
+    assert loop.closed_loop().pruned(unreachable=False).spectral_radius() < 1.0

@@ -70,6 +70,14 @@ def test_mpc_ilc_reaches_1_mm_on_the_paper_preset(controller):
     assert np.all(rmse[9] <= 0.0005), rmse[9]
 
 
+def test_smc_ilc_and_robust_ilc_fly_the_papers_literal_scenario_to_the_end():
+    # their own budget (disturbance estimates, loops scaled to the actuators); their figures
+    # are reported beside the paper's (docs/paper-scenario.md), no target on them
+    for controller in ("smc-ilc", "robust-ilc"):
+        trials = _fly("paper-literal.toml", controller, 2)
+        assert all(t.status.ok for t in trials), (controller, [str(t.status) for t in trials])
+
+
 def test_the_trim_start_holds_the_flight_the_disturbance_at_t0_asks_for():
     # a constant force on a hover: started in its trim, the thrust that cancels it keeps the
     # vehicle on the point; started on the undisturbed reference (level) it drifts at once
