@@ -75,7 +75,7 @@ def scaled_law(law: LoopLaw, scale: float, control_period: float) -> LoopLaw:
     MPC: the prediction step divided by s (to a whole number of control periods, at least
     one; the horizon keeps its number of steps), the input weight by s⁴, the rate weight by
     s² (the same trade-off in scaled time). PID: kp·s², kd·s, ki·s³. Sliding mode: λ·s,
-    K·s², k_s·s, Φ·s. The disturbance estimator of an MPC, PID or sliding mode: correction gain × s (its time constant
+    K·s², k_s·s, Φ·s. The disturbance estimator of an MPC or PID: correction gain × s (its time constant
     divided by s), at most 1. A law of another type is returned unchanged. ``scale == 1``
     returns ``law`` itself.
     """
@@ -94,8 +94,7 @@ def scaled_law(law: LoopLaw, scale: float, control_period: float) -> LoopLaw:
         # the boundary layer is a width in s = ė + λe, a velocity: it scales as ė does, so
         # that the layer's gain K/Φ (1/s) scales as a rate, like λ and k_s
         return replace(law, lam=law.lam * s, gain=law.gain * s * s, linear=law.linear * s,
-                       boundary=law.boundary * s,
-                       correction_gain=min(1.0, law.correction_gain * s))
+                       boundary=law.boundary * s)
     return law
 
 

@@ -196,37 +196,27 @@ def _pid_predict(law, cs, base, pos, rate, applied):  # type: ignore[no-untyped-
 class SMCGains:
     """Sliding mode on ``s = ė + λ e``: ``a = a_ref + λ ė + K sat(s/Φ) + k_s s``.
 
-    With ``correction_gain`` G > 0 the law also estimates the axis's input disturbance d̂
-    from its one-step prediction error, as the MPC and PID do
-    (:func:`disturbance_correction`), and commands ``a − d̂``: the switching term then has
-    only the estimate's error to reject, which a boundary layer wide enough to keep the
-    loop linear (and stable under a finite-bandwidth inner loop) cannot do by itself.
-
     Attributes:
         lam: λ, 1/s (surface slope).
         gain: K, m/s² or rad/s² (switching gain, bounds the matched disturbance it rejects).
-        boundary: Φ, boundary-layer width, m/s or rad/s (sat instead of sign: no chattering).
+        boundary: Φ, boundary-layer width (sat instead of sign: no chattering).
         linear: k_s, 1/s, linear reaching term.
-        correction_gain: G of the disturbance estimate, in [0, 1] (0: none).
     """
 
     lam: float
     gain: float
     boundary: float
     linear: float = 0.0
-    correction_gain: float = 0.0
 
     def __post_init__(self) -> None:
         positive("lam", self.lam)
         positive("gain", self.gain)
         positive("boundary", self.boundary)
         finite("linear", self.linear)
-        _check_correction(self.correction_gain)
 
     def bundle(self, control_period: float, period: float) -> SMCLaw:
         n = periods_in("period", period, control_period)
-        return SMCLaw(self.lam, self.gain, self.boundary, self.linear, n,
-                      float(self.correction_gain), float(control_period))
+        return SMCLaw(self.lam, self.gain, self.boundary, self.linear, n)
 
     def lookahead(self, control_period: float) -> int:
         return 0
@@ -238,15 +228,11 @@ class SMCLaw(NamedTuple):
     boundary: float
     linear: float
     every: int
-    correction_gain: float  # G of the disturbance estimate (0: none; slots 0..2 unused)
-    control_period: float  # s
 
 
 @implements(law_estimate, SMCLaw, nrt=False)
 def _smc_estimate(law, cs, base, pos, rate, lim):  # type: ignore[no-untyped-def]
-    if law.correction_gain > 0.0:
-        disturbance_correction(cs, base, pos, rate, lim, law.correction_gain,
-                               law.control_period)
+    pass
 
 
 @implements(law_command, SMCLaw, nrt=False)
@@ -255,12 +241,10 @@ def _smc_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ign
         e, ed = -err, -err_rate
         s = ed + law.lam * e
         cs[base + 3] = law.lam * ed + law.gain * _sat(s / law.boundary) + law.linear * s
-    if law.correction_gain > 0.0:
-        return table[k, col] + cs[base + 3] - cs[base], 0
     return table[k, col] + cs[base + 3], 0
 
 
 @implements(law_predict, SMCLaw, nrt=False)
 def _smc_predict(law, cs, base, pos, rate, applied):  # type: ignore[no-untyped-def]
-    if law.correction_gain > 0.0:
-        disturbance_prediction(cs, base, pos, rate, applied, law.control_period)
+    pass
+

@@ -46,9 +46,9 @@ FEEDBACK: dict[str, FeedbackLaw] = {
     # in its boundary layer the sliding mode is the PD ë = −(λ + c) ė − λ c e, c = K/Φ + k_s:
     # both poles (−λ, −c) at 1.5 rad/s, the position PID's time-scale separation below the
     # 6 rad/s attitude loop (c was 6.5 rad/s, on the attitude loop: spectral radius 1.004 at
-    # hover); the MPC cascade's disturbance estimates on both loops (docs/paper-scenario.md)
-    "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=1.0, linear=0.5,
-                                             correction_gain=POSITION_MPC.correction_gain),
+    # hover); its attitude PD has the attitude MPC's disturbance estimate
+    # (docs/paper-scenario.md)
+    "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=1.0, linear=0.5),
                            attitude=replace(ATTITUDE_PD,
                                             correction_gain=ATTITUDE_MPC.correction_gain)),
     # the MPC cascade with the attitude limits at the thrust commanded and a 6-channel
