@@ -39,7 +39,9 @@ from quadilc.sim.sensing import (
     new_commands,
 )
 
-InitialCondition = Literal["reference", "rest"]
+InitialCondition = Literal["reference", "trim", "rest"]
+#: The start modes, as a scenario file names them.
+INITIAL_CONDITIONS = ("reference", "trim", "rest")
 
 
 @dataclass(frozen=True)
@@ -96,8 +98,11 @@ class Scenario:
         disturbance: external forces and torques acting on the plant.
         grid: time grid.
         initial: "reference" starts on the reference with the position, velocity, attitude
-            and angular rates consistent with it; "rest" starts at the reference's first
-            point, level and still.
+            and angular rates consistent with it (no disturbance); "trim" the same, in the
+            trim the disturbance acting at the start gives (the attitude, rates and
+            thrust of the exact inversion with its force, as if the vehicle had been
+            flying in it: docs/paper-scenario.md); "rest" starts at the reference's
+            first point, level and still.
         noise: measurement noise added to the state the controller sees.
         bounds: divergence and crash bounds.
         faults: events within the trial (:mod:`quadilc.sim.faults`).
@@ -124,8 +129,9 @@ class Scenario:
     autopilot: AutopilotSettings | None = None
 
     def __post_init__(self) -> None:
-        if self.initial not in ("reference", "rest"):
-            raise ValueError(f"initial: expected 'reference' or 'rest', got {self.initial!r}")
+        if self.initial not in INITIAL_CONDITIONS:
+            raise ValueError(f"initial: expected one of {', '.join(INITIAL_CONDITIONS)}, "
+                             f"got {self.initial!r}")
         if isinstance(self.params, ExternalPlant):
             refused = [f.describe() for f in self.faults
                        if isinstance(f, RotorLoss | ActuatorSaturation)]
@@ -141,8 +147,13 @@ class Scenario:
 
 
 def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCondition,
-                  t0: float = 0.0) -> np.ndarray:
-    """The 12-state at ``t0``: on the reference (flat inversion, no disturbance) or at rest."""
+                  t0: float = 0.0, force: np.ndarray | None = None) -> np.ndarray:
+    """The 12-state at ``t0``: on the reference (flat inversion), in its trim under the
+    disturbance force ``force`` ((3, 3), N, world frame, at t0, t0 + h, t0 + 2h with
+    h = :data:`TRIM_STEP`; mode "trim", where it is required), or at rest."""
+    if mode == "trim" and (force is None or np.shape(force) != (3, 3)):
+        raise ValueError("force: the trim start needs the disturbance force (3, 3) at "
+                         "t0, t0 + h, t0 + 2h")
     ref = reference.evaluate(t0)
     x = np.zeros(12)
     x[:3] = ref.position[0]
@@ -150,6 +161,16 @@ def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCo
     if mode == "rest":
         return x
     x[6:9] = ref.velocity[0]
+    if mode == "trim":
+        # one-sided differences: a disturbance need not be defined before the trial starts
+        samples = reference.evaluate(t0 + TRIM_STEP * np.arange(3.0))
+        _, phi, theta = thrust_and_attitude(samples.acceleration, samples.yaw, params.mass,
+                                            params.gravity, force)
+        x[3], x[4] = phi[0], theta[0]
+        x[9] = (-3 * phi[0] + 4 * phi[1] - phi[2]) / (2 * TRIM_STEP)
+        x[10] = (-3 * theta[0] + 4 * theta[1] - theta[2]) / (2 * TRIM_STEP)
+        x[11] = ref.yaw_rate[0]
+        return x
     h = 1e-5  # attitude rates by central difference of the exact inversion
     samples = reference.evaluate(np.array([t0 - h, t0, t0 + h]))
     _, phi, theta = thrust_and_attitude(samples.acceleration, samples.yaw, params.mass,
@@ -161,12 +182,18 @@ def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCo
     return x
 
 
+#: Step of the one-sided differences giving the initial attitude rates, s.
+TRIM_STEP = 1e-5
+
+
 def initial_rotor_forces(params: QuadrotorParams, reference: Reference, state: np.ndarray,
-                         mode: InitialCondition) -> np.ndarray:
-    """Rotor forces (4,), N, that hold the initial state's thrust (level at rest): equal,
-    a quarter of the thrust each."""
+                         mode: InitialCondition, force: np.ndarray | None = None
+                         ) -> np.ndarray:
+    """Rotor forces (4,), N, that hold the initial state's thrust (level at rest; with the
+    disturbance force ``force`` (3,) N in mode "trim"): equal, a quarter of it each."""
     acc = np.zeros(3) if mode == "rest" else reference.evaluate(0.0).acceleration[0]
-    thrust, _, _ = thrust_and_attitude(acc, state[5], params.mass, params.gravity)
+    d = force if mode == "trim" else None
+    thrust, _, _ = thrust_and_attitude(acc, state[5], params.mass, params.gravity, d)
     return np.full(4, 0.25 * float(thrust))
 
 
@@ -244,8 +271,10 @@ class _Shared:
 def _shared_of(params: object, reference: Reference, grid: TimeGrid, initial: InitialCondition,
                faults: tuple[Fault, ...], latency: Latency | None) -> _Shared:
     ref = reference.evaluate(grid.times)
-    x12 = initial_state(params, reference, initial)  # type: ignore[arg-type]
-    forces = initial_rotor_forces(params, reference, x12, initial)  # type: ignore[arg-type]
+    # the trim start depends on each trial's disturbance: prepare() computes it
+    mode = "reference" if initial == "trim" else initial
+    x12 = initial_state(params, reference, mode)  # type: ignore[arg-type]
+    forces = initial_rotor_forces(params, reference, x12, mode)  # type: ignore[arg-type]
     schedule_ = schedule(faults, grid, float(getattr(params, "max_rotor_thrust", math.inf)))
     effective = None
     lat = latency if latency is not None else Latency()
@@ -350,6 +379,11 @@ def prepare(scenario: Scenario, trial: int = 0) -> PreparedTrial:
         d_half[:, :3] += faults.extra_force
     x12 = shared.state12.copy()
     forces = shared.forces.copy()
+    if scenario.initial == "trim":  # in the disturbance force this trial starts in
+        times = offset + TRIM_STEP * np.arange(3.0)
+        force0 = np.asarray(scenario.disturbance.realize(times, trial), dtype=float)[:, :3]
+        x12 = initial_state(params, scenario.reference, "trim", force=force0)
+        forces = initial_rotor_forces(params, scenario.reference, x12, "trim", force0[0])
     efficiency = faults.efficiency.copy()
     if scenario.variation is not None:
         x12 = x12 + deviation
