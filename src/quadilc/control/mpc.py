@@ -30,7 +30,7 @@ from quadilc._dispatch import implements
 from quadilc._validate import finite, nonnegative, positive, positive_int
 from quadilc.control.base import FLAG_QP_FAILED, FLAG_SLACK
 from quadilc.control.loop_laws import law_command, law_estimate, law_predict, periods_in
-from quadilc.control.qp import QP_SOLVED, QPData, setup_qp, solve_qp_kernel
+from quadilc.control.qp import QP_SOLVED, QPData, setup_qp, solution_derivative, solve_qp_kernel
 
 #: Stand-in for an absent bound: finite so the QP data stay finite, never active.
 UNBOUNDED = 1e6
@@ -114,6 +114,9 @@ class AxisMPCData(NamedTuple):
     z: np.ndarray  # (M + 1,)
     free: np.ndarray  # (2p,)
     ff_acc: np.ndarray  # (p,): feedforward over the horizon, filled by the caller
+    sens_f: np.ndarray  # (M + 1, 5): slopes of f against (e, ė, d̂, u_min, u_max)
+    sens_b: np.ndarray  # (2M + 1 + 2p, 5): slopes of b against the same
+    dz: np.ndarray  # work, (M + 1, 5): the solution's derivatives (axis_mpc_gradient)
 
 
 def _double_integrator(t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -143,6 +146,7 @@ def build_axis_mpc(s: MPCSettings, control_period: float) -> AxisMPCData:
             np.hstack([pos_rows, -np.ones((p, 1))]),
             np.hstack([-pos_rows, -np.ones((p, 1))])]
     constraints = np.vstack(rows)
+    sens_f, sens_b = _sensitivities(phi, gamma, q_diag, s.alpha, constraints.shape[0])
     ea, eb = _double_integrator(control_period)
     return AxisMPCData(
         phi=phi, gamma=gamma,
@@ -152,7 +156,8 @@ def build_axis_mpc(s: MPCSettings, control_period: float) -> AxisMPCData:
         # warm start: consecutive steps mostly share their active set (same bits as cold)
         qp=setup_qp(h, constraints, warm_start=True),
         f=np.zeros(m + 1), b=np.zeros(constraints.shape[0]), z=np.zeros(m + 1),
-        free=np.zeros(2 * p), ff_acc=np.zeros(p))
+        free=np.zeros(2 * p), ff_acc=np.zeros(p), sens_f=sens_f, sens_b=sens_b,
+        dz=np.zeros((m + 1, 5)))
 
 
 @numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
@@ -198,6 +203,50 @@ def solve_axis_mpc(data, err_pos, err_rate, ff_acc, dhat, u_min, u_max):  # type
     if status != QP_SOLVED:
         return 0.0, status
     return data.z[0], status
+
+
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
+def axis_mpc_gradient(data, steps, grad):  # type: ignore[no-untyped-def]
+    """Exact derivative of the last :func:`solve_axis_mpc`'s move δ_0 with respect to
+    ``(err_pos, err_rate, dhat, u_min, u_max)``, into ``grad`` (5,), without re-solving.
+
+    The QP's data are affine in those five (``f`` in the errors, ``b`` in all of them, with
+    the constant slopes ``data.sens_f``, ``data.sens_b``), and for a fixed active set the
+    QP's solution is affine in its data (:func:`~quadilc.control.qp.solution_derivative`);
+    the chain of the two is exact. Returns False where that is not the move's derivative:
+    a change of input ``c`` by up to ``steps[c]`` would alter the active set (a kink: the
+    caller re-solves for a one-sided slope), or the QP was not solved (the move is then the
+    fallback 0).
+    """
+    stable = solution_derivative(data.qp, data.b, data.sens_f, data.sens_b, steps, data.dz)
+    for c in range(5):
+        grad[c] = data.dz[0, c]
+    return stable
+
+
+def _sensitivities(phi: np.ndarray, gamma: np.ndarray, q_diag: np.ndarray, alpha: float,
+                   rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """The constant slopes of the QP's ``f`` (M + 1, 5) and ``b`` (rows, 5) with respect to
+    ``(err_pos, err_rate, dhat, u_min, u_max)``, as :func:`solve_axis_mpc` builds them."""
+    p, m = phi.shape[0] // 2, gamma.shape[1]
+    sf = np.zeros((m + 1, 5))
+    sb = np.zeros((rows, 5))
+    for i in range(p):
+        # f_j = Σ_i 2 (γ_2i,j q_2i (free_2i − α^(i+1) e) + γ_2i+1,j q_2i+1 free_2i+1)
+        w = alpha ** (i + 1)
+        sf[:m, 0] += 2.0 * (gamma[2 * i] * q_diag[2 * i] * (phi[2 * i, 0] - w)
+                            + gamma[2 * i + 1] * q_diag[2 * i + 1] * phi[2 * i + 1, 0])
+        sf[:m, 1] += 2.0 * (gamma[2 * i] * q_diag[2 * i] * phi[2 * i, 1]
+                            + gamma[2 * i + 1] * q_diag[2 * i + 1] * phi[2 * i + 1, 1])
+        # the soft bounds e_max ∓ free_2i
+        sb[2 * m + 1 + i, :2] = -phi[2 * i]
+        sb[2 * m + 1 + p + i, :2] = phi[2 * i]
+    # the input bounds u_max − (ff − d̂) and −u_min + (ff − d̂); the slack's row is 0
+    sb[:m, 2] = 1.0
+    sb[:m, 4] = 1.0
+    sb[m:2 * m, 2] = -1.0
+    sb[m:2 * m, 3] = -1.0
+    return sf, sb
 
 
 @numba.njit(cache=True, inline="always")

@@ -90,6 +90,7 @@ __all__ = [
     "QPData",
     "QPSolution",
     "setup_qp",
+    "solution_derivative",
     "solve_qp_kernel",
 ]
 
@@ -729,6 +730,91 @@ def solve_qp_kernel(data: QPData, f: np.ndarray, b: np.ndarray, z_out: np.ndarra
     info[2] = status
     info[3] = 0 if status == QP_SOLVED else info[3] + it
     return status
+
+
+@numba.njit(**_KERNEL_OPTS)
+def solution_derivative(
+    data: QPData, b: np.ndarray, df: np.ndarray, db: np.ndarray, steps: np.ndarray,
+    dz: np.ndarray,
+) -> bool:
+    """Exact derivatives of the last solve's solution along changes of its data.
+
+    With the optimal working set ``W`` held fixed the solution and its multipliers are
+    affine in ``(f, b)`` (module docstring): ``dz = J_1 dw - J_2 J_2^T df`` and
+    ``du = R_W^{-1} (dw + J_1^T df)`` with ``dw = -R_W^{-T} db_W`` (``dz = -H^{-1} df``
+    when ``W`` is empty), read off the factorisation the solve left: no re-solve. Column
+    ``c`` of ``df`` (n, d) and ``db`` (m, d) is one direction of change of the data; column
+    ``c`` of ``dz`` (n, d) receives the solution's derivative along it. ``b`` is the
+    right-hand side of that solve, ``data.work[0]`` its solution.
+
+    Returns True when that is the QP's own derivative: the solve succeeded and the set
+    stays optimal for every change ``t (df_c, db_c)`` with ``|t| <= steps[c]`` (no row
+    in ``W`` whose multiplier reaches 0, no other row whose slack reaches 0, both being
+    affine in ``t``; rows the direction does not move, like a slack bound sitting at 0,
+    never count). False: a kink within that range, where the solution's slope is
+    one-sided (a caller wanting it re-solves), or no solution (``dz`` is then the
+    derivative for the set held fixed). Overwrites ``data.work[1:4]`` (scratch); a warm
+    start is unaffected.
+    """
+    At, JT, R, wset, lam, active = data.At, data.JT, data.R, data.wset, data.lam, data.active
+    z, g, w, du = data.work[0], data.work[1], data.work[2], data.work[3]
+    n, m = At.shape
+    solved = data.info[2] == QP_SOLVED
+    q = data.info[1] if solved else 0
+    zmax = 0.0
+    lam_max = 0.0
+    for j in range(n):
+        zmax = max(zmax, abs(z[j]))
+    for i in range(m):
+        lam_max = max(lam_max, lam[i])
+    stable = solved
+    for c in range(df.shape[1]):
+        if q == 0:
+            for i in range(n):
+                s = 0.0
+                for j in range(n):
+                    s -= data.Hinv[i, j] * df[j, c]
+                dz[i, c] = s
+        else:
+            for j in range(n):
+                s = 0.0
+                for i in range(n):
+                    s += JT[j, i] * df[i, c]
+                g[j] = s
+            for i in range(q):
+                s = -db[wset[i], c]
+                for j in range(i):
+                    s -= R[j, i] * w[j]
+                w[i] = s / R[i, i]
+            for i in range(n):
+                dz[i, c] = 0.0
+            for j in range(n):
+                cj = w[j] if j < q else -g[j]
+                for i in range(n):
+                    dz[i, c] += cj * JT[j, i]
+            for i in range(q - 1, -1, -1):
+                s = w[i] + g[i]
+                for j in range(i + 1, q):
+                    s -= R[i, j] * du[j]
+                du[i] = s / R[i, i]
+            for i in range(q):  # a multiplier reaching 0: the row would leave the set
+                tol = data.primal_tol * (1.0 + lam_max)
+                if lam[wset[i]] + tol <= steps[c] * abs(du[i]):
+                    stable = False
+        if not stable:
+            continue
+        for i in range(m):  # a slack reaching 0: the row would join the set
+            if active[i]:
+                continue
+            s = b[i]
+            ds = db[i, c]
+            for j in range(n):
+                s -= At[j, i] * z[j]
+                ds -= At[j, i] * dz[j, c]
+            tol = data.primal_tol * (1.0 + abs(b[i]) * data.row_inv_norm[i] + zmax)
+            if s * data.row_inv_norm[i] + tol <= steps[c] * abs(ds) * data.row_inv_norm[i]:
+                stable = False
+    return stable
 
 
 # Not inlined: inlined into the kernel it made every cold solve ~70 % slower (measured).

@@ -54,6 +54,7 @@ from quadilc.control.cascade import (
     guarded_vertical_force,
 )
 from quadilc.control.loop_laws import AXIS_SLOTS, law_command, law_estimate, law_predict
+from quadilc.control.mpc import MPCLaw, axis_mpc_gradient
 from quadilc.plant.dynamics import PaperPlant, paper_plant
 from quadilc.plant.integrators import _mix, plant_period
 from quadilc.plant.mixer import allocate_with_priority, clip_rotor_forces, forces_from_input
@@ -416,6 +417,132 @@ def _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # 
             d_cmd[i, j] = (out[i] - cmd_out[i]) / h
 
 
+#: Relative change of an MPC axis's inputs over which its QP's active set must hold for
+#: the exact fixed-set derivative to be used; with a change of the set (a kink of the
+#: move) closer than that, the axis is differenced by re-solving instead and sees the
+#: one-sided slope. Ten times the finite-difference step: such a perturbation keeps the set.
+_KINK_STEP = 1e-5
+
+
+@numba.njit(cache=True, nogil=True)
+def _estimate_slots(law, cs, base, inp, off, lim, correct, out):  # type: ignore[no-untyped-def]
+    """The axis's three carried slots after its estimate (``law_estimate``), from ``inp`` =
+    the axis command's inputs (measured pair first, the three slots from ``off``)."""
+    for i in range(3):
+        cs[base + i] = inp[off + i]
+    if correct:
+        law_estimate(law, cs, base, inp[0], inp[1], lim)
+    for i in range(3):
+        out[i] = cs[base + i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
+    """:func:`_axis_blocks` for an MPC axis with one QP solve instead of one per input.
+
+    The move's derivative comes from the QP's active set (:func:`~quadilc.control.mpc.
+    axis_mpc_gradient`, exact), the braking guard's and the limits' exactly (one-sided at
+    a bound, as finite differences see it); the estimate, a few flops, is differenced.
+    Where the active set is at a kink (or the QP failed)
+    the axis falls back to differencing with a re-solve per input, the one-sided slope."""
+    base, ax, att = axis
+    dynamic = att and c.dynamic_authority[0] > 0.0
+    n_in = (7 if dynamic else 6) if att else 5
+    _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out)
+    grad = np.zeros(5)  # the move against (error, error rate, d̂, lower, upper limit)
+    solved = k % law.every == 0
+    scale = 1.0
+    for i in range(n_in):
+        scale = max(scale, abs(cmd_in[i]))
+    steps = np.full(5, _KINK_STEP * scale)
+    if solved and not axis_mpc_gradient(law.mpc, steps, grad):
+        _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd)
+        return
+    off = 3 if att else 2
+    lim_est = c.attitude_limits[ax] if att else c.position_limits[ax]
+    est = np.empty(3)
+    moved = np.empty(3)
+    inp = np.empty(7)
+    _estimate_slots(law, cs, base, cmd_in, off, lim_est, correct, est)
+    d_est = np.zeros((3, 7))
+    for j in range(n_in):
+        if j < 2 or off <= j < off + 3:
+            for i in range(n_in):
+                inp[i] = cmd_in[i]
+            h = _fd_step(inp[j])
+            inp[j] += h
+            _estimate_slots(law, cs, base, inp, off, lim_est, correct, moved)
+            for i in range(3):
+                d_est[i, j] = (moved[i] - est[i]) / h
+    d_lim = np.zeros((2, 7))
+    lim = c.attitude_limits[ax] if att else c.position_limits[ax]
+    if dynamic:
+        lim = attitude_limits_at(c, cmd_in[6])[ax]
+        h = _fd_step(cmd_in[6])
+        lim_h = attitude_limits_at(c, cmd_in[6] + h)[ax]
+        for i in range(2):
+            d_lim[i, 6] = (lim_h[i] - lim[i]) / h
+    # the law's command is table − d̂ + move (mpc._mpc_command); the move is held between
+    # solves
+    d_move = np.zeros(7)
+    d_law = np.zeros(7)
+    for j in range(n_in):
+        de = (1.0 if j == 0 else 0.0) - (1.0 if att and j == 2 else 0.0)
+        dv = 1.0 if j == 1 else 0.0
+        if solved:
+            d_move[j] = (grad[0] * de + grad[1] * dv + grad[2] * d_est[0, j]
+                         + grad[3] * d_lim[0, j] + grad[4] * d_lim[1, j])
+        d_law[j] = d_move[j] - d_est[0, j]
+    if att:
+        # the braking guard and the limits (_axis_command), differentiated exactly; at a
+        # bound the one-sided slope that a positive change sees, as the clips elsewhere
+        a = c.tables.attitude[k, 6 + ax] - cmd_out[1] + cmd_out[4]  # table − d̂ + move
+        d_ang, d_rate = 0.0, 0.0
+        if ax < 2:
+            w2, tau = c.brake_gains
+            pred = cmd_in[0] + tau * cmd_in[1]
+            a = braking_guard(a, cmd_in[0], cmd_in[1], c.brake_angle, c.brake_gains)
+            if pred > c.brake_angle or pred < -c.brake_angle:
+                d_ang, d_rate = -w2, -w2 * tau
+        inside = 1.0 if lim[0] <= a < lim[1] else 0.0
+        below = 1.0 if a < lim[0] else 0.0
+        above = 1.0 if a > lim[1] else 0.0
+        for j in range(n_in):
+            d_cmd[0, j] = (inside * (d_law[j] + (d_ang if j == 0 else 0.0)
+                                     + (d_rate if j == 1 else 0.0))
+                           + below * d_lim[0, j] + above * d_lim[1, j])
+    else:
+        for j in range(n_in):
+            d_cmd[0, j] = d_law[j]
+    for j in range(n_in):
+        for i in range(3):
+            d_cmd[1 + i, j] = d_est[i, j]
+        d_cmd[4, j] = d_move[j]
+
+
+#: numba options of the overloads below (cached like every kernel)
+_CACHED: dict[str, Any] = {"cache": True}
+
+
+def _law_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
+    """An axis command's value and partials (as :func:`_axis_blocks`): with one QP solve
+    for an MPC axis (:func:`_mpc_axis_blocks`), by differencing for any other law (chosen
+    by numba from the law's type)."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_law_blocks, jit_options=_CACHED, strict=False)  # type: ignore[arg-type]
+def _law_blocks_impl(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
+    if isinstance(law, types.BaseNamedTuple) and getattr(law, "instance_class", None) is MPCLaw:
+        def mpc(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
+            _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd)
+        return mpc
+
+    def generic(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
+        _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd)
+    return generic
+
+
 @numba.njit(cache=True, nogil=True)
 def _predict_blocks(law, cs, base, pred_in, d_pred):  # type: ignore[no-untyped-def]
     """Partial derivatives (3, 7) of :func:`_axis_predict` by finite differences."""
@@ -502,7 +629,7 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
         cmd_in[1] = x0[6 + ax]
         for i in range(3):
             cmd_in[2 + i] = cs0[base + i]
-        _axis_blocks(pos_law, c, cs, cs0, (base, ax, False), k, cmd_in, correct, pos_cmd[ax],
+        _law_blocks(pos_law, c, cs, cs0, (base, ax, False), k, cmd_in, correct, pos_cmd[ax],
                      d_pos[ax])
         rows[:, :] = 0.0
         rows[0, ax] = 1.0
@@ -559,7 +686,7 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
         for i in range(3):
             cmd_in[3 + i] = cs0[base + i]
         cmd_in[6] = inv[0]
-        _axis_blocks(att_law, c, cs, cs0, (base, ax, True), k, cmd_in, correct, att_cmd[ax],
+        _law_blocks(att_law, c, cs, cs0, (base, ax, True), k, cmd_in, correct, att_cmd[ax],
                      d_att[ax])
         rows[:, :] = 0.0
         rows[0, 3 + ax] = 1.0
@@ -678,10 +805,6 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
                         for i in range(7):
                             v += d_pred[s, i] * prow[i, j]
                         jac[r, j] = v
-
-#: numba options of the overloads below (cached like every kernel)
-_CACHED: dict[str, Any] = {"cache": True}
-
 
 def _step_jacobian(ctrl, k, point, layout, work, jac):  # type: ignore[no-untyped-def]
     """The controller step's Jacobian (as :func:`_controller_jacobian`; ``layout`` =
