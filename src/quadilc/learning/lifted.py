@@ -326,6 +326,12 @@ def _paper_jacobian(p, x0, u_cmd, ceiling, dt, n_sub, tangent):  # type: ignore[
 
 # ---- the cascade's Jacobian, block by block
 
+#: The blocks' leaf kernels allocate nothing and take whole bundles: compiled without
+#: numba's reference counting, a call does not pay an atomic increment and decrement per
+#: array inside the bundle (about half of the linearization's time, measured).
+_LEAF: dict[str, Any] = {"cache": True, "nogil": True, "_nrt": False}
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _fd_step(v):  # type: ignore[no-untyped-def]
     return 1e-6 * max(1.0, abs(v))
@@ -347,14 +353,15 @@ def _matmul_add(a, b, out):  # type: ignore[no-untyped-def]
             _axpy(a[i, q], b[q], out[i])
 
 
-@numba.njit(cache=True, nogil=True)
-def _axis_command(law, c, cs, cs0, axis, k, inp, correct, out):  # type: ignore[no-untyped-def]
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
+def _axis_command(law, c, cs, cs0, axis, k, inp, correct, cmd_lim, out):  # type: ignore[no-untyped-def]
     """One axis law's estimate and command exactly as the cascade's step runs them, from the
     recorded slots ``cs0`` with the carried slots replaced by ``inp``'s. Position axis
     (``att`` False): ``inp`` = [position, rate, 3 slots], ``out[0]`` the unclipped command;
     attitude axis: [angle, rate, commanded angle, 3 slots, thrust (read with a dynamic
     authority only)], ``out[0]`` the command after the braking guard and the limits. Then
-    ``out[1:]`` = the axis's four slots. ``axis`` = (its first slot, axis index, attitude?)."""
+    ``out[1:]`` = the axis's four slots. ``axis`` = (its first slot, axis index, attitude?);
+    ``cmd_lim`` (2,) the attitude command's limits (:func:`_command_limits`)."""
     base, ax, att = axis
     for i in range(4):
         cs[base + i] = cs0[base + i]
@@ -364,9 +371,6 @@ def _axis_command(law, c, cs, cs0, axis, k, inp, correct, out):  # type: ignore[
         cs[base + i] = inp[off + i]
     if att:
         lim = c.attitude_limits[ax]
-        cmd_lim = lim
-        if c.dynamic_authority[0] > 0.0:
-            cmd_lim = attitude_limits_at(c, inp[6])[ax]
         err = _wrap(inp[0] - inp[2])
         err_rate = inp[1] - tb.attitude[k, 3 + ax]
         if correct:
@@ -388,6 +392,17 @@ def _axis_command(law, c, cs, cs0, axis, k, inp, correct, out):  # type: ignore[
 
 
 @numba.njit(cache=True, nogil=True)
+def _command_limits(c, ax, att, inp):  # type: ignore[no-untyped-def]
+    """The bounds (2,) on an axis's command: with a dynamic authority, the attitude's at the
+    thrust ``inp[6]`` (:func:`~quadilc.control.cascade.attitude_limits_at`)."""
+    if not att:
+        return c.position_limits[ax]
+    if c.dynamic_authority[0] > 0.0:
+        return attitude_limits_at(c, inp[6])[ax]
+    return c.attitude_limits[ax]
+
+
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
 def _axis_predict(law, cs, base, inp, out):  # type: ignore[no-untyped-def]
     """One axis law's prediction from ``inp`` = [its four slots after the command, position,
     rate, applied acceleration]: ``out`` = its three carried slots."""
@@ -404,7 +419,8 @@ def _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # 
     (5, inputs) by finite differences of :func:`_axis_command`."""
     att = axis[2]
     n_in = (7 if c.dynamic_authority[0] > 0.0 else 6) if att else 5
-    _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out)
+    _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct,
+                  _command_limits(c, axis[1], att, cmd_in), cmd_out)
     inp = np.empty(7)
     out = np.empty(5)
     for j in range(n_in):
@@ -412,7 +428,8 @@ def _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # 
             inp[i] = cmd_in[i]
         h = _fd_step(inp[j])
         inp[j] += h
-        _axis_command(law, c, cs, cs0, axis, k, inp, correct, out)
+        _axis_command(law, c, cs, cs0, axis, k, inp, correct,
+                      _command_limits(c, axis[1], att, inp), out)
         for i in range(5):
             d_cmd[i, j] = (out[i] - cmd_out[i]) / h
 
@@ -424,7 +441,7 @@ def _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # 
 _KINK_STEP = 1e-5
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
 def _estimate_slots(law, cs, base, inp, off, lim, correct, out):  # type: ignore[no-untyped-def]
     """The axis's three carried slots after its estimate (``law_estimate``), from ``inp`` =
     the axis command's inputs (measured pair first, the three slots from ``off``)."""
@@ -436,35 +453,46 @@ def _estimate_slots(law, cs, base, inp, off, lim, correct, out):  # type: ignore
         out[i] = cs[base + i]
 
 
-@numba.njit(cache=True, nogil=True)
-def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
+def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
     """:func:`_axis_blocks` for an MPC axis with one QP solve instead of one per input.
 
     The move's derivative comes from the QP's active set (:func:`~quadilc.control.mpc.
     axis_mpc_gradient`, exact), the braking guard's and the limits' exactly (one-sided at
     a bound, as finite differences see it); the estimate, a few flops, is differenced.
-    Where the active set is at a kink (or the QP failed)
-    the axis falls back to differencing with a re-solve per input, the one-sided slope."""
+    ``out`` = (``cmd_out``, ``d_cmd``, ``work``): ``work`` (13, 7) scratch whose rows 0 and 1
+    hold the command's limits (2,) and their derivative in the thrust, from the caller.
+    Returns False where the active set is at a kink (or the QP failed): the caller then
+    differences the axis with a re-solve per input (:func:`_axis_blocks`), the one-sided
+    slope."""
+    cmd_out, d_cmd, work = out
     base, ax, att = axis
     dynamic = att and c.dynamic_authority[0] > 0.0
     n_in = (7 if dynamic else 6) if att else 5
-    _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out)
-    grad = np.zeros(5)  # the move against (error, error rate, d̂, lower, upper limit)
+    lim, lim_slope = work[0, :2], work[1, :2]
+    grad, steps, est, moved, inp = work[2, :5], work[3, :5], work[4, :3], work[4, 3:6], work[5]
+    d_est, d_lim, d_move, d_law = work[6:9], work[9:11], work[11], work[12]
+    _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct, lim, cmd_out)
+    for i in range(5):
+        grad[i] = 0.0  # the move against (error, error rate, d̂, lower, upper limit)
     solved = k % law.every == 0
     scale = 1.0
     for i in range(n_in):
         scale = max(scale, abs(cmd_in[i]))
-    steps = np.full(5, _KINK_STEP * scale)
+    for i in range(5):
+        steps[i] = _KINK_STEP * scale
     if solved and not axis_mpc_gradient(law.mpc, steps, grad):
-        _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd)
-        return
+        return False
     off = 3 if att else 2
     lim_est = c.attitude_limits[ax] if att else c.position_limits[ax]
-    est = np.empty(3)
-    moved = np.empty(3)
-    inp = np.empty(7)
     _estimate_slots(law, cs, base, cmd_in, off, lim_est, correct, est)
-    d_est = np.zeros((3, 7))
+    for j in range(7):
+        for i in range(3):
+            d_est[i, j] = 0.0
+        for i in range(2):
+            d_lim[i, j] = lim_slope[i] if dynamic and j == 6 else 0.0
+        d_move[j] = 0.0
+        d_law[j] = 0.0
     for j in range(n_in):
         if j < 2 or off <= j < off + 3:
             for i in range(n_in):
@@ -474,18 +502,8 @@ def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):
             _estimate_slots(law, cs, base, inp, off, lim_est, correct, moved)
             for i in range(3):
                 d_est[i, j] = (moved[i] - est[i]) / h
-    d_lim = np.zeros((2, 7))
-    lim = c.attitude_limits[ax] if att else c.position_limits[ax]
-    if dynamic:
-        lim = attitude_limits_at(c, cmd_in[6])[ax]
-        h = _fd_step(cmd_in[6])
-        lim_h = attitude_limits_at(c, cmd_in[6] + h)[ax]
-        for i in range(2):
-            d_lim[i, 6] = (lim_h[i] - lim[i]) / h
     # the law's command is table − d̂ + move (mpc._mpc_command); the move is held between
     # solves
-    d_move = np.zeros(7)
-    d_law = np.zeros(7)
     for j in range(n_in):
         de = (1.0 if j == 0 else 0.0) - (1.0 if att and j == 2 else 0.0)
         dv = 1.0 if j == 1 else 0.0
@@ -518,37 +536,38 @@ def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):
         for i in range(3):
             d_cmd[1 + i, j] = d_est[i, j]
         d_cmd[4, j] = d_move[j]
+    return True
 
 
 #: numba options of the overloads below (cached like every kernel)
 _CACHED: dict[str, Any] = {"cache": True}
 
 
-def _law_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
-    """An axis command's value and partials (as :func:`_axis_blocks`): with one QP solve
-    for an MPC axis (:func:`_mpc_axis_blocks`), by differencing for any other law (chosen
-    by numba from the law's type)."""
+def _law_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
+    """An axis command's value and partials (as :func:`_axis_blocks`, ``out`` as
+    :func:`_mpc_axis_blocks`'): with one QP solve for an MPC axis, by differencing for any
+    other law (chosen by numba from the law's type)."""
     raise NotImplementedError("compiled only")
 
 
 @overload(_law_blocks, jit_options=_CACHED, strict=False)  # type: ignore[arg-type]
-def _law_blocks_impl(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
+def _law_blocks_impl(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
     if isinstance(law, types.BaseNamedTuple) and getattr(law, "instance_class", None) is MPCLaw:
-        def mpc(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
-            _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd)
+        def mpc(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
+            if not _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):
+                _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out[0], out[1])
         return mpc
 
-    def generic(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
-        _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd)
+    def generic(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
+        _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out[0], out[1])
     return generic
 
 
-@numba.njit(cache=True, nogil=True)
-def _predict_blocks(law, cs, base, pred_in, d_pred):  # type: ignore[no-untyped-def]
-    """Partial derivatives (3, 7) of :func:`_axis_predict` by finite differences."""
-    ref = np.empty(3)
-    out = np.empty(3)
-    inp = np.empty(7)
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
+def _predict_blocks(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-untyped-def]
+    """Partial derivatives (3, 7) of :func:`_axis_predict` by finite differences (``work``
+    (3, 7) scratch)."""
+    inp, ref, out = work[0], work[1], work[2]
     _axis_predict(law, cs, base, pred_in, ref)
     for j in range(7):
         for i in range(7):
@@ -560,7 +579,7 @@ def _predict_blocks(law, cs, base, pred_in, d_pred):  # type: ignore[no-untyped-
             d_pred[i, j] = (out[i] - ref[i]) / h
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
 def _invert(c, k, a_cmd, out):  # type: ignore[no-untyped-def]
     """The cascade's exact inversion with its tilt guard: ``out`` = [thrust, commanded roll,
     commanded pitch, the vertical acceleration commanded after the guard]."""
@@ -582,7 +601,7 @@ def _invert(c, k, a_cmd, out):  # type: ignore[no-untyped-def]
     out[2] = min(tilt, max(-tilt, math.atan2(nx * cp + ny * sp, nz)))
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
 def _moments(c, inp, u, out):  # type: ignore[no-untyped-def]
     """Moments with the gyroscopic terms compensated, then the priority allocation, from
     ``inp`` = [thrust, 3 angular accelerations, 3 body rates]: the command into ``out``."""
@@ -623,14 +642,17 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
     g_acmd = np.zeros((3, nz))
     g_pos_post = np.zeros((3, 4, nz))  # the slots after the command
     rows = np.zeros((7, nz))
+    law_work = np.zeros((13, 7))
     for ax in range(3):
         base = CS_POS + AXIS_SLOTS * ax
         cmd_in[0] = x0[ax]
         cmd_in[1] = x0[6 + ax]
         for i in range(3):
             cmd_in[2 + i] = cs0[base + i]
-        _law_blocks(pos_law, c, cs, cs0, (base, ax, False), k, cmd_in, correct, pos_cmd[ax],
-                     d_pos[ax])
+        law_work[0, :2] = c.position_limits[ax]
+        law_work[1, :2] = 0.0
+        _law_blocks(pos_law, c, cs, cs0, (base, ax, False), k, cmd_in, correct,
+                    (pos_cmd[ax], d_pos[ax], law_work))
         rows[:, :] = 0.0
         rows[0, ax] = 1.0
         rows[1, 6 + ax] = 1.0
@@ -686,8 +708,18 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
         for i in range(3):
             cmd_in[3 + i] = cs0[base + i]
         cmd_in[6] = inv[0]
-        _law_blocks(att_law, c, cs, cs0, (base, ax, True), k, cmd_in, correct, att_cmd[ax],
-                     d_att[ax])
+        # the command's limits and, with a dynamic authority, their slope in the thrust
+        lim = _command_limits(c, ax, True, cmd_in)
+        law_work[0, :2] = lim
+        law_work[1, :2] = 0.0
+        if dynamic:
+            thrust = cmd_in[6]
+            h = _fd_step(thrust)
+            cmd_in[6] = thrust + h
+            law_work[1, :2] = (_command_limits(c, ax, True, cmd_in) - lim) / h
+            cmd_in[6] = thrust
+        _law_blocks(att_law, c, cs, cs0, (base, ax, True), k, cmd_in, correct,
+                    (att_cmd[ax], d_att[ax], law_work))
         rows[:, :] = 0.0
         rows[0, 3 + ax] = 1.0
         rows[1, 9 + ax] = 1.0
@@ -748,6 +780,7 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
     g_app = np.empty(nz)
     pred_in = np.empty(7)
     d_pred = np.empty((3, 7))
+    pred_work = np.empty((3, 7))
     prow = np.zeros((7, nz))
     for loop in range(2):
         for ax in range(3):
@@ -787,9 +820,9 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
             pred_in[5] = x0[rate_i]
             pred_in[6] = applied
             if loop == 0:
-                _predict_blocks(pos_law, cs, base, pred_in, d_pred)
+                _predict_blocks(pos_law, cs, base, pred_in, d_pred, pred_work)
             else:
-                _predict_blocks(att_law, cs, base, pred_in, d_pred)
+                _predict_blocks(att_law, cs, base, pred_in, d_pred, pred_work)
             prow[:, :] = 0.0
             for i in range(4):
                 prow[i, :] = post[ax, i]

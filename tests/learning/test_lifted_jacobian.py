@@ -1,0 +1,134 @@
+"""The exact sensitivities behind the lifted model: the QP's solution differentiated through
+its active set equals re-solving, and the closed-loop period's Jacobian built on it equals
+finite differences of the whole period, with constraints active."""
+
+import numpy as np
+import pytest
+
+from quadilc.control.base import controller_step
+from quadilc.control.mpc import MPCSettings, axis_mpc_gradient, build_axis_mpc, solve_axis_mpc
+from quadilc.control.qp import DenseQP, solution_derivative
+from quadilc.disturbances import PaperDisturbance
+from quadilc.experiments.registry import make_controller
+from quadilc.learning import lifted
+from quadilc.learning.controller import LearningController
+from quadilc.plant.params import QuadrotorParams
+from quadilc.references import Circle
+from quadilc.sim.grid import TimeGrid
+from quadilc.sim.runner import Scenario, run_trial
+
+
+def _random_qp(rng, n=6, m=20):
+    g = rng.normal(size=(n, n))
+    h = g @ g.T + np.eye(n)
+    a = rng.normal(size=(m, n))
+    # z = 0 is strictly feasible; a large linear cost pushes the optimum onto several rows
+    return h, a, 3.0 * rng.normal(size=n), rng.uniform(0.1, 1.0, size=m)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_qp_solution_derivative_equals_resolving(seed):
+    rng = np.random.default_rng(seed)
+    h, a, f, b = _random_qp(rng)
+    qp = DenseQP(h, a)
+    sol = qp.solve(f, b)
+    assert sol.ok and sol.active.any()  # constraints active: the case that matters
+    df, db = rng.normal(size=(6, 3)), rng.normal(size=(20, 3))
+    dz = np.zeros((6, 3))
+    assert solution_derivative(qp.data, b, df, db, np.full(3, 1e-6), dz)
+    eps = 1e-7
+    for c in range(3):
+        up = qp.solve(f + eps * df[:, c], b + eps * db[:, c]).z
+        down = qp.solve(f - eps * df[:, c], b - eps * db[:, c]).z
+        np.testing.assert_allclose(dz[:, c], (up - down) / (2 * eps), rtol=0,
+                                   atol=1e-6 * max(1.0, np.abs(dz).max()))
+
+
+def test_qp_solution_derivative_reports_a_kink():
+    """z = 0 with the row z_0 <= 0 tight at a zero multiplier: a cost pushing z_0 up meets
+    the row at once, so the fixed-set derivative (dz_0 = 1) is not the QP's (0 that way)."""
+    qp = DenseQP(np.eye(2), np.array([[1.0, 0.0]]))
+    f, b = np.zeros(2), np.zeros(1)
+    sol = qp.solve(f, b)
+    assert sol.ok
+    dz = np.zeros((2, 2))
+    df = np.array([[-1.0, 0.0], [0.0, 1.0]])  # along z_0 (into the row), along z_1 (not)
+    db = np.zeros((1, 2))
+    assert not solution_derivative(qp.data, b, df, db, np.full(2, 1e-6), dz)
+    # the second direction alone never moves the row: no kink along it
+    assert solution_derivative(qp.data, b, df[:, 1:], db[:, 1:], np.full(1, 1e-6), dz[:, 1:])
+    np.testing.assert_allclose(dz[:, 1], [0.0, -1.0])
+    # away from the row by more than the step: the slope is the QP's again
+    b_far = np.array([1e-3])
+    qp.solve(f, b_far)
+    assert solution_derivative(qp.data, b_far, df, db, np.full(2, 1e-6), dz)
+
+
+def _move(data, inputs):
+    err, rate, dhat, lo, hi = inputs
+    return solve_axis_mpc(data, err, rate, np.full(data.ff_acc.shape[0], 0.3), dhat, lo, hi)
+
+
+@pytest.mark.parametrize(("err", "active"), [(0.01, False), (0.4, True), (-3.5, True)])
+def test_axis_mpc_gradient_equals_resolving(err, active):
+    """The move's derivative in (error, rate, d̂, both input bounds), from the active set,
+    against re-solving: unconstrained, at an input bound and at the soft output bound."""
+    data = build_axis_mpc(MPCSettings(period=0.01, q_rate=0.01, r=1e-4, error_bound=1.0), 0.01)
+    x = np.array([err, 0.2 * err, 0.05, -4.0, 4.0])
+    move, status = _move(data, x)
+    assert status == 1
+    assert (data.qp.info[1] > 0) == active
+    grad = np.zeros(5)
+    assert axis_mpc_gradient(data, np.full(5, 1e-6), grad)
+    fd = np.zeros(5)
+    for c in range(5):
+        h = 1e-7 * max(1.0, abs(x[c]))
+        up, down = x.copy(), x.copy()
+        up[c] += h
+        down[c] -= h
+        fd[c] = (_move(data, up)[0] - _move(data, down)[0]) / (2 * h)
+    np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-6 * max(1.0, np.abs(fd).max()))
+    assert np.abs(grad).max() > 0.0
+
+
+def _flown(position_limits=None):
+    p = QuadrotorParams.paper()
+    ref = Circle()
+    sc = Scenario(p, ref, PaperDisturbance(gains=(0.02,) * 3 + (0.0,) * 3), TimeGrid(3.0, 0.01, 10))
+    ctl = make_controller("mpc-ilc", ref, p, duration=3.0)
+    assert isinstance(ctl, LearningController)
+    if position_limits is not None:
+        fb = ctl.feedback
+        fb.bundle = fb.bundle._replace(position_limits=np.asarray(position_limits, float))
+    run_trial(sc, ctl)
+    assert ctl.last_record is not None
+    return ctl, ctl.last_record
+
+
+def _vertical_bound_active(ctl, rec):
+    """Samples whose vertical MPC (the position loop's last solve) ends with a row active."""
+    bundle = ctl.feedback.bundle
+    cs = np.empty(rec.controller_states.shape[1])
+    u = np.empty(4)
+    count = 0
+    for k in range(rec.steps):
+        cs[:] = rec.controller_states[k]
+        controller_step(bundle, k, rec.states[k], cs, rec.feedforward[k].copy(), u)
+        count += int(bundle.position.mpc.qp.info[1] > 0)
+    return count
+
+
+@pytest.mark.parametrize("limits", [None, [[-6.0, 6.0], [-6.0, 6.0], [-0.6, 0.6]]])
+def test_exact_period_jacobian_equals_finite_differences(monkeypatch, limits):
+    """The lifted model from the QPs' active sets equals the one from finite differences of
+    the whole controller step (re-solving every QP), here with the vertical loop's input
+    bounds tight enough to be active in part of the trial."""
+    ctl, rec = _flown(limits)
+    if limits is not None:
+        active = _vertical_bound_active(ctl, rec)
+        assert 0 < active < rec.steps, active
+    exact = ctl.linearize(rec)
+    monkeypatch.setattr(lifted, "CARRIED_STATE", np.array([-1]))  # differenced whole
+    whole = ctl.linearize(rec)
+    np.testing.assert_allclose(exact.a, whole.a, rtol=0, atol=1e-5 * np.abs(whole.a).max())
+    np.testing.assert_allclose(exact.b, whole.b, rtol=0, atol=1e-5 * np.abs(whole.b).max())
