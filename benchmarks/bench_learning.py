@@ -6,7 +6,7 @@ disturbance and its record kept; then, interleaved:
 
 * the update ``mpc-ilc`` makes after that trial: its norm-optimal law's ``update`` (the
   closed loop linearized along the record, then the Riccati sweep), timed whole, with the
-  linearization alone beside it;
+  linearization and the Riccati sweep alone beside it;
 * the peer: ``run_trial`` of the ``mpc`` feedback over the same N periods (a flight).
 
 The target is an update costing no more than two flights. ``python
@@ -26,6 +26,7 @@ from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
 from quadilc.learning.controller import LearningController
 from quadilc.learning.laws import LawUpdate, LearningStep, NormOptimalLaw, TrialRecord
+from quadilc.learning.lifted import norm_optimal_step
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Lemniscate
 from quadilc.sim.grid import TimeGrid
@@ -59,8 +60,9 @@ def one_length(n: int, repeats: int) -> dict[str, object]:
     law = NormOptimalLaw()
     feedback = make_controller("mpc", ref, params, grid.control_period, grid.duration)
     step = LearningStep.first(learner.linearize)
-    t = {"update": [], "linearize": [], "flight": []}
+    t = {"update": [], "linearize": [], "riccati": [], "flight": []}
     law.update(rec.feedforward, rec, step)  # compile or load the kernels
+    model = learner.linearize(rec)
     run_trial(scenario, feedback)
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -70,16 +72,20 @@ def one_length(n: int, repeats: int) -> dict[str, object]:
         learner.linearize(rec)
         t["linearize"].append(time.perf_counter() - t0)
         t0 = time.perf_counter()
+        norm_optimal_step(model, rec.error, law.regularization, law.smoothness)
+        t["riccati"].append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
         run_trial(scenario, feedback)
         t["flight"].append(time.perf_counter() - t0)
     tt = {k: Timing(k, tuple(v)) for k, v in t.items()}
     r = ratio(tt["update"], tt["flight"])
     print(f"  {n:>8d}  update {tt['update'].text(1, 's', 3):>26}  (linearize "
-          f"{tt['linearize'].text(1, 's', 3)})  flight {tt['flight'].text(1, 's', 3)}"
-          f"  -> update / flight {r.text()}  (target <= 2)")
+          f"{tt['linearize'].text(1, 's', 3)}, Riccati {tt['riccati'].text(1, 's', 3)})  "
+          f"flight {tt['flight'].text(1, 's', 3)}  -> update / flight {r.text()}  "
+          f"(target <= 2)")
     return {"samples": n, "update_s": tt["update"].summary(),
-            "linearize_s": tt["linearize"].summary(), "flight_s": tt["flight"].summary(),
-            "update_over_flight": r.summary()}
+            "linearize_s": tt["linearize"].summary(), "riccati_s": tt["riccati"].summary(),
+            "flight_s": tt["flight"].summary(), "update_over_flight": r.summary()}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,6 +2,7 @@
 its active set equals re-solving, and the closed-loop period's Jacobian built on it equals
 finite differences of the whole period, with constraints active."""
 
+import numba
 import numpy as np
 import pytest
 
@@ -91,10 +92,11 @@ def test_axis_mpc_gradient_equals_resolving(err, active):
     assert np.abs(grad).max() > 0.0
 
 
-def _flown(position_limits=None):
+def _flown(position_limits=None, vertical_gain=0.02):
     p = QuadrotorParams.paper()
     ref = Circle()
-    sc = Scenario(p, ref, PaperDisturbance(gains=(0.02,) * 3 + (0.0,) * 3), TimeGrid(3.0, 0.01, 10))
+    gains = (0.02, 0.02, vertical_gain, 0.0, 0.0, 0.0)
+    sc = Scenario(p, ref, PaperDisturbance(gains=gains), TimeGrid(3.0, 0.01, 10))
     ctl = make_controller("mpc-ilc", ref, p, duration=3.0)
     assert isinstance(ctl, LearningController)
     if position_limits is not None:
@@ -105,6 +107,11 @@ def _flown(position_limits=None):
     return ctl, ctl.last_record
 
 
+@numba.njit
+def _step(bundle, k, x, cs, ff, u):  # type: ignore[no-untyped-def]
+    return controller_step(bundle, k, x, cs, ff, u)
+
+
 def _vertical_bound_active(ctl, rec):
     """Samples whose vertical MPC (the position loop's last solve) ends with a row active."""
     bundle = ctl.feedback.bundle
@@ -113,17 +120,18 @@ def _vertical_bound_active(ctl, rec):
     count = 0
     for k in range(rec.steps):
         cs[:] = rec.controller_states[k]
-        controller_step(bundle, k, rec.states[k], cs, rec.feedforward[k].copy(), u)
+        _step(bundle, k, rec.states[k], cs, rec.feedforward[k].copy(), u)
         count += int(bundle.position.mpc.qp.info[1] > 0)
     return count
 
 
-@pytest.mark.parametrize("limits", [None, [[-6.0, 6.0], [-6.0, 6.0], [-0.6, 0.6]]])
-def test_exact_period_jacobian_equals_finite_differences(monkeypatch, limits):
+@pytest.mark.parametrize(("limits", "vertical_gain"),
+                         [(None, 0.02), ([[-6.0, 6.0], [-6.0, 6.0], [-1.5, 1.5]], 0.1)])
+def test_exact_period_jacobian_equals_finite_differences(monkeypatch, limits, vertical_gain):
     """The lifted model from the QPs' active sets equals the one from finite differences of
-    the whole controller step (re-solving every QP), here with the vertical loop's input
-    bounds tight enough to be active in part of the trial."""
-    ctl, rec = _flown(limits)
+    the whole controller step (re-solving every QP); in the second case a vertical push and
+    tight vertical bounds keep the vertical MPC's input bound active in part of the trial."""
+    ctl, rec = _flown(limits, vertical_gain)
     if limits is not None:
         active = _vertical_bound_active(ctl, rec)
         assert 0 < active < rec.steps, active

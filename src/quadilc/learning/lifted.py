@@ -413,25 +413,28 @@ def _axis_predict(law, cs, base, inp, out):  # type: ignore[no-untyped-def]
         out[i] = cs[base + i]
 
 
-@numba.njit(cache=True, nogil=True)
-def _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, cmd_out, d_cmd):  # type: ignore[no-untyped-def]
-    """The axis command's base value ``cmd_out`` and its partial derivatives ``d_cmd``
-    (5, inputs) by finite differences of :func:`_axis_command`."""
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
+def _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
+    """The axis command's base value and its partial derivatives (5, inputs) by finite
+    differences of :func:`_axis_command`; ``out`` as :func:`_mpc_axis_blocks`' (the
+    limits at a perturbed thrust are the caller's, along their slope)."""
+    cmd_out, d_cmd, work = out
     att = axis[2]
-    n_in = (7 if c.dynamic_authority[0] > 0.0 else 6) if att else 5
-    _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct,
-                  _command_limits(c, axis[1], att, cmd_in), cmd_out)
-    inp = np.empty(7)
-    out = np.empty(5)
+    dynamic = att and c.dynamic_authority[0] > 0.0
+    n_in = (7 if dynamic else 6) if att else 5
+    lim, lim_slope = work[0, :2], work[1, :2]
+    inp, res, lim_h = work[13], work[14, :5], work[15, :2]
+    _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct, lim, cmd_out)
     for j in range(n_in):
         for i in range(n_in):
             inp[i] = cmd_in[i]
         h = _fd_step(inp[j])
         inp[j] += h
-        _axis_command(law, c, cs, cs0, axis, k, inp, correct,
-                      _command_limits(c, axis[1], att, inp), out)
+        for i in range(2):
+            lim_h[i] = lim[i] + (lim_slope[i] * h if j == 6 else 0.0)
+        _axis_command(law, c, cs, cs0, axis, k, inp, correct, lim_h, res)
         for i in range(5):
-            d_cmd[i, j] = (out[i] - cmd_out[i]) / h
+            d_cmd[i, j] = (res[i] - cmd_out[i]) / h
 
 
 #: Relative change of an MPC axis's inputs over which its QP's active set must hold for
@@ -460,7 +463,7 @@ def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: i
     The move's derivative comes from the QP's active set (:func:`~quadilc.control.mpc.
     axis_mpc_gradient`, exact), the braking guard's and the limits' exactly (one-sided at
     a bound, as finite differences see it); the estimate, a few flops, is differenced.
-    ``out`` = (``cmd_out``, ``d_cmd``, ``work``): ``work`` (13, 7) scratch whose rows 0 and 1
+    ``out`` = (``cmd_out``, ``d_cmd``, ``work``): ``work`` (16, 7) scratch whose rows 0 and 1
     hold the command's limits (2,) and their derivative in the thrust, from the caller.
     Returns False where the active set is at a kink (or the QP failed): the caller then
     differences the axis with a re-solve per input (:func:`_axis_blocks`), the one-sided
@@ -550,16 +553,16 @@ def _law_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore
     raise NotImplementedError("compiled only")
 
 
-@overload(_law_blocks, jit_options=_CACHED, strict=False)  # type: ignore[arg-type]
+@overload(_law_blocks, jit_options={**_CACHED, "_nrt": False}, strict=False)  # type: ignore[arg-type]
 def _law_blocks_impl(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
     if isinstance(law, types.BaseNamedTuple) and getattr(law, "instance_class", None) is MPCLaw:
         def mpc(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
             if not _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):
-                _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out[0], out[1])
+                _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out)
         return mpc
 
     def generic(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
-        _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out[0], out[1])
+        _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out)
     return generic
 
 
@@ -642,7 +645,7 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
     g_acmd = np.zeros((3, nz))
     g_pos_post = np.zeros((3, 4, nz))  # the slots after the command
     rows = np.zeros((7, nz))
-    law_work = np.zeros((13, 7))
+    law_work = np.zeros((16, 7))
     for ax in range(3):
         base = CS_POS + AXIS_SLOTS * ax
         cmd_in[0] = x0[ax]
