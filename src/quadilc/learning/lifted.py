@@ -13,9 +13,11 @@ attitude loop, cross-axis coupling and the time variation along the path are all
 The period's Jacobian is the chain of the controller step's and the plant period's. The
 plant's is exact for the paper model (the RK4 tangent through the rotor limits; finite
 differences of the period for any other plant bundle). The cascade's is the chain over its
-blocks, each axis law, the inversion and the allocation by finite differences of their own
-few inputs, so a sample costs about a dozen axis-law evaluations instead of 34 runs of the
-whole period; any other compiled controller's step is differenced whole. Samples are
+blocks: an MPC axis's move from its QP's active set (the solution is affine in the QP's data
+for a fixed set: one solve per axis, not one per perturbed input; differenced with
+re-solves where the set is at a kink), the other axis laws, the inversion and the
+allocation by finite differences of their own few inputs; any other compiled controller's
+step is differenced whole. Samples are
 independent and are shared between threads.
 
 The norm-optimal update ``min ‖e − P Δ‖²_Q + ‖Δ‖²_R`` is then an LQ tracking problem on that
