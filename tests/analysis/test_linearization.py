@@ -141,13 +141,14 @@ def _radius(loop, gain: float = 1.0, delay: int = 0) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(a))))
 
 
-def test_the_sliding_mode_hover_is_found_unstable_and_is(loops):
-    # the linear model says the SMC cascade's hover is unstable; flown, a 1 mm set-point
-    # step grows instead of settling (it ends in a limit cycle the boundary layer bounds)
-    assert loops["smc"].closed_loop().pruned(unreachable=False).spectral_radius() > 1.0
+def test_the_sliding_mode_hover_is_found_stable_and_is(loops):
+    # the linear model says the SMC cascade's hover is stable (its sliding poles sit below
+    # the attitude loop, docs/paper-scenario.md); flown, a 1 mm set-point step settles
+    # (before that tuning the model said unstable and the flown step grew to a limit cycle)
+    assert loops["smc"].closed_loop().pruned(unreachable=False).spectral_radius() < 1.0
     step = Step(p0=HOVER, p1=(1e-3, 0.0, 1.0), t_step=0.5, duration=T)
     err = np.abs(_flight("smc", step, 800)[:, 0] - 1e-3)
-    assert np.max(err[-100:]) > 2 * 1e-3  # twice the step itself, 7 s after it
+    assert np.max(err[-100:]) < 0.2 * 1e-3  # within a fifth of the step, 7 s after it
 
 
 def test_a_multirate_loop_is_refused():
