@@ -9,6 +9,11 @@ disturbance and its record kept; then, interleaved:
   linearization and the Riccati sweep alone beside it;
 * the peer: ``run_trial`` of the ``mpc`` feedback over the same N periods (a flight).
 
+Then the update as a user meets it: a fresh ``mpc-ilc`` flies one trial more than the
+repeats, and each later trial's time less the median flight is the whole between-trials
+work (identification, the law's update and the rehearsal of its step,
+``docs/learning.md``); it shrinks once a converged learner skips steps not worth flying.
+
 The target is an update costing no more than two flights. ``python
 benchmarks/bench_learning.py [--lengths 2000 200000] [--repeats N] [--json PATH]``; lengths of
 100,000 and more are repeated a third as often (each update then takes minutes).
@@ -60,7 +65,8 @@ def one_length(n: int, repeats: int) -> dict[str, object]:
     law = NormOptimalLaw()
     feedback = make_controller("mpc", ref, params, grid.control_period, grid.duration)
     step = LearningStep.first(learner.linearize)
-    t = {"update": [], "linearize": [], "riccati": [], "flight": []}
+    t: dict[str, list[float]] = {"update": [], "linearize": [], "riccati": [], "flight": [],
+                              "as_flown": []}
     law.update(rec.feedforward, rec, step)  # compile or load the kernels
     model = learner.linearize(rec)
     run_trial(scenario, feedback)
@@ -77,13 +83,24 @@ def one_length(n: int, repeats: int) -> dict[str, object]:
         t0 = time.perf_counter()
         run_trial(scenario, feedback)
         t["flight"].append(time.perf_counter() - t0)
+    flight = float(np.median(t["flight"]))
+    whole = make_controller("mpc-ilc", ref, params, grid.control_period, grid.duration)
+    run_trial(scenario, whole)
+    for j in range(1, repeats + 1):
+        t0 = time.perf_counter()
+        run_trial(scenario, whole, trial=j)
+        t["as_flown"].append(time.perf_counter() - t0 - flight)
     tt = {k: Timing(k, tuple(v)) for k, v in t.items()}
     r = ratio(tt["update"], tt["flight"])
+    r_flown = ratio(tt["as_flown"], tt["flight"])
     print(f"  {n:>8d}  update {tt['update'].text(1, 's', 3):>26}  (linearize "
           f"{tt['linearize'].text(1, 's', 3)}, Riccati {tt['riccati'].text(1, 's', 3)})  "
           f"flight {tt['flight'].text(1, 's', 3)}  -> update / flight {r.text()}  "
           f"(target <= 2)")
+    print(f"  {n:>8d}  as flown {tt['as_flown'].text(1, 's', 3):>24}  (identification, update, "
+          f"rehearsal)  -> / flight {r_flown.text()}")
     return {"samples": n, "update_s": tt["update"].summary(),
+            "as_flown_s": tt["as_flown"].summary(), "as_flown_over_flight": r_flown.summary(),
             "linearize_s": tt["linearize"].summary(), "riccati_s": tt["riccati"].summary(),
             "flight_s": tt["flight"].summary(), "update_over_flight": r.summary()}
 
