@@ -75,9 +75,9 @@ def scaled_law(law: LoopLaw, scale: float, control_period: float) -> LoopLaw:
     MPC: the prediction step divided by s (to a whole number of control periods, at least
     one; the horizon keeps its number of steps), the input weight by s⁴, the rate weight by
     s² (the same trade-off in scaled time). PID: kp·s², kd·s, ki·s³. Sliding mode: λ·s,
-    K·s², k_s·s, Φ·s. The disturbance estimator of an MPC or PID: correction gain × s (its time constant
-    divided by s), at most 1. A law of another type is returned unchanged. ``scale == 1``
-    returns ``law`` itself.
+    K·s², k_s·s, Φ·s. The disturbance estimator of an MPC or PID: correction gain × s (its
+    time constant divided by s), at most 1. A law of another type is returned unchanged.
+    ``scale == 1`` returns ``law`` itself.
     """
     s = float(scale)
     if s == 1.0:

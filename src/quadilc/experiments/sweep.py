@@ -75,7 +75,8 @@ SWEEP_KEYS = {"name", "description", "base", "mode", "samples", "sample_seed", "
 RESULT_COLUMNS = ("task_id", *FACTORS, "status_last", "horizon_last_s", "rmse_x", "rmse_y",
                   "rmse_z", "rmse_3d_first", "rmse_3d_last", "diverged_trials",
                   "stopped_trials", "trials_to_threshold")
-SUMMARY_COLUMNS = ("controller", *_CONDITION, "tasks", "completed_tasks", "rmse_mean", "rmse_std", "rmse_cvar10",
+SUMMARY_COLUMNS = ("controller", *_CONDITION, "tasks", "completed_tasks", "rmse_mean",
+                   "rmse_std", "rmse_cvar10",
                    "prefix_rmse_mean", "diverged_fraction", "stopped_fraction",
                    "reached_fraction", "trials_to_threshold_mean")
 #: Version of a task row's fields; part of the digest, so a store of older rows is refused

@@ -438,11 +438,11 @@ class LearningController:
         if found is None:
             return False
         est = self.identified = found.vehicle
-        found = est.params(current)
+        fitted = est.params(current)
         # a parameter moves only when it moved by more than the hysteresis from the
         # feedback's current value (the fit's scatter does not rebuild it every trial)
-        moved = {k: getattr(found, k) for k in ("mass", "Ix", "Iy")
-                 if abs(getattr(found, k) / getattr(current, k) - 1.0) > ident.hysteresis}
+        moved = {k: getattr(fitted, k) for k in ("mass", "Ix", "Iy")
+                 if abs(getattr(fitted, k) / getattr(current, k) - 1.0) > ident.hysteresis}
         if not moved:
             return False
         self.set_feedback_model(replace(current, **moved))

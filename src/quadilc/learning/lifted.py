@@ -555,7 +555,8 @@ def _law_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore
     raise NotImplementedError("compiled only")
 
 
-@overload(_law_blocks, jit_options={**_CACHED, "_nrt": False}, strict=False)  # type: ignore[arg-type]
+@overload(_law_blocks, jit_options={**_CACHED, "_nrt": False},  # type: ignore[typeddict-item]
+          strict=False)
 def _law_blocks_impl(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]
     if isinstance(law, types.BaseNamedTuple) and getattr(law, "instance_class", None) is MPCLaw:
         def mpc(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignore[no-untyped-def]

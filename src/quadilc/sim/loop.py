@@ -219,25 +219,25 @@ def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
 # it, every read of a bundle's array field costs an atomic increment and decrement, which
 # made this bookkeeping cost about half as much as the plant's ten RK4 steps. These allocate
 # nothing, so they need no reference counts.
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _queue(k, data, cmd, u, log):  # type: ignore[no-untyped-def]
     for i in range(4):
         log.inputs[k, i] = u[i]
     push_command(cmd, u, data.actuation.effective[k])
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _switch(cmd, step, end):  # type: ignore[no-untyped-def]
     return min(end, next_switch(cmd, step))
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _log_applied(k, applied, log):  # type: ignore[no-untyped-def]
     for i in range(4):
         log.applied[k, i] = applied[i]
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _settle(k, data, st, log):  # type: ignore[no-untyped-def]
     for i in range(4):
         log.actuator[k + 1, i] = st.actuator[i]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -298,7 +298,7 @@ def _shared(scenario: Scenario) -> _Shared:
     if isinstance(scenario.params, ExternalPlant) or not all(map(_by_value, key)):
         return _shared_of(*key)
     try:
-        return _shared_cached(*key)
+        return _shared_cached(*key)  # type: ignore[arg-type]  # hashable: _by_value
     except TypeError:  # a part is not hashable after all (e.g. holds an array)
         return _shared_of(*key)
 
@@ -325,6 +325,7 @@ def _realize_disturbance(disturbance: Disturbance, grid: TimeGrid, offset: float
     sum's order, so the samples are the ones ``disturbance.realize`` gives, bit for bit.
     """
     parts: tuple[Disturbance, ...] = ()
+    whole = len(disturbance.parts) if isinstance(disturbance, Sum) else 0
     if not varies_by_trial(disturbance):
         invariant: Disturbance | None = disturbance
     elif isinstance(disturbance, Sum):
@@ -338,7 +339,8 @@ def _realize_disturbance(disturbance: Disturbance, grid: TimeGrid, offset: float
     samples = None
     if invariant is not None and _by_value(invariant):
         try:
-            samples = _invariant_samples(invariant, grid, float(offset)).copy()
+            samples = _invariant_samples(invariant, grid,  # type: ignore[arg-type]
+                                         float(offset)).copy()
         except TypeError:  # not hashable after all
             samples = None
     if samples is None:
@@ -346,7 +348,7 @@ def _realize_disturbance(disturbance: Disturbance, grid: TimeGrid, offset: float
                                     dtype=float)
     if parts:
         times = grid.half_step_times + offset
-        for i, part in enumerate(parts, start=len(disturbance.parts) - len(parts)):
+        for i, part in enumerate(parts, start=whole - len(parts)):
             add_realization(part, times, trial, samples, f"disturbance.parts[{i}]")
     return samples
 
