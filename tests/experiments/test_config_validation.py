@@ -19,18 +19,19 @@ def _with(section, key, value, base=RAW):
     return doc
 
 
-def _refused(doc, field):
+def _refusal(doc):
+    """The one-line message ``parse_config`` refuses ``doc`` with, without the ``config.``
+    root a non-finite number anywhere in the document is named from."""
     with pytest.raises(ConfigError) as info:
         parse_config(doc)
     msg = str(info.value)
-    # a non-finite number anywhere in the document is found first, by its path from the root
-    assert "\n" not in msg and msg.removeprefix("config.").startswith(f"{field}: "), msg
-    return msg
+    assert "\n" not in msg, msg
+    return msg.removeprefix("config.")
 
 
 @pytest.mark.parametrize("value", [0, 0.0, -0.5, math.nan, math.inf, "1"])
 def test_a_stop_distance_that_is_not_a_positive_distance_is_refused(value):
-    _refused(_with("bounds", "stop_distance", value), "bounds.stop_distance")
+    assert _refusal(_with("bounds", "stop_distance", value)).startswith("bounds.stop_distance: ")
 
 
 def test_a_positive_stop_distance_is_the_scenario_s():
@@ -47,13 +48,13 @@ def test_a_positive_stop_distance_is_the_scenario_s():
                                          ("limits", "max_memory_gb")])
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
 def test_a_non_finite_number_is_refused_naming_its_field(section, key, value):
-    _refused(_with(section, key, value), f"{section}.{key}")
+    assert _refusal(_with(section, key, value)).startswith(f"{section}.{key}: ")
 
 
 @pytest.mark.parametrize("value", [1.797693134862316e306, 1.7976931348623157e308, 1e300])
 def test_a_huge_duration_is_refused_naming_grid_duration(value):
-    msg = _refused(_with("grid", "duration", value), "grid.duration")
-    assert "max_steps" in msg
+    msg = _refusal(_with("grid", "duration", value))
+    assert msg.startswith("grid.duration: ") and "max_steps" in msg
 
 
 @pytest.mark.parametrize("value", [5e-324, 1e-310, 0.0, -500.0, 7.0])
@@ -61,7 +62,7 @@ def test_an_autopilot_rate_that_does_not_divide_the_plant_rate_is_refused(value)
     # 5e-324 Hz once raised ZeroDivisionError, 1e-310 Hz OverflowError
     doc = _with("autopilot", "rate_hz", value)
     doc["autopilot"]["mode"] = "rates"
-    _refused(doc, "autopilot.rate_hz")
+    assert _refusal(doc).startswith("autopilot.rate_hz: ")
 
 
 def test_an_autopilot_rate_that_divides_the_plant_rate_is_accepted():
@@ -75,7 +76,7 @@ def test_noise_and_a_state_estimator_together_are_refused_naming_noise():
     doc = copy.deepcopy(RAW)
     doc["noise"] = {"std": 0.01}
     doc["estimator"] = {}
-    _refused(doc, "noise")
+    assert _refusal(doc).startswith("noise: ")
 
 
 def test_a_config_without_bounds_flies_with_the_library_s_default_bounds():
