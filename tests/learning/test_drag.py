@@ -24,20 +24,25 @@ def _rigid_body(seconds=6.0, mass=0.8, drag_scale=1.0):
     return parse_config(raw, "drag")
 
 
+def _fits_after_one_trial(cfg):
+    """``mpc-ilc`` flies one trial of ``cfg``: the learner, the joint mass-and-drag fit of
+    its record and the mass fitted alone."""
+    learner = cfg.controller("mpc-ilc")
+    run_trial(cfg.scenario, learner, trial=0)
+    rec, model = learner.last_record, learner.nominal_model
+    return (learner, identify_with_drag(rec.states, rec.commands, model, rec.control_period),
+            identify(rec.states, rec.commands, model, rec.control_period))
+
+
 @pytest.mark.parametrize("mass", [0.8, 0.64])
 def test_mass_and_drag_are_identified_together(mass):
     cfg = _rigid_body(mass=mass)
-    learner = cfg.controller("mpc-ilc")
-    run_trial(cfg.scenario, learner, trial=0)
-    rec = learner.last_record
-    model = learner.nominal_model
-    found = identify_with_drag(rec.states, rec.commands, model, rec.control_period)
+    learner, found, alone = _fits_after_one_trial(cfg)
     assert found is not None
     # within the identification's deadband (what the learner takes as no mismatch); the
     # plant's translational lift, unmodelled here, makes a vehicle look lighter
     assert found.vehicle.mass == pytest.approx(mass, rel=0.03)
     # the mass fitted alone takes the drag for mass: off by more than its 3 % deadband
-    alone = identify(rec.states, rec.commands, model, rec.control_period)
     assert abs(alone.mass / mass - 1.0) > 0.03
     # the vehicle description's linear rotor drag (the plant adds frame drag, inflow)
     ref = np.array(drag_from_vehicle(cfg.scenario.params))
@@ -98,15 +103,9 @@ def test_mass_and_drag_identified_on_rotorpy():
     raw = read_toml("configs/rotorpy.toml")
     raw["grid"] = {"duration": 10.0}
     raw["experiment"] = {**raw["experiment"], "controllers": ["mpc-ilc"], "trials": 1}
-    cfg = parse_config(raw, "rotorpy")
-    learner = cfg.controller("mpc-ilc")
-    run_trial(cfg.scenario, learner, trial=0)
-    rec = learner.last_record
-    model = learner.nominal_model
-    found = identify_with_drag(rec.states, rec.commands, model, rec.control_period)
+    _, found, alone = _fits_after_one_trial(parse_config(raw, "rotorpy"))
     assert found is not None
     assert found.vehicle.mass == pytest.approx(0.8, rel=0.03)
-    alone = identify(rec.states, rec.commands, model, rec.control_period)
     assert abs(alone.mass / 0.8 - 1.0) > 0.03
     assert found.drag[0] > 0.0 and found.drag[2] > 0.0
 
