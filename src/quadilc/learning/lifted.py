@@ -1002,26 +1002,32 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     return LTVModel(a, b)
 
 
-@numba.njit(cache=True, nogil=True)
-def _riccati(a, b, err, q, r, r_rate):  # type: ignore[no-untyped-def]
-    """LQ tracking on the model augmented with the previous feedforward change.
+# ---- the norm-optimal update: LQ tracking on the lifted model
+#
+# Augmented state ``x_k = [z_k, Δ_{k−1}]`` (m = n + F), input ``w_k = Δ_k − Δ_{k−1}``:
+# ``x_{k+1} = Â_k x_k + B̂_k w_k`` with ``Â = [[A, B], [0, I]]``, ``B̂ = [B; I]``; stage cost
+# ``q ‖e_k − z_k[:3]‖² + r ‖Δ_{k−1}‖² + r_rate ‖w_k‖²``. Penalizing the increments keeps the
+# learned signal smooth, where a per-sample penalty alone lets it spike to reach the errors
+# of the first and last samples (which the relative degree makes almost unreachable).
+# The backward Riccati recursion for the quadratic term (the gains) does not depend on the
+# error; only the linear term (the costate) and the forward pass do. So the gains are
+# computed once per model (O(N m³)) and every error after that costs O(N m²): the
+# rehearsal's iterations on a model it keeps pay only that (docs/architecture.md).
 
-    Augmented state ``[z_k, Δ_{k−1}]``, input ``w_k = Δ_k − Δ_{k−1}``; stage cost
-    ``q ‖e_k − z_k[:3]‖² + r ‖Δ_{k−1}‖² + r_rate ‖w_k‖²``. Penalizing the increments keeps
-    the learned signal smooth, where a per-sample penalty alone lets it spike to reach the
-    errors of the first and last samples (which the relative degree makes almost unreachable).
-    """
+
+@numba.njit(cache=True, nogil=True)
+def _riccati_gains(a, b, q, r, r_rate, gains, g_inv):  # type: ignore[no-untyped-def]
+    """The backward Riccati recursion of the augmented problem (comment above): the
+    feedback gains ``K_k`` (N, F, m) and ``G_k⁻¹ = (r_rate I + B̂ᵀ S_{k+1} B̂)⁻¹`` (N, F, F).
+    (Small BLAS products: on this machine faster than the same recursion written out on
+    the blocks of Â and B̂ with the zeros of ``A_k`` skipped, measured.)"""
     n_steps, n, mi = a.shape[0], a.shape[1], b.shape[2]
     m = n + mi
     s_mat = np.zeros((m, m))
-    s_vec = np.zeros(m)
     for i in range(3):
         s_mat[i, i] = q
-        s_vec[i] = q * err[n_steps, i]
     for i in range(mi):
         s_mat[n + i, n + i] = r
-    gains = np.empty((n_steps, mi, m))
-    offsets = np.empty((n_steps, mi))
     r_eye = r_rate * np.eye(mi)
     aa = np.zeros((m, m))
     bb = np.zeros((m, mi))
@@ -1033,32 +1039,133 @@ def _riccati(a, b, err, q, r, r_rate):  # type: ignore[no-untyped-def]
         aa[:n, n:] = b[k]
         bb[:n, :] = b[k]
         sb = s_mat @ bb
-        g = r_eye + bb.T @ sb
-        g_inv = np.linalg.inv(g)
-        kk = g_inv @ (sb.T @ aa)
-        kf = g_inv @ (bb.T @ s_vec)
+        gi = np.linalg.inv(r_eye + bb.T @ sb)
+        kk = gi @ (sb.T @ aa)
         gains[k] = kk
-        offsets[k] = kf
-        acl = aa - bb @ kk
-        s_vec = acl.T @ s_vec
-        s_mat = aa.T @ (s_mat @ acl)
+        g_inv[k] = gi
+        s_mat = aa.T @ (s_mat @ (aa - bb @ kk))
         s_mat = 0.5 * (s_mat + s_mat.T)
         if k > 0:
             for i in range(3):
                 s_mat[i, i] += q
-                s_vec[i] += q * err[k, i]
             for i in range(mi):
                 s_mat[n + i, n + i] += r
+
+
+@numba.njit(cache=True, nogil=True)
+def _riccati_solve(a, b, gains, g_inv, err, q):  # type: ignore[no-untyped-def]
+    """The optimal feedforward change (N, F) for ``err`` (N + 1, 3) given the gains of
+    :func:`_riccati_gains`: the costate backward (``s_k = (Â − B̂K)ᵀ s_{k+1} + q e_k``, the
+    offsets ``G⁻¹ B̂ᵀ s_{k+1}``), then the closed loop forward. O(N m²)."""
+    n_steps, n, mi = a.shape[0], a.shape[1], b.shape[2]
+    m = n + mi
+    s = np.zeros(m)
+    s_new = np.empty(m)
+    bs = np.empty(mi)
+    offsets = np.empty((n_steps, mi))
+    for i in range(3):
+        s[i] = q * err[n_steps, i]
+    for k in range(n_steps - 1, -1, -1):
+        ak, bk, kk = a[k], b[k], gains[k]
+        for i in range(mi):
+            v = s[n + i]
+            for p in range(n):
+                v += bk[p, i] * s[p]
+            bs[i] = v
+        for i in range(mi):
+            v = 0.0
+            for j in range(mi):
+                v += g_inv[k, i, j] * bs[j]
+            offsets[k, i] = v
+        for col in range(n):
+            s_new[col] = 0.0
+        for p in range(n):
+            c = s[p]
+            if c != 0.0:
+                for col in range(n):
+                    s_new[col] += c * ak[p, col]
+        for i in range(mi):
+            s_new[n + i] = bs[i]
+        for i in range(mi):
+            c = bs[i]
+            for col in range(m):
+                s_new[col] -= c * kk[i, col]
+        for col in range(m):
+            s[col] = s_new[col]
+        if k > 0:
+            for i in range(3):
+                s[i] += q * err[k, i]
     z = np.zeros(m)
+    z_new = np.empty(m)
+    w = np.empty(mi)
     delta = np.empty((n_steps, mi))
     for k in range(n_steps):
-        w = offsets[k] - gains[k] @ z
-        aa[:n, :n] = a[k]
-        aa[:n, n:] = b[k]
-        bb[:n, :] = b[k]
-        z = aa @ z + bb @ w
-        delta[k] = z[n:]
+        ak, bk, kk = a[k], b[k], gains[k]
+        for i in range(mi):
+            v = offsets[k, i]
+            for col in range(m):
+                v -= kk[i, col] * z[col]
+            w[i] = v
+        for i in range(n):
+            v = 0.0
+            for col in range(n):
+                v += ak[i, col] * z[col]
+            for j in range(mi):
+                v += bk[i, j] * (z[n + j] + w[j])
+            z_new[i] = v
+        for j in range(mi):
+            z_new[n + j] = z[n + j] + w[j]
+        for col in range(m):
+            z[col] = z_new[col]
+        for j in range(mi):
+            delta[k, j] = z[n + j]
     return delta
+
+
+@dataclass(frozen=True)
+class NormOptimalSolver:
+    """The norm-optimal update on one lifted model, factored once for any error.
+
+    Minimizes ``Σ_k ‖e_k − Δy_k‖² + regularization ‖Δf_k‖² + smoothness ‖Δf_k − Δf_{k−1}‖²``
+    on ``model`` (Δy = P Δf). :meth:`factor` runs the error-independent backward Riccati
+    recursion (O(N m³), m = n + F); :meth:`step` then costs O(N m²) per error, so a caller
+    that keeps the model (the rehearsal's Gauss-Newton iterations) re-solves for a new
+    error at a small fraction of a fresh update.
+
+    Attributes:
+        model: the lifted model.
+        regularization, smoothness: the weights above (per m² of error).
+        gains: ``K_k`` (N, F, m); ``g_inv``: ``G_k⁻¹`` (N, F, F).
+    """
+
+    model: LTVModel
+    regularization: float
+    smoothness: float
+    gains: np.ndarray
+    g_inv: np.ndarray
+
+    @classmethod
+    def factor(cls, model: LTVModel, regularization: float = 1e-6,
+               smoothness: float = 1e-2) -> NormOptimalSolver:
+        reg = positive("regularization", regularization)
+        smooth = positive("smoothness", smoothness)
+        n_steps, n, mi = model.b.shape
+        gains = np.empty((n_steps, mi, n + mi))
+        g_inv = np.empty((n_steps, mi, mi))
+        _riccati_gains(model.a, model.b, 1.0, reg, smooth, gains, g_inv)
+        return cls(model, reg, smooth, gains, g_inv)
+
+    def step(self, error: np.ndarray) -> np.ndarray:
+        """The change of the feedforward (N, F) for ``error`` (N + 1, 3) m, the trial's
+        reference − measured position at instants 0..N."""
+        _check_error(self.model, error)
+        return _riccati_solve(self.model.a, self.model.b, self.gains, self.g_inv,
+                              np.ascontiguousarray(error, dtype=float), 1.0)
+
+
+def _check_error(model: LTVModel, error: np.ndarray) -> None:
+    if error.shape != (model.steps + 1, 3):
+        raise ValueError(f"error: expected shape {(model.steps + 1, 3)}, got {error.shape}")
 
 
 def norm_optimal_step(model: LTVModel, error: np.ndarray, regularization: float = 1e-6,
@@ -1067,9 +1174,7 @@ def norm_optimal_step(model: LTVModel, error: np.ndarray, regularization: float 
 
     Minimizes ``Σ_k ‖e_k − Δy_k‖² + regularization ‖Δf_k‖² + smoothness ‖Δf_k − Δf_{k−1}‖²``
     on ``model`` (Δy = P Δf); ``error`` is the last trial's reference − measured position at
-    instants 0..N.
+    instants 0..N. One :meth:`NormOptimalSolver.factor` and one step.
     """
-    if error.shape != (model.steps + 1, 3):
-        raise ValueError(f"error: expected shape {(model.steps + 1, 3)}, got {error.shape}")
-    return _riccati(model.a, model.b, np.ascontiguousarray(error, dtype=float), 1.0,
-                    positive("regularization", regularization), positive("smoothness", smoothness))
+    _check_error(model, error)
+    return NormOptimalSolver.factor(model, regularization, smoothness).step(error)
