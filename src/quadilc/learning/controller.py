@@ -36,7 +36,7 @@ from quadilc.learning.laws import (
     NormOptimalLaw,
     TrialRecord,
 )
-from quadilc.learning.lifted import LTVModel, linearize_closed_loop, norm_optimal_step
+from quadilc.learning.lifted import LTVModel, NormOptimalSolver, linearize_closed_loop
 from quadilc.plant.dynamics import paper_plant
 from quadilc.plant.params import QuadrotorParams
 
@@ -356,30 +356,20 @@ class LearningController:
         offset = record.error - base[0]
         lim = self._feedforward_bound
         plant = paper_plant(params)
-        before = float(np.sum(record.error ** 2))
-        ff, (err, flight), cost = flown_ff.copy(), base, before
-        moved = False
-        for _ in range(ident.rehearsal):
+
+        def factor(flight: rehearsal.Rehearsed, ff: np.ndarray) -> NormOptimalSolver:
             lifted = linearize_closed_loop(self.feedback, flight.states[:n],
                                            flight.controller_states, ff, plant=plant)
-            delta = norm_optimal_step(lifted, err + offset, law.regularization,
-                                      law.smoothness)
-            for alpha in (1.0, 0.5, 0.25):
-                cand = np.clip(ff + alpha * delta, -lim, lim)
-                got = rehearse(cand)
-                if got is None:
-                    continue
-                c = float(np.sum((got[0] + offset) ** 2))
-                if c < (1.0 - ident.worthwhile) * cost:
-                    ff, (err, flight), cost = cand, got, c
-                    moved = True
-                    break
-            else:
-                break
-        if not moved:
+            return NormOptimalSolver.factor(lifted, law.regularization, law.smoothness)
+
+        found = rehearsal.gauss_newton(
+            rehearse, factor, (flown_ff.copy(), base, float(np.sum(record.error ** 2))),
+            offset, lim, ident.rehearsal, ident.worthwhile)
+        if not found.moved:
             # nothing worth a trial: the feedforward is kept, and the next step starts
             # from the trust region's initial size
             return flown_ff.copy(), replace(memory, step=None)
+        ff, cost = found.feedforward, found.cost
         gain = step.gain_scale * (1.0 if step.previous is None else memory.step.gain)
         if gain < 1.0:
             ff = np.clip(flown_ff + gain * (ff - flown_ff), -lim, lim)

@@ -15,6 +15,9 @@ feedforward is judged on the nonlinear loop before a trial is spent on it:
   are all it reads: what a controller on a vehicle has.
 - :func:`fly`: the closed loop of the feedback and that model with a given feedforward,
   from the trial's initial state; its states and controller states along the way.
+- :func:`gauss_newton`: the norm-optimal step iterated on rehearsals (each candidate
+  flown offline, halved until the rehearsed error falls), with what it cost
+  (linearizations, rehearsals flown).
 
 What the replay misses (an unmodelled lag, inertia, the hold of the force over a period) is
 the difference between the flown trial and its rehearsal with the flown feedforward; the
@@ -24,12 +27,14 @@ depend on the feedforward, to first order).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
 
 from quadilc.control.base import controller_step
+from quadilc.learning.lifted import NormOptimalSolver
 from quadilc.plant.dynamics import paper_plant
 from quadilc.plant.integrators import plant_period
 from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
@@ -170,3 +175,71 @@ def fly(feedback, params: QuadrotorParams, start: tuple[np.ndarray, np.ndarray],
                  (float(model.max_rotor_thrust), feedback.control_period / plant_substeps,
                   plant_substeps), (states, cstates))
     return Rehearsed(states[:flown + 1], cstates[:flown], flown == n)
+
+
+#: A rehearsal's error (reference − position, (N + 1, 3) m) and the rehearsal itself.
+Attempt = tuple[np.ndarray, Rehearsed]
+
+
+@dataclass(frozen=True)
+class GaussNewton:
+    """The outcome of :func:`gauss_newton`.
+
+    Attributes:
+        feedforward: the last accepted feedforward (N, F) (the start's if none was).
+        attempt: its rehearsal's error and rehearsal.
+        cost: Σ‖e + offset‖² of it, m².
+        moved: some step was accepted.
+        linearizations: lifted models linearized and factored; flights: rehearsals
+            flown.
+    """
+
+    feedforward: np.ndarray
+    attempt: Attempt
+    cost: float
+    moved: bool
+    linearizations: int
+    flights: int
+
+
+def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
+                 factor: Callable[[Rehearsed, np.ndarray], NormOptimalSolver],
+                 start: tuple[np.ndarray, Attempt, float], offset: np.ndarray,
+                 bound: float, iterations: int, worthwhile: float) -> GaussNewton:
+    """Up to ``iterations`` norm-optimal steps on the rehearsed loop, each on the last
+    accepted rehearsal linearized afresh.
+
+    Args:
+        rehearse: the rehearsal of a feedforward (N, F): its error and flight, or None if
+            it did not stay finite.
+        factor: the norm-optimal solver of the rehearsal linearized along ``flight`` with
+            feedforward ``ff``.
+        start: (feedforward, its rehearsal, its cost Σ‖e + offset‖² m²).
+        offset: what the replay misses, added to every rehearsal's error, (N + 1, 3) m.
+        bound: the feedforward's bound (its units), applied to every candidate.
+        iterations: Gauss-Newton iterations at most.
+        worthwhile: a step is accepted when it lowers the cost by this fraction.
+
+    Each step is tried whole, halved and quartered; when none is accepted the search ends.
+    (A model kept between iterations, re-linearized only when its whole step failed, took
+    the 20 % lighter vehicle to 4.8 mm instead of 3.9 mm: docs/architecture.md.)
+    """
+    ff, attempt, cost = start
+    moved = False
+    flights = 0
+    for it in range(iterations):
+        delta = factor(attempt[1], ff).step(attempt[0] + offset)
+        for alpha in (1.0, 0.5, 0.25):
+            cand = np.clip(ff + alpha * delta, -bound, bound)
+            got = rehearse(cand)
+            flights += 1
+            if got is None:
+                continue
+            c = float(np.sum((got[0] + offset) ** 2))
+            if c < (1.0 - worthwhile) * cost:
+                ff, attempt, cost = cand, got, c
+                moved = True
+                break
+        else:
+            return GaussNewton(ff, attempt, cost, moved, it + 1, flights)
+    return GaussNewton(ff, attempt, cost, moved, iterations, flights)
