@@ -37,6 +37,7 @@ from quadilc.learning.laws import (
     TrialRecord,
 )
 from quadilc.learning.lifted import LTVModel, linearize_closed_loop, norm_optimal_step
+from quadilc.learning.repeatability import Repeatability, split
 from quadilc.plant.dynamics import paper_plant
 from quadilc.plant.params import QuadrotorParams
 
@@ -155,6 +156,11 @@ class LearningController:
         self._constraint_activity: float | None = None
         self._best: tuple[float, np.ndarray] | None = None
         self._retried = False  # the trial being flown retries a rolled-back feedforward
+        #: the error the last rehearsed step predicted for the trial being flown, (N + 1, 3)
+        #: m (None: no prediction to compare with), and the split of the last trial's
+        #: error it gave (:mod:`quadilc.learning.repeatability`)
+        self._expected: np.ndarray | None = None
+        self.repeatability: Repeatability | None = None
         self._diag = ControlDiagnostics()
         self._clock = TrialClock(self.control_period, self.steps)
         self._allocate()
@@ -189,6 +195,7 @@ class LearningController:
         self.last_record = record
         trial = self._trial
         rolled_back = False
+        expected, self._expected = self._expected, None  # a prediction serves one trial
         if record is None:
             rolled_back = self._roll_back()
             rmse = float("inf")
@@ -226,7 +233,12 @@ class LearningController:
                 proposed = np.clip(update.feedforward, -lim, lim)
                 memory = update.memory
                 if flown == self.steps:
-                    proposed, memory = self._rehearsed(record, proposed, memory, step)
+                    fraction = 1.0
+                    if expected is not None and expected.shape == record.error.shape:
+                        self.repeatability = split(record.error, expected)
+                        fraction = self.repeatability.step_fraction
+                    proposed, memory = self._rehearsed(record, proposed, memory, step,
+                                                       fraction)
                 self.feedforward[:flown] = proposed
                 self.memory = memory
                 self._follow_drift(trial)
@@ -235,10 +247,12 @@ class LearningController:
                 self._previous = record
         self._trial = trial + 1
         self.events.append(LearningEvent(trial, rmse, rolled_back, self._gain_scale))
-        est = self.memory.estimate
+        est, rep = self.memory.estimate, self.repeatability
+        repeating = (est.rms if est is not None
+                     else rep.repeating_rms if rep is not None else None)
         self._diag = replace(self.feedback.diagnostics, rolled_back=rolled_back,
                              learning_gain=self._gain_scale,
-                             repeating_error=est.rms if est is not None else None,
+                             repeating_error=repeating,
                              constraint_activity=self._constraint_activity)
 
     @property
@@ -314,7 +328,7 @@ class LearningController:
                                      record.feedforward, plant=plant)
 
     def _rehearsed(self, record: TrialRecord, proposed: np.ndarray, memory: LawMemory,
-                   step: LearningStep) -> tuple[np.ndarray, LawMemory]:
+                   step: LearningStep, fraction: float = 1.0) -> tuple[np.ndarray, LawMemory]:
         """The law's step, redone on the trial rehearsed on the identified vehicle.
 
         A norm-optimal law with a trust-region step proposes ``proposed`` (N, 3) from the
@@ -326,6 +340,10 @@ class LearningController:
         (its trust region and the safety monitor's scale) then takes that fraction of the
         way to the rehearsed optimum, and the trust region is told what the rehearsal
         predicts for it, so its ratio measures how well the rehearsal predicts the vehicle.
+        The step taken is at most ``fraction`` of the way, the share of the error that
+        repeats (:attr:`~quadilc.learning.repeatability.Repeatability.step_fraction`, from
+        how the last prediction missed this trial); the error predicted for the next trial
+        is kept to measure that share again.
         Returns the law's own proposal unchanged where the rehearsal does not apply (another
         law, an autopilot's setpoints, a rehearsal that failed to stay finite).
         """
@@ -376,17 +394,22 @@ class LearningController:
                     break
             else:
                 break
-        if not moved:
-            # nothing worth a trial: the feedforward is kept, and the next step starts
-            # from the trust region's initial size
-            return flown_ff.copy(), replace(memory, step=None)
         gain = step.gain_scale * (1.0 if step.previous is None else memory.step.gain)
+        # what does not repeat is not worth learning: a step beyond the repeating share
+        # makes the next trial worse in expectation (learning/repeatability.py)
+        gain = min(gain, fraction)
+        if not moved or gain <= 0.0:
+            # nothing worth a trial: the feedforward is kept (the same error is expected
+            # again), and the next step starts from the trust region's initial size
+            self._expected = record.error.copy()
+            return flown_ff.copy(), replace(memory, step=None)
         if gain < 1.0:
             ff = np.clip(flown_ff + gain * (ff - flown_ff), -lim, lim)
             got = rehearse(ff)
             if got is None:
                 return proposed, memory
-            cost = float(np.sum((got[0] + offset) ** 2))
+            err, cost = got[0], float(np.sum((got[0] + offset) ** 2))
+        self._expected = err + offset
         return ff, replace(memory, step=replace(memory.step, predicted=cost))
 
     def _follow_drift(self, trial: int) -> None:
