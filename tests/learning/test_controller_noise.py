@@ -23,7 +23,7 @@ from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Circle
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import Scenario, run_trial
-from quadilc.sim.sensing import StateEstimator
+from quadilc.sim.sensing import StateEstimator, TrialVariation
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 VEHICLE = load_config(CONFIGS / "vehicle.toml")
@@ -79,3 +79,34 @@ def test_the_step_is_the_full_one_where_everything_repeats_and_less_under_noise(
         assert results[-1].diagnostics.repeating_error == pytest.approx(rep.repeating_rms)
         fractions.append(rep.step_fraction)
     assert fractions[0] > 0.9 and fractions[1] < fractions[0], fractions
+
+
+class _Worsening:
+    """A law whose every step adds a bias (m/s²): each learned trial is worse."""
+
+    name = "worsening"
+
+    def __init__(self, bias):
+        self.bias = bias
+
+    def update(self, ff, record, step):
+        return LawUpdate(ff + self.bias * step.gain_scale, step.memory)
+
+    def lifted(self, pos, vel, record, later=False):
+        raise NotImplementedError
+
+
+@pytest.mark.parametrize(("drift", "bias"), [(0.0, 0.5), (-0.1, 1e-3)])
+def test_a_rollback_whose_retry_does_no_better_gives_the_gain_back(drift, bias):
+    p, ref = QuadrotorParams.paper(), Circle()
+    sc = Scenario(params=p, reference=ref, grid=TimeGrid(3.0, 0.01, 10),
+                  variation=TrialVariation(thrust_drift=drift))
+    fb = make_controller("mpc", ref, p, duration=3.0)
+    ctl = LearningController(fb, _Worsening(bias), fb.steps)
+    rmse = [run_trial(sc, ctl, trial=j).rmse_3d() for j in range(3)]
+    rolled = [e.rolled_back for e in ctl.events]
+    assert rolled == [False, True, False], (rolled, rmse)
+    if drift == 0.0:  # the restored feedforward flies the first trial again: the step was bad
+        assert rmse[2] < rmse[1] and ctl.events[2].gain_scale == 0.5
+    else:  # the step did little, the vehicle lost 10 % of its thrust: the retry is no better
+        assert rmse[2] >= rmse[1] and ctl.events[2].gain_scale == 1.0, rmse

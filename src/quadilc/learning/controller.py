@@ -61,7 +61,8 @@ class SafetySettings:
             feedforward, and the trial that flies it again is learned from whatever it shows
             (if it is no better, the vehicle changed, not the learning), so a vehicle that
             drifts (a sagging battery) or a lucky trial under gusts or noise does not lock
-            learning out; "best": with the best trial so far, every trial.
+            learning out (and if it is no better than the rejected trial, the gain the
+            rollback halved is given back); "best": with the best trial so far, every trial.
     """
 
     growth_limit: float = 1.2
@@ -156,6 +157,7 @@ class LearningController:
         self._constraint_activity: float | None = None
         self._best: tuple[float, np.ndarray] | None = None
         self._retried = False  # the trial being flown retries a rolled-back feedforward
+        self._rejected = math.inf  # 3-D RMSE of the trial that rollback rejected, m
         #: the error the last rehearsed step predicted for the trial being flown, (N + 1, 3)
         #: m (None: no prediction to compare with), and the split of the last trial's
         #: error it gave (:mod:`quadilc.learning.repeatability`)
@@ -204,6 +206,11 @@ class LearningController:
             best = self._best
             retried = self._retried
             self._retried = False
+            if retried and rmse >= self._rejected:
+                # the restored feedforward does no better than the rejected one: the step
+                # was not what made that trial worse (the vehicle changed, or what does not
+                # repeat did), so the gain it cost is given back
+                self._gain_scale = min(1.0, self._gain_scale / self.safety.gain_reduction)
             if (self.safety.enabled and best is not None and not retried
                     and rmse > self.safety.growth_limit * best[0]):
                 rolled_back = self._roll_back()
@@ -213,6 +220,7 @@ class LearningController:
                     # sagging), not the learning, and rolling back again would only stop
                     # learning for good (as would one lucky trial under gusts or noise)
                     self._retried = True
+                    self._rejected = rmse
                 if self._remodel(record):  # what the vehicle is holds, rejected or not
                     self.memory = LawMemory()
                     self._previous = None
