@@ -4,7 +4,9 @@ The file (NumPy ``.npz``) holds everything that crosses trials (the learned feed
 the trial the safety monitor compares with and its feedforward, the monitor's gain scale,
 the trial count, the last record a law compares with, the law's own memory: its lifted
 model, a cross-trial filter's estimate and a trust-region step's state; the vehicle
-identified last and the drift the feedback follows) and its provenance: the quadilc
+identified last and the drift the feedback follows; the error the last step predicted
+for the next trial, which splits it into what repeats and what does not, and the RMSE of a
+trial a rollback rejected) and its provenance: the quadilc
 version, the controller and law, the reference, control period and trial length, the
 controller's model of the vehicle, and a fingerprint of the reference tables and model.
 Loading into a controller whose fingerprint differs is refused with one line saying what
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import tempfile
 from dataclasses import replace
@@ -72,12 +75,16 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
                               "feedforward": ctl.feedforward,
                               "scalars": np.array([ctl._gain_scale, ctl._trial]),
                               "retried": np.array(ctl._retried),
+                              # the rejected trial's RMSE (m) a retry is compared with
+                              "rejected": np.array(ctl._rejected),
                               "feedback_model": np.array([ctl.feedback.model.mass,
                                                           ctl.feedback.model.Ix,
                                                           ctl.feedback.model.Iy])}
     # the drift the feedback follows (its factor on the mass, the last fitted masses)
     fits = np.array(getattr(ctl, "_fits", ()), dtype=float).reshape(-1)
     arrays["drift"] = np.array([getattr(ctl, "_drift", 1.0), *fits])
+    if ctl._expected is not None:  # the error the last step predicted for the next trial
+        arrays["expected_error"] = ctl._expected
     if ctl._best is not None:
         arrays["best_rmse"] = np.array(ctl._best[0])
         arrays["best_feedforward"] = ctl._best[1]
@@ -146,6 +153,9 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
     ctl._gain_scale = float(data["scalars"][0])
     ctl._trial = int(data["scalars"][1])
     ctl._retried = bool(data["retried"]) if "retried" in data else False
+    ctl._rejected = float(data["rejected"]) if "rejected" in data else math.inf
+    ctl._expected = (np.array(data["expected_error"], dtype=float)
+                     if "expected_error" in data else None)
     ctl._best = ((float(data["best_rmse"]), np.array(data["best_feedforward"]))
                  if "best_rmse" in data else None)
     ctl._previous = None
