@@ -44,3 +44,25 @@ def test_norm_optimal_step_refuses_an_error_of_the_wrong_length():
     model = _small_ltv(np.random.default_rng(0))
     with pytest.raises(ValueError, match="error"):
         norm_optimal_step(model, np.zeros((model.steps, 3)))
+
+
+def test_a_factored_solver_gives_every_error_its_own_optimum():
+    """The Riccati gains do not depend on the error: one factorization, then each error's
+    step is its own batch least-squares solution (what a caller keeping a model relies on)."""
+    from quadilc.learning.lifted import NormOptimalSolver
+
+    rng = np.random.default_rng(3)
+    model = _small_ltv(rng)
+    n, f = model.steps, model.b.shape[2]
+    reg, smooth = 1e-2, 1e-1
+    p = _lifted_matrix(model, f)
+    diff = np.eye(n * f) - np.eye(n * f, k=-f)
+    h = p.T @ p + reg * np.eye(n * f) + smooth * diff.T @ diff
+    solver = NormOptimalSolver.factor(model, reg, smooth)
+    for _ in range(3):
+        err = rng.normal(size=(n + 1, 3))
+        expected = np.linalg.solve(h, p.T @ err[1:].reshape(-1)).reshape(n, f)
+        got = solver.step(err)
+        assert np.allclose(got, expected, rtol=1e-7, atol=1e-9), np.abs(got - expected).max()
+    with pytest.raises(ValueError, match="error"):
+        solver.step(np.zeros((n, 3)))

@@ -104,3 +104,31 @@ def test_the_feedback_follows_a_sagging_battery_not_the_model_offset(tmp_path):
     for j in range(4):
         run_trial(steady.scenario, ctl, trial=j)
     assert ctl.feedback.model == ctl.nominal_model
+
+
+def test_gauss_newton_stops_when_no_rehearsed_step_is_worth_it():
+    """On a rehearsal that is exactly the lifted model (a linear loop), the first step
+    reaches the optimum; the next one cannot gain the worthwhile fraction, so the search
+    ends there after one more linearization and its three tries (whole, half, quarter)."""
+    from quadilc.learning.lifted import LTVModel, NormOptimalSolver
+
+    rng = np.random.default_rng(0)
+    n, nz, f = 12, 4, 3
+    model = LTVModel(0.5 * rng.normal(size=(n, nz, nz)) / np.sqrt(nz),
+                     rng.normal(size=(n, nz, f)))
+    e0 = rng.normal(size=(n + 1, 3))
+    flight = rehearsal.Rehearsed(np.zeros((n + 1, 12)), np.zeros((n, 1)), True)
+
+    def rehearse(ff):
+        return e0 - model.apply(ff), flight
+
+    def factor(_flight, _ff):
+        return NormOptimalSolver.factor(model, 1e-6, 1e-6)
+
+    ff0 = np.zeros((n, f))
+    start = (ff0, rehearse(ff0), float(np.sum(e0 ** 2)))
+    found = rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4, 0.02)
+    assert found.moved and found.linearizations == 2 and found.flights == 4
+    assert found.cost < 0.5 * start[2]
+    np.testing.assert_allclose(found.feedforward,
+                               NormOptimalSolver.factor(model, 1e-6, 1e-6).step(e0))
