@@ -13,6 +13,7 @@ Then the update as a user meets it: a fresh ``mpc-ilc`` flies one trial more tha
 repeats, and each later trial's time less the median flight is the whole between-trials
 work (identification, the law's update and the rehearsal of its step,
 ``docs/learning.md``); it shrinks once a converged learner skips steps not worth flying.
+The rehearsal's linearizations and rehearsed flights per update are printed beside it.
 
 The target is an update costing no more than two flights. ``python
 benchmarks/bench_learning.py [--lengths 2000 200000] [--repeats N] [--json PATH]``; lengths of
@@ -29,6 +30,7 @@ from _common import Timing, machine, parser, positive_repeats, ratio, write_json
 
 from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
+from quadilc.learning import rehearsal
 from quadilc.learning.controller import LearningController
 from quadilc.learning.laws import LawUpdate, LearningStep, NormOptimalLaw, TrialRecord
 from quadilc.learning.lifted import norm_optimal_step
@@ -86,10 +88,23 @@ def one_length(n: int, repeats: int) -> dict[str, object]:
     flight = float(np.median(t["flight"]))
     whole = make_controller("mpc-ilc", ref, params, grid.control_period, grid.duration)
     run_trial(scenario, whole)
-    for j in range(1, repeats + 1):
-        t0 = time.perf_counter()
-        run_trial(scenario, whole, trial=j)
-        t["as_flown"].append(time.perf_counter() - t0 - flight)
+    searched: list[rehearsal.GaussNewton] = []
+    search = rehearsal.gauss_newton
+
+    def counted(*args, **kwargs):  # type: ignore[no-untyped-def]
+        searched.append(search(*args, **kwargs))
+        return searched[-1]
+
+    rehearsal.gauss_newton = counted  # type: ignore[assignment]
+    try:
+        for j in range(1, repeats + 1):
+            t0 = time.perf_counter()
+            run_trial(scenario, whole, trial=j)
+            t["as_flown"].append(time.perf_counter() - t0 - flight)
+    finally:
+        rehearsal.gauss_newton = search  # type: ignore[assignment]
+    lins = [g.linearizations for g in searched]
+    flights = [g.flights for g in searched]
     tt = {k: Timing(k, tuple(v)) for k, v in t.items()}
     r = ratio(tt["update"], tt["flight"])
     r_flown = ratio(tt["as_flown"], tt["flight"])
@@ -98,9 +113,11 @@ def one_length(n: int, repeats: int) -> dict[str, object]:
           f"flight {tt['flight'].text(1, 's', 3)}  -> update / flight {r.text()}  "
           f"(target <= 2)")
     print(f"  {n:>8d}  as flown {tt['as_flown'].text(1, 's', 3):>24}  (identification, update, "
-          f"rehearsal)  -> / flight {r_flown.text()}")
+          f"rehearsal)  -> / flight {r_flown.text()}; rehearsal per update: linearizations "
+          f"{lins}, rehearsed flights {flights}")
     return {"samples": n, "update_s": tt["update"].summary(),
             "as_flown_s": tt["as_flown"].summary(), "as_flown_over_flight": r_flown.summary(),
+            "rehearsal_linearizations": lins, "rehearsal_flights": flights,
             "linearize_s": tt["linearize"].summary(), "riccati_s": tt["riccati"].summary(),
             "flight_s": tt["flight"].summary(), "update_over_flight": r.summary()}
 
