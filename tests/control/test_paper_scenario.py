@@ -132,6 +132,8 @@ def test_pid_with_a_disturbance_estimate_has_no_integral_of_its_own():
 
 
 def test_attitude_limits_at_the_hover_thrust_are_the_fixed_ones_and_grow_above_it():
+    # and never narrower than the fixed ones (where the rotors' margin is smaller, the
+    # allocation's priority keeps them in range, as with the fixed limits)
     from dataclasses import replace
 
     from quadilc.control.cascade import attitude_limits_at
@@ -145,8 +147,8 @@ def test_attitude_limits_at_the_hover_thrust_are_the_fixed_ones_and_grow_above_i
     np.testing.assert_allclose(attitude_limits_at(ctl.bundle, model.weight), fixed)
     above = attitude_limits_at(ctl.bundle, 1.4 * model.weight)
     assert np.all(np.abs(above) > np.abs(fixed))
-    # at full thrust no moment is left
-    np.testing.assert_allclose(attitude_limits_at(ctl.bundle, 4 * model.max_rotor_thrust), 0.0)
+    for thrust in (0.6 * model.weight, 4 * model.max_rotor_thrust):
+        np.testing.assert_allclose(attitude_limits_at(ctl.bundle, thrust), fixed)
 
 
 def test_moment_feedforward_reaches_the_moments_after_the_attitude_loop():

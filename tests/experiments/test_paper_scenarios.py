@@ -53,6 +53,8 @@ def test_mpc_ilc_reaches_the_papers_row_on_the_papers_literal_scenario(controlle
         strict=True, reason="plain mpc-ilc rolls back at the full feasible torque (3-D 179, "
         "1259, 179, 173, 160 mm): a learned acceleration cannot turn the vehicle faster "
         "than its saturated attitude loop")),
+    # the attitude loop's limits at the thrust commanded give it the turn it needs
+    "mpc-ilc-dynamic",
     "mpc-ilc-moments"])
 def test_mpc_ilc_converges_at_the_full_feasible_torque_disturbance(controller):
     trials = _fly("paper-full-torque.toml", controller, 5)
@@ -62,7 +64,7 @@ def test_mpc_ilc_converges_at_the_full_feasible_torque_disturbance(controller):
     assert np.all(rmse[4] <= 0.005), rmse[4]
 
 
-@pytest.mark.parametrize("controller", ["mpc-ilc", "mpc-ilc-moments"])
+@pytest.mark.parametrize("controller", ["mpc-ilc", "mpc-ilc-dynamic", "mpc-ilc-moments"])
 def test_mpc_ilc_reaches_1_mm_on_the_paper_preset(controller):
     trials = _fly("paper.toml", controller, 10)
     rmse = np.array([t.rmse() for t in trials])

@@ -263,7 +263,11 @@ def attitude_limits_at(c, thrust):  # type: ignore[no-untyped-def]
     move ``min(F_max − T/4, T/4 − F_min)`` (N) either way, so roll/pitch get
     ``2 l · margin / I`` and yaw ``4 k · margin / I_z``, times ``c.dynamic_authority``'s
     fractions (the rest is the allocation's margin). At the hover thrust these are the fixed
-    ``attitude_limits``; above it a vehicle fighting a downward push has more.
+    ``attitude_limits``; above it a vehicle fighting a downward push has more. They are never
+    narrower than the fixed limits: where the margin is smaller (a thrust below hover, or
+    near the ceiling) the allocation's priority keeps the rotors in range, as it does for
+    the fixed limits; narrowing there cost the attitude loop the authority a learned thrust
+    cut takes away (docs/paper-scenario.md).
     """
     t = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
     margin = max(0.0, min(c.max_rotor_thrust - 0.25 * t, 0.25 * t - c.min_rotor_thrust))
@@ -273,6 +277,10 @@ def attitude_limits_at(c, thrust):  # type: ignore[no-untyped-def]
     out[0, 0], out[0, 1] = -roll / c.Ix, roll / c.Ix
     out[1, 0], out[1, 1] = -roll / c.Iy, roll / c.Iy
     out[2, 0], out[2, 1] = -yaw, yaw
+    # at least the hover authority (the fixed limits)
+    for ax in range(3):
+        out[ax, 0] = min(out[ax, 0], c.attitude_limits[ax, 0])
+        out[ax, 1] = max(out[ax, 1], c.attitude_limits[ax, 1])
     return out
 
 

@@ -51,6 +51,10 @@ FEEDBACK: dict[str, FeedbackLaw] = {
     "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=1.0, linear=0.5),
                            attitude=replace(ATTITUDE_PD,
                                             correction_gain=ATTITUDE_MPC.correction_gain)),
+    # the MPC cascade with the attitude limits at the thrust commanded (never narrower than
+    # at hover), for mpc-ilc-dynamic (docs/paper-scenario.md)
+    "mpc-dynamic": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC,
+                                   dynamic_authority=True),
     # the MPC cascade with the attitude limits at the thrust commanded and a 6-channel
     # feedforward (moments after the attitude loop's limits), for mpc-ilc-moments
     "mpc-moments": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC,
@@ -80,6 +84,14 @@ LEARNING: dict[str, LearningPreset] = {
         "mpc", lambda: NormOptimalLaw(trust=TrustRegion()), SafetySettings(),
         "mpc-ilc whose feedback is also given the mass identified from each trial",
         IdentificationSettings(feedback=True)),
+    # not mpc-ilc's default: better at the full feasible torque and on circle, figure8 and
+    # three mismatch presets, the same on paper and realistic, but worse on mismatch-lighter
+    # (docs/paper-scenario.md gives the figures)
+    "mpc-ilc-dynamic": LearningPreset(
+        "mpc-dynamic", lambda: NormOptimalLaw(trust=TrustRegion()), SafetySettings(),
+        "mpc-ilc whose attitude loop's limits follow the rotors' authority at the thrust "
+        "commanded (never narrower than at hover)",
+        IdentificationSettings()),
     "mpc-ilc-moments": LearningPreset(
         "mpc-moments",
         lambda: AuthorityMaskedNormOptimalLaw(NormOptimalLaw(trust=TrustRegion())),
