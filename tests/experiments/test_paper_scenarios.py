@@ -50,9 +50,9 @@ def test_mpc_ilc_reaches_the_papers_row_on_the_papers_literal_scenario(controlle
     # the attitude-channel learning (moments where the rotors' authority limits) is what the
     # item asks for; plain mpc-ilc learns the position loop's acceleration only
     pytest.param("mpc-ilc", marks=pytest.mark.xfail(
-        strict=True, reason="plain mpc-ilc rolls back at the full feasible torque (3-D 179, "
-        "1259, 179, 173, 160 mm): a learned acceleration cannot turn the vehicle faster "
-        "than its saturated attitude loop")),
+        strict=True, reason="plain mpc-ilc stays at 178.5 mm (3-D) every trial at the full "
+        "feasible torque: with the fixed attitude limits a learned acceleration cannot turn "
+        "the vehicle faster than its saturated attitude loop (mpc-ilc-dynamic can)")),
     # the attitude loop's limits at the thrust commanded give it the turn it needs
     "mpc-ilc-dynamic",
     "mpc-ilc-moments"])
