@@ -55,6 +55,15 @@ CONTROLLER_STATE_SIZE = CS_SATURATED + 1
 CARRIED_STATE = np.array([base + AXIS_SLOTS * a + i for base in (CS_POS, CS_ATT)
                           for a in range(3) for i in CARRIED_SLOTS], dtype=np.int64)
 
+# Layout of the bundle's scratch array (``CascadeData.work``): the step's small vectors live
+# there instead of being allocated, so the step and its helpers are compiled without
+# reference counting (with it, every call paid an atomic increment and decrement for each of
+# the bundle's ~60 arrays: about half of a control step; docs/architecture.md).
+W_ACC, W_ANGLE, W_ALPHA, W_INPUT, W_APPLIED, W_DRAG = 0, 3, 6, 9, 13, 16  # 3, 3, 3, 4, 3, 3
+W_ROTATION, W_LIMITS, W_RATES, W_BODY, W_MEASURED = 19, 28, 34, 37, 40  # 9, 6, 3, 3, 3
+#: Length of ``CascadeData.work``.
+CASCADE_WORK = 43
+
 
 class CascadeData(NamedTuple):
     """The cascade's kernel bundle: both loops' laws, the model, limits and reference.
@@ -91,6 +100,9 @@ class CascadeData(NamedTuple):
         drag: (3,) the model's body-frame linear drag per unit mass, ``diag(d_x, d_y, d_z)``
             in 1/s (Faessler, Franchi & Scaramuzza 2018: ``a_drag = −R D Rᵀ v``), at hover
             thrust; zeros for no drag model (:func:`drag_compensation`).
+        work: (CASCADE_WORK,) scratch for the step's small vectors (layout W_*), overwritten
+            by every step: like the QPs' workspaces, one bundle must not step in two threads
+            at once (each batch job and linearization thread has its own).
     """
 
     position: object
@@ -120,7 +132,8 @@ class CascadeData(NamedTuple):
     invert_at_measured_yaw: bool
     yaw_rate_budget: float
     attitude_lead: float
-    tilt_rate_budget: float = math.inf
+    tilt_rate_budget: float
+    work: np.ndarray
 
 
 @numba.njit(cache=True, inline="always")
@@ -128,7 +141,7 @@ def _wrap(a):  # type: ignore[no-untyped-def]
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@implements(controller_step, CascadeData)
+@implements(controller_step, CascadeData, nrt=False)
 def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     """One control period of the cascade (see :func:`quadilc.control.base.controller_step`).
 
@@ -136,6 +149,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     loop's command (the learning controllers' input); with ``c.moment_feedforward`` it is
     (6,), its last three an angular acceleration (rad/s²) added to the attitude loop's
     command after that loop's limits (the allocation still keeps the rotors in range).
+    Allocates nothing (its vectors are slices of ``c.work``).
     """
     flags = 0
     x = cs[CS_LAST:CS_LAST + 12]
@@ -164,9 +178,10 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     pos_lim, att_lim = c.position_limits, c.attitude_limits
     # each read of a nested bundle costs a reference-count update per array inside it
     pos_law, att_law = c.position, c.attitude
+    w = c.work
 
     # ---- position loop -> thrust acceleration (world frame)
-    a_cmd = np.empty(3)
+    a_cmd = w[W_ACC:W_ACC + 3]
     for ax in range(3):
         base = CS_POS + AXIS_SLOTS * ax
         err = x[ax] - tb.position[k, ax]
@@ -177,7 +192,8 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
                                    pos_lim[ax])
         flags |= law_flags
         a_cmd[ax] = a + ff[ax]
-    drag = drag_compensation(c, k, x, a_cmd)
+    drag = w[W_DRAG:W_DRAG + 3]
+    drag_compensation(c, k, x, a_cmd, drag)
     for ax in range(3):
         a_cmd[ax] = min(pos_lim[ax, 1], max(pos_lim[ax, 0], a_cmd[ax]))
 
@@ -196,7 +212,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     nx, ny, nz = fx / thrust, fy / thrust, fz / thrust
     sp, cp = math.sin(psi_inv), math.cos(psi_inv)
     tilt = c.max_tilt
-    angle_cmd = np.empty(3)
+    angle_cmd = w[W_ANGLE:W_ANGLE + 3]
     angle_cmd[0] = min(tilt, max(-tilt, math.asin(min(1.0, max(-1.0, nx * sp - ny * cp)))))
     angle_cmd[1] = min(tilt, max(-tilt, math.atan2(nx * cp + ny * sp, nz)))
     angle_cmd[2] = psi_d
@@ -211,8 +227,9 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     # feedforward, the commanded angles (which carry the position feedback) the set point
     cmd_lim = att_lim
     if c.dynamic_authority[0] > 0.0:
-        cmd_lim = attitude_limits_at(c, thrust)
-    alpha = np.empty(3)
+        cmd_lim = w[W_LIMITS:W_LIMITS + 6].reshape((3, 2))
+        _attitude_limits_into(c, thrust, cmd_lim)
+    alpha = w[W_ALPHA:W_ALPHA + 3]
     for ax in range(3):
         base = CS_ATT + AXIS_SLOTS * ax
         ang, rate = x[3 + ax], x[9 + ax]
@@ -232,7 +249,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     # ---- moments with the gyroscopic terms compensated, then priority allocation
     ix, iy, iz, arm = c.Ix, c.Iy, c.Iz, c.arm_length
     p_r, q_r, r_r = x[9], x[10], x[11]
-    u = np.empty(4)
+    u = w[W_INPUT:W_INPUT + 4]
     u[0] = thrust
     u[1] = (ix * alpha[0] - (iy - iz) * q_r * r_r) / arm
     u[2] = (iy * alpha[1] - (iz - ix) * p_r * r_r) / arm
@@ -243,7 +260,7 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
 
     # ---- one-step predictions for the next correction, with what was actually commanded
     _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust, drag)
-    applied = np.empty(3)
+    applied = w[W_APPLIED:W_APPLIED + 3]
     applied[0] = (u_out[1] * arm + (iy - iz) * q_r * r_r) / ix
     applied[1] = (u_out[2] * arm + (iz - ix) * p_r * r_r) / iy
     applied[2] = (u_out[3] + (ix - iy) * q_r * p_r) / iz
@@ -265,15 +282,21 @@ def attitude_limits_at(c, thrust):  # type: ignore[no-untyped-def]
     fractions (the rest is the allocation's margin). At the hover thrust these are the fixed
     ``attitude_limits``; above it a vehicle fighting a downward push has more.
     """
+    out = np.empty((3, 2))
+    _attitude_limits_into(c, thrust, out)
+    return out
+
+
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
+def _attitude_limits_into(c, thrust, out):  # type: ignore[no-untyped-def]
+    """:func:`attitude_limits_at` into ``out`` (3, 2), allocating nothing."""
     t = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
     margin = max(0.0, min(c.max_rotor_thrust - 0.25 * t, 0.25 * t - c.min_rotor_thrust))
     roll = c.dynamic_authority[0] * 2.0 * margin * c.arm_length
     yaw = c.dynamic_authority[1] * 4.0 * margin * c.yaw_moment_coefficient / c.Iz
-    out = np.empty((3, 2))
     out[0, 0], out[0, 1] = -roll / c.Ix, roll / c.Ix
     out[1, 0], out[1, 1] = -roll / c.Iy, roll / c.Iy
     out[2, 0], out[2, 1] = -yaw, yaw
-    return out
 
 
 @numba.njit(cache=True, inline="always")
@@ -325,21 +348,22 @@ def _inversion_yaw(c, psi_ref, psi_meas):  # type: ignore[no-untyped-def]
     return psi_meas if c.invert_at_measured_yaw else psi_ref
 
 
-@numba.njit(cache=True)
-def drag_compensation(c, k, x, a_cmd):  # type: ignore[no-untyped-def]
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
+def drag_compensation(c, k, x, a_cmd, out):  # type: ignore[no-untyped-def]
     """Add to the thrust acceleration ``a_cmd`` (3,) (m/s², world) what the model's drag
     takes away, ``R D Rᵀ v`` at the measured attitude ``R`` and the reference velocity, and
-    return that (3,).
+    write that into ``out`` (3,) (zeros without a drag model).
 
     The reference velocity, not the measured one, so that the compensation is feedforward
     and adds no negative damping to the loop. The one-step prediction subtracts it again
     (the model's drag), so the disturbance estimate corrects only what the model misses.
     """
     d = c.drag
-    out = np.zeros(3)
+    for j in range(3):
+        out[j] = 0.0
     if d[0] == 0.0 and d[1] == 0.0 and d[2] == 0.0:
-        return out
-    r = np.empty((3, 3))
+        return
+    r = c.work[W_ROTATION:W_ROTATION + 9].reshape((3, 3))
     rotation_zyx(x[3], x[4], x[5], r)
     v = c.tables.velocity[k]
     for i in range(3):
@@ -348,7 +372,6 @@ def drag_compensation(c, k, x, a_cmd):  # type: ignore[no-untyped-def]
             out[j] += r[j, i] * d[i] * vb
     for j in range(3):
         a_cmd[j] += out[j]
-    return out
 
 
 @numba.njit(cache=True, inline="always")
@@ -361,7 +384,7 @@ def _predict_position(pos_law, g, cs, x, a_cmd, scale, drag):  # type: ignore[no
         law_predict(pos_law, cs, CS_POS + AXIS_SLOTS * ax, x[ax], x[6 + ax], a_applied)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-def]
     """Thrust and attitude (or body-rate) setpoints for an autopilot's inner loop."""
     u_out[0] = min(4.0 * c.max_rotor_thrust, max(4.0 * c.min_rotor_thrust, thrust))
@@ -370,10 +393,10 @@ def _setpoints(c, k, x, angle_cmd, thrust, u_out):  # type: ignore[no-untyped-de
         return
     # Euler-rate command: the reference's own attitude motion plus a proportional
     # correction towards the commanded angles, then in body axes
-    rates = np.empty(3)
+    rates = c.work[W_RATES:W_RATES + 3]
     for i in range(3):
         rates[i] = c.tables.attitude[k, 3 + i] - c.rate_gain * _wrap(x[3 + i] - angle_cmd[i])
-    body = np.empty(3)
+    body = c.work[W_BODY:W_BODY + 3]
     body_rates(x[3], x[4], rates, body)
     for i in range(3):
         u_out[1 + i] = min(c.max_rate, max(-c.max_rate, body[i]))
@@ -416,7 +439,7 @@ def _rate_budget(c, x, u_out):  # type: ignore[no-untyped-def]
     tb = c.tilt_rate_budget
     if not (b < math.inf or tb < math.inf):
         return
-    meas = np.empty(3)
+    meas = c.work[W_MEASURED:W_MEASURED + 3]
     body_rates(x[3], x[4], x[9:12], meas)
     if b < math.inf:
         u_out[3] = min(meas[2] + b, max(meas[2] - b, u_out[3]))

@@ -28,6 +28,7 @@ from quadilc.control.base import (
 )
 from quadilc.control.cascade import (
     CARRIED_STATE,
+    CASCADE_WORK,
     CONTROLLER_STATE_SIZE,
     OUTPUTS,
     CascadeData,
@@ -208,7 +209,8 @@ class CascadeSettings:
             np.array(self.drag), bool(self.invert_at_measured_yaw),
             float(att_lim[2, 1] * self.yaw_budget_time) if self.yaw_budget_time > 0.0
             else math.inf, float(self.attitude_lead),
-            float(self.tilt_budget_time) if self.tilt_budget_time > 0.0 else math.inf)
+            float(self.tilt_budget_time) if self.tilt_budget_time > 0.0 else math.inf,
+            np.zeros(CASCADE_WORK))
         return CompiledLaw(bundle, CONTROLLER_STATE_SIZE, CARRIED_STATE,
                            6 if self.moment_feedforward else 3)
 
