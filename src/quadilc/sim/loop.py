@@ -143,7 +143,7 @@ class TrialLog(NamedTuple):
     flags: np.ndarray
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def sense_period(k, data, st, out):  # type: ignore[no-untyped-def]
     """The measurement of period ``k`` into ``out`` (12,)."""
     plant_observe(data.plant, st.plant, st.scratch)
@@ -194,7 +194,7 @@ def violation(x, ref, b):  # type: ignore[no-untyped-def]
     return GO
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
     """Fly period ``k`` under the command ``u`` (4,); log it; the stop code of instant k + 1."""
     s = data.substeps
@@ -214,6 +214,10 @@ def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
         step = stop
     return _settle(k, data, st, log)
 
+
+# sense_period and actuate_period are inlined into fly (numba IR inlining): called as
+# functions, each call paid an atomic reference-count increment and decrement for every
+# array of the bundles it was passed (about 50 per period, ~1 ms of a 20 s trial).
 
 # The period's bookkeeping, compiled without reference counting: in a kernel compiled with
 # it, every read of a bundle's array field costs an atomic increment and decrement, which
