@@ -20,9 +20,21 @@ BENCHMARKS = {"sim": "bench_sim", "mpc": "bench_mpc", "step": "bench_step",
 
 
 def run(name: str, argv: list[str]) -> int:
-    """Run one benchmark by its name with its own command-line arguments."""
+    """Run one benchmark by its name with its own command-line arguments.
+
+    The first run of a benchmark on a source tree compiles its kernels (a minute or more,
+    with nothing printed meanwhile): it says so first, as every quadilc command does."""
+    from quadilc._kernel_cache import is_warm, mark_warm
+
+    key = f"bench-{name}"
+    if not is_warm(key):
+        print(f"quadilc bench {name}: compiling kernels (first run on this source tree, a "
+              "minute or more); later runs reuse them", file=sys.stderr, flush=True)
     module = importlib.import_module(BENCHMARKS[name])
-    return int(module.main(argv))
+    code = int(module.main(argv))
+    if code == 0:
+        mark_warm(key)
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,3 +20,21 @@ def test_bench_names_every_benchmark_of_the_checkout():
     parser = cli.bench_parser()
     for which in ("sim", "mpc", "step", "learning", "batch", "all"):
         assert parser.parse_args([which]).which == which
+
+
+def test_the_first_run_of_a_benchmark_says_it_is_compiling(tmp_path, monkeypatch, capsys):
+    import sys
+    import types
+
+    root = Path(cli.__file__).resolve().parents[2] / "benchmarks"
+    monkeypatch.syspath_prepend(str(root))
+    import run_all
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # a source tree never run here
+    fake = types.SimpleNamespace(main=lambda argv: 0)
+    monkeypatch.setattr(run_all.importlib, "import_module", lambda name: fake)
+    assert run_all.run("sim", []) == 0
+    assert "compiling kernels" in capsys.readouterr().err
+    assert run_all.run("sim", []) == 0  # warm now: silent
+    assert capsys.readouterr().err == ""
+    monkeypatch.delitem(sys.modules, "run_all")
