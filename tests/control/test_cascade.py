@@ -64,3 +64,32 @@ def test_setpoints_for_an_autopilot_track_at_any_yaw(mode):
     assert level < 0.5  # it flies the circle (the inner loop's lag costs some accuracy)
     for yaw in (0.8, -2.0):
         assert rmse(yaw) <= 1.25 * level + 1e-3
+
+
+@pytest.mark.parametrize("variant", ["mpc", "mpc-moments", "drag", "rates", "attitude"])
+def test_the_steps_scratch_array_carries_nothing_from_one_step_to_the_next(variant):
+    # the step's vectors live in the bundle's scratch (it allocates nothing): garbage left
+    # there before a step must not change its command
+    from dataclasses import replace
+
+    from quadilc.control.controllers import FeedbackController
+    from quadilc.disturbances import PaperDisturbance
+    from quadilc.experiments.registry import FEEDBACK
+    from quadilc.references import Lemniscate
+
+    settings = FEEDBACK["mpc-moments" if variant == "mpc-moments" else "mpc"]
+    if variant == "drag":
+        settings = replace(settings, drag=(0.3, 0.3, 0.1))
+    elif variant in ("rates", "attitude"):
+        settings = replace(settings, output=variant)
+    ref = Lemniscate()
+    grid = TimeGrid(2.0, 0.01, 10)
+    flown = run_trial(Scenario(P, ref, PaperDisturbance(gains=(0.027,) * 3 + (0.0019,) * 3),
+                               grid), FeedbackController(ref, P, settings, duration=2.0))
+    clean, dirty = (FeedbackController(ref, P, settings, duration=2.0) for _ in range(2))
+    assert clean.bundle.work is not dirty.bundle.work
+    clean.begin_trial()
+    dirty.begin_trial()
+    for k, x in enumerate(flown.measurements):
+        dirty.bundle.work[:] = np.nan
+        np.testing.assert_array_equal(dirty.compute(k * 0.01, x), clean.compute(k * 0.01, x))
