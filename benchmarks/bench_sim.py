@@ -164,12 +164,22 @@ def closed_loop(repeats: int) -> dict[str, object]:
     t = interleaved({"compiled": lambda: run_trial(scenario, compiled),
                      "python": lambda: run_trial(scenario, python)}, repeats)
     r = ratio(t["python"], t["compiled"])
+    # the CPU time of this thread alone: on a shared machine the wall time also counts the
+    # time other processes held the core, the CPU time is what the trial itself needs
+    cpu = []
+    for _ in range(repeats):
+        c0 = time.thread_time()
+        run_trial(scenario, compiled)
+        cpu.append(time.thread_time() - c0)
+    c = Timing("compiled_cpu", tuple(cpu))
     print("== sim: 20 s closed-loop trial, 'mpc' (6 axis MPCs) with the paper's disturbance ==")
-    print(f"  run_trial, compiled loop                {t['compiled'].text()}  (target <= 10 ms)")
+    print(f"  run_trial, compiled loop                {t['compiled'].text()}  (target <= 10 ms)"
+          f"; its CPU time {c.text()}")
     print(f"  run_trial, compute() from Python        {t['python'].text()}"
           f"  -> compiled {r.text()} faster; bit-identical: {same}")
-    return {"compiled_s": t["compiled"].summary(), "python_loop_s": t["python"].summary(),
-            "ratio": r.summary(), "bit_identical": same}
+    return {"compiled_s": t["compiled"].summary(), "compiled_cpu_s": c.summary(),
+            "python_loop_s": t["python"].summary(), "ratio": r.summary(),
+            "bit_identical": same}
 
 
 def reproduce(repeats: int) -> dict[str, object]:
