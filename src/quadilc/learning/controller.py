@@ -36,7 +36,7 @@ from quadilc.learning.laws import (
     NormOptimalLaw,
     TrialRecord,
 )
-from quadilc.learning.lifted import LTVModel, linearize_closed_loop, norm_optimal_step
+from quadilc.learning.lifted import LTVModel, NormOptimalSolver, linearize_closed_loop
 from quadilc.learning.repeatability import Repeatability, split
 from quadilc.plant.dynamics import paper_plant
 from quadilc.plant.params import QuadrotorParams
@@ -382,26 +382,17 @@ class LearningController:
         offset = record.error - base[0]
         lim = self._feedforward_bound
         plant = paper_plant(params)
-        before = float(np.sum(record.error ** 2))
-        ff, (err, flight), cost = flown_ff.copy(), base, before
-        moved = False
-        for _ in range(ident.rehearsal):
+
+        def factor(flight: rehearsal.Rehearsed, ff: np.ndarray) -> NormOptimalSolver:
             lifted = linearize_closed_loop(self.feedback, flight.states[:n],
                                            flight.controller_states, ff, plant=plant)
-            delta = norm_optimal_step(lifted, err + offset, law.regularization,
-                                      law.smoothness)
-            for alpha in (1.0, 0.5, 0.25):
-                cand = np.clip(ff + alpha * delta, -lim, lim)
-                got = rehearse(cand)
-                if got is None:
-                    continue
-                c = float(np.sum((got[0] + offset) ** 2))
-                if c < (1.0 - ident.worthwhile) * cost:
-                    ff, (err, flight), cost = cand, got, c
-                    moved = True
-                    break
-            else:
-                break
+            return NormOptimalSolver.factor(lifted, law.regularization, law.smoothness)
+
+        found = rehearsal.gauss_newton(
+            rehearse, factor, (flown_ff.copy(), base, float(np.sum(record.error ** 2))),
+            offset, lim, ident.rehearsal, ident.worthwhile)
+        ff, cost, moved = found.feedforward, found.cost, found.moved
+        err = found.attempt[0]
         gain = step.gain_scale * (1.0 if step.previous is None else memory.step.gain)
         # what does not repeat is not worth learning: a step beyond the repeating share
         # makes the next trial worse in expectation (learning/repeatability.py)
