@@ -23,6 +23,7 @@ from quadilc.disturbances.deterministic import add_realization
 from quadilc.plant.flatness import thrust_and_attitude
 from quadilc.plant.integrators import STATE_SIZES, plant_kernel, reset
 from quadilc.plant.params import QuadrotorParams
+from quadilc.plant.trim import start_force
 from quadilc.references import Reference
 from quadilc.sim import loop
 from quadilc.sim.autopilot import AUTOPILOT_STATE, AutopilotSettings, DirectInput
@@ -98,10 +99,11 @@ class Scenario:
         disturbance: external forces and torques acting on the plant.
         grid: time grid.
         initial: "reference" starts on the reference with the position, velocity, attitude
-            and angular rates consistent with it (no disturbance); "trim" the same, in the
-            trim the disturbance acting at the start gives (the attitude, rates and
-            thrust of the exact inversion with its force, as if the vehicle had been
-            flying in it: docs/paper-scenario.md); "rest" starts at the reference's
+            and angular rates consistent with it (no disturbance; on a plant with
+            aerodynamics in the trim of its drag there, :mod:`quadilc.plant.trim`); "trim"
+            the same, in the trim the disturbance acting at the start gives (the attitude,
+            rates and thrust of the exact inversion with its force, as if the vehicle had
+            been flying in it: docs/paper-scenario.md); "rest" starts at the reference's
             first point, level and still.
         noise: measurement noise added to the state the controller sees.
         bounds: divergence and crash bounds.
@@ -161,11 +163,14 @@ def initial_state(params: QuadrotorParams, reference: Reference, mode: InitialCo
     if mode == "rest":
         return x
     x[6:9] = ref.velocity[0]
-    if mode == "trim":
+    times = t0 + TRIM_STEP * np.arange(3.0)
+    # a plant with aerodynamics starts in the trim of its own drag (plant/trim.py)
+    aero = start_force(params, reference, times, force if mode == "trim" else None)
+    if mode == "trim" or aero is not None:
         # one-sided differences: a disturbance need not be defined before the trial starts
-        samples = reference.evaluate(t0 + TRIM_STEP * np.arange(3.0))
+        samples = reference.evaluate(times)
         _, phi, theta = thrust_and_attitude(samples.acceleration, samples.yaw, params.mass,
-                                            params.gravity, force)
+                                            params.gravity, force if aero is None else aero)
         x[3], x[4] = phi[0], theta[0]
         x[9] = (-3 * phi[0] + 4 * phi[1] - phi[2]) / (2 * TRIM_STEP)
         x[10] = (-3 * theta[0] + 4 * theta[1] - theta[2]) / (2 * TRIM_STEP)
@@ -193,6 +198,9 @@ def initial_rotor_forces(params: QuadrotorParams, reference: Reference, state: n
     disturbance force ``force`` (3,) N in mode "trim"): equal, a quarter of it each."""
     acc = np.zeros(3) if mode == "rest" else reference.evaluate(0.0).acceleration[0]
     d = force if mode == "trim" else None
+    if mode != "rest":
+        aero = start_force(params, reference, np.zeros(1), None if d is None else d[None])
+        d = d if aero is None else aero[0]
     thrust, _, _ = thrust_and_attitude(acc, state[5], params.mass, params.gravity, d)
     return np.full(4, 0.25 * float(thrust))
 
