@@ -1,9 +1,9 @@
 """mpc against RotorPy's own SE3Control, on RotorPy's plant and on the built-in rigid body.
 
 Same vehicle (the paper's: 0.8 kg, l = 0.12 m, + layout, thrust-to-weight 2.5, 30 ms rotor
-lag, RotorPy-style aerodynamics), same start (on the reference), same trajectory, same
-100 Hz control period and 1 ms plant steps, no wind or disturbance, every row measured in
-this run. Rows:
+lag, RotorPy-style aerodynamics), same start (on the reference, in the trim of the vehicle's
+drag), same trajectory, same 100 Hz control period and 1 ms plant steps, no wind or
+disturbance, every row measured in this run. Rows:
 
 - ``se3control``: RotorPy 3.0.0's ``SE3Control`` (``fly_se3control``, the documented peer);
 - ``mpc``: the registry's ``mpc`` as it ships (the paper model, no drag model);
@@ -24,6 +24,8 @@ import time
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from quadilc.control.controllers import CascadeSettings, FeedbackController, drag_from_vehicle
 from quadilc.experiments.registry import FEEDBACK
 from quadilc.plant.params import QuadrotorParams
@@ -33,7 +35,7 @@ from quadilc.references import Reference
 from quadilc.references.trajectories import Circle, FigureEight, Lemniscate
 from quadilc.sim.external import ExternalPlant
 from quadilc.sim.grid import TimeGrid
-from quadilc.sim.runner import Scenario, initial_state, run_trial
+from quadilc.sim.runner import Scenario, initial_rotor_forces, initial_state, run_trial
 
 REFERENCES: dict[str, Reference] = {"lemniscate": Lemniscate(), "circle": Circle(),
                                     "figure8": FigureEight()}
@@ -51,7 +53,6 @@ def fly(plant: str, reference: Reference, duration: float, model: QuadrotorParam
         vehicle: RigidBodyParams) -> dict[str, float]:
     """3-D RMSE (m) of SE3Control, mpc and mpc+drag on one plant and reference."""
     grid = TimeGrid(duration=duration)
-    start = initial_state(model, reference, "reference")
     peer: Any
     if plant == "rotorpy":
         rp = RotorPyPlant.paper()
@@ -60,7 +61,13 @@ def fly(plant: str, reference: Reference, duration: float, model: QuadrotorParam
     else:
         flown = vehicle
         peer = CompiledPeerPlant(vehicle)
-    out = {"se3control": fly_se3control(peer, reference, start, duration=duration).rmse_3d}
+    # the start every controller flies from: on the reference in the trim of the vehicle's
+    # drag, its rotors at the thrust that holds it (plant/trim.py)
+    start = initial_state(flown, reference, "reference")
+    speeds = np.sqrt(initial_rotor_forces(flown, reference, start, "reference")
+                     / vehicle.thrust_coefficient)
+    out = {"se3control": fly_se3control(peer, reference, start, duration=duration,
+                                        start_rotor_speeds=speeds).rmse_3d}
     scenario = Scenario(params=flown, reference=reference, grid=grid)
     for name, settings in (("mpc", mpc_settings(None)), ("mpc+drag", mpc_settings(vehicle))):
         ctl = FeedbackController(reference, model, settings, grid.control_period, "mpc",
