@@ -82,18 +82,29 @@ def test_the_drag_model_plant_decelerates_as_its_drag_says():
     assert np.array_equal(out[1][:6] - out[0][:6] != 0, [True] * 3 + [False] * 3)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13 item 4 under drag not met: the start "
-                   "transient (yaw moment at its limit, feedforward at its bound) stays")
-@pytest.mark.parametrize("drag_scale", [1.0])
-def test_mpc_ilc_under_unmodelled_drag_meets_the_mismatch_targets(drag_scale):
+def _meets_the_mismatch_targets(cfg):
     """Issue 13, item 4: never worse than the trial before (2 %, no rollback), <= 10 mm
     3-D at trial 5, <= 5 mm at trial 10."""
-    cfg = _rigid_body(seconds=20.0, drag_scale=drag_scale)
     ctl = cfg.controller("mpc-ilc")
     r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
     assert not any(e.rolled_back for e in ctl.events)
     assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
     assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
+
+
+def test_mpc_ilc_under_unmodelled_drag_meets_the_mismatch_targets():
+    # the vehicle starts in the trim of its drag (plant/trim.py); started drag-free it
+    # decelerated by 1.9 m/s² with its pitch authority saturated, a start transient that
+    # repeated every trial and held the learning at 9.5 mm
+    _meets_the_mismatch_targets(_rigid_body(seconds=20.0))
+
+
+@pytest.mark.slow
+def test_mpc_ilc_on_rotorpy_meets_the_mismatch_targets():
+    """configs/rotorpy.toml as shipped: RotorPy 3.0.0's plant through cmd_ctbm, rotor drag,
+    30 ms rotor lag; about two minutes of wall time."""
+    pytest.importorskip("rotorpy.vehicles.multirotor")
+    _meets_the_mismatch_targets(parse_config(read_toml("configs/rotorpy.toml"), "rotorpy"))
 
 
 def test_mass_and_drag_identified_on_rotorpy():
