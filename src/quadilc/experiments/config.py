@@ -271,12 +271,20 @@ def plant_from(table: dict[str, Any], params: QuadrotorParams, command: str,
         raise ConfigError(f"vehicle.{exc}") from None
     if plant == "rigid-body":
         return rb
-    from quadilc.plant.rotorpy_backend import RotorPyPlant, rotorpy_available
+    from quadilc.plant.rotorpy_backend import (
+        PAPER_KD_ATT,
+        PAPER_KP_ATT,
+        RotorPyPlant,
+        rotorpy_available,
+    )
 
     if not rotorpy_available():
         raise ConfigError("vehicle.plant: 'rotorpy' needs RotorPy (pip install "
                           "'quadilc[rotorpy]')")
-    return ExternalPlant(RotorPyPlant(rb.to_rotorpy(k_w=rate_gain), aero=aero,
+    # its attitude loop (cmd_ctatt) with the gains RotorPyPlant.paper flies: RotorPy's scalar
+    # defaults ask for yaw moments far beyond the vehicle's yaw authority
+    vehicle = rb.to_rotorpy(k_w=rate_gain, kp_att=PAPER_KP_ATT, kd_att=PAPER_KD_ATT)
+    return ExternalPlant(RotorPyPlant(vehicle, aero=aero,
                                       input_arm_length=rb.input_arm_length, gravity=rb.gravity),
                          command, params.mass, params.gravity)
 

@@ -29,7 +29,7 @@ from quadilc.control.cascade import OUTPUT_ATTITUDE, OUTPUT_RATES
 from quadilc.learning.drag import add_body_drag
 from quadilc.plant.dynamics import PaperPlant
 from quadilc.plant.integrators import STATE_SIZES, plant_observe, plant_period, plant_reset
-from quadilc.plant.rotations import euler_rates
+from quadilc.plant.rotations import body_rates, euler_rates, rotation_zyx, rotations_zyx
 
 
 class InnerLoopModel(NamedTuple):
@@ -57,26 +57,52 @@ STATE_SIZES[InnerLoopModel] = (12, 4)
 def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period: float
              ) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares ``(a, c)`` per axis (3,) each from measured ``states`` (N, 12) and the
-    ``commands`` (N, 4) the controller issued (setpoints in columns 1..3)."""
+    ``commands`` (N, 4) the controller issued (setpoints in columns 1..3).
+
+    Attitude setpoints: per body axis, ``ω̇ = −a e_R − c ω`` (the module docstring); rate
+    setpoints: per Euler axis, ``η̈ = c (η̇_sp − η̇)``."""
     t = control_period
-    eta, rate = states[:, 3:6], states[:, 9:12]
+    if mode == OUTPUT_ATTITUDE:
+        w = body_rates_of(states)
+        acc = (w[1:] - w[:-1]) / t
+        err = attitude_errors(states[:-1, 3:6], commands[:-1, 1:4])
+        return _fit_per_axis(np.stack([-err, -w[:-1]], axis=2), acc)
+    rate = states[:, 9:12]
     acc = (rate[1:] - rate[:-1]) / t
-    a, c = np.zeros(3), np.zeros(3)
+    sp = _euler_rate_setpoints(states[:-1], commands[:-1])
+    c = _fit_per_axis((sp - rate[:-1])[:, :, None], acc)[0]
+    return np.zeros(3), c
+
+
+def _fit_per_axis(regressors: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per axis i, the nonnegative least-squares-then-clipped coefficients of
+    ``target[:, i] ≈ regressors[:, i, :] @ coef`` over the finite samples; one (3,) array
+    per regressor."""
+    coefs = np.zeros((regressors.shape[2], 3))
     for i in range(3):
-        if mode == OUTPUT_ATTITUDE:
-            err = np.arctan2(np.sin(commands[:-1, 1 + i] - eta[:-1, i]),
-                             np.cos(commands[:-1, 1 + i] - eta[:-1, i]))
-            regressors = np.stack([err, -rate[:-1, i]], axis=1)
-        else:
-            sp = _euler_rate_setpoints(states[:-1], commands[:-1])
-            regressors = (sp[:, i] - rate[:-1, i])[:, None]
-        good = np.all(np.isfinite(regressors), axis=1) & np.isfinite(acc[:, i])
-        coef, *_ = np.linalg.lstsq(regressors[good], acc[good, i], rcond=None)
-        if mode == OUTPUT_ATTITUDE:
-            a[i], c[i] = max(coef[0], 0.0), max(coef[1], 0.0)
-        else:
-            c[i] = max(coef[0], 0.0)
-    return a, c
+        x, y = regressors[:, i, :], target[:, i]
+        good = np.all(np.isfinite(x), axis=1) & np.isfinite(y)
+        coef, *_ = np.linalg.lstsq(x[good], y[good], rcond=None)
+        coefs[:, i] = np.maximum(coef, 0.0)
+    return tuple(coefs)
+
+
+def body_rates_of(states: np.ndarray) -> np.ndarray:
+    """Body rates ``[p q r]`` (N, 3), rad/s, of 12-states (N, 12) (Euler angles and rates)."""
+    phi, theta = states[:, 3], states[:, 4]
+    dphi, dtheta, dpsi = states[:, 9], states[:, 10], states[:, 11]
+    return np.stack([dphi - np.sin(theta) * dpsi,
+                     np.cos(phi) * dtheta + np.sin(phi) * np.cos(theta) * dpsi,
+                     -np.sin(phi) * dtheta + np.cos(phi) * np.cos(theta) * dpsi], axis=1)
+
+
+def attitude_errors(angles: np.ndarray, setpoints: np.ndarray) -> np.ndarray:
+    """Body-frame attitude errors ``e_R = vee(½ (R_spᵀ R − Rᵀ R_sp))`` (N, 3), of Z-Y-X
+    ``angles`` from ``setpoints`` (N, 3), rad: the attitude past its setpoint, about each
+    body axis (≈ the rotation angle when small; Lee et al. 2010, RotorPy's cmd_ctatt)."""
+    r, rd = rotations_zyx(angles), rotations_zyx(setpoints)
+    s = 0.5 * (np.einsum("nki,nkj->nij", rd, r) - np.einsum("nki,nkj->nij", r, rd))
+    return np.stack([-s[:, 1, 2], s[:, 0, 2], -s[:, 0, 1]], axis=1)
 
 
 def identify_drag(states: np.ndarray, commands: np.ndarray, mass: float, gravity: float,
@@ -136,6 +162,34 @@ def _euler_rate_setpoints(states: np.ndarray, commands: np.ndarray) -> np.ndarra
 
 
 @numba.njit(cache=True, inline="always")
+def _attitude_acceleration(m, x, u, out):  # type: ignore[no-untyped-def]
+    """Euler-angle accelerations into ``out[9:12]`` of ``ω̇ = −a e_R − c ω`` (body axes)."""
+    phi, theta = x[3], x[4]
+    r = np.empty((3, 3))
+    rd = np.empty((3, 3))
+    rotation_zyx(phi, theta, x[5], r)
+    rotation_zyx(u[1], u[2], u[3], rd)
+    err = np.empty(3)
+    for i, j, sign in ((1, 2, -1.0), (0, 2, 1.0), (0, 1, -1.0)):
+        s = 0.0
+        for k in range(3):
+            s += rd[k, i] * r[k, j] - r[k, i] * rd[k, j]
+        err[3 - i - j] = sign * 0.5 * s
+    w = np.empty(3)
+    body_rates(phi, theta, x[9:12], w)
+    # ω̇ = W η̈ + Ẇ η̇: the second term, then η̈ = W⁻¹ (ω̇ − Ẇ η̇)
+    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    dphi, dth, dpsi = x[9], x[10], x[11]
+    h0 = -ct * dth * dpsi
+    h1 = -sf * dphi * dth + cf * ct * dphi * dpsi - sf * st * dth * dpsi
+    h2 = -cf * dphi * dth - sf * ct * dphi * dpsi - cf * st * dth * dpsi
+    wd = np.empty(3)
+    for i in range(3):
+        wd[i] = -m.angle_gain[i] * err[i] - m.rate_gain[i] * w[i]
+    euler_rates(phi, theta, wd[0] - h0, wd[1] - h1, wd[2] - h2, out[9:12])
+
+
+@numba.njit(cache=True, inline="always")
 def _derivative(m, x, u, out):  # type: ignore[no-untyped-def]
     p = m.plant
     phi, theta, psi = x[3], x[4], x[5]
@@ -149,15 +203,13 @@ def _derivative(m, x, u, out):  # type: ignore[no-untyped-def]
     out[7] = (cphi * sth * spsi - sphi * cpsi) * u1 / p.mass
     out[8] = cphi * cth * u1 / p.mass - p.gravity
     add_body_drag(m.drag, x, out)
+    if m.mode == OUTPUT_ATTITUDE:
+        _attitude_acceleration(m, x, u, out)
+        return
     sp = np.empty(3)
-    if m.mode == OUTPUT_RATES:
-        euler_rates(phi, theta, u[1], u[2], u[3], sp)
+    euler_rates(phi, theta, u[1], u[2], u[3], sp)
     for i in range(3):
-        if m.mode == OUTPUT_ATTITUDE:
-            err = (u[1 + i] - x[3 + i] + math.pi) % (2.0 * math.pi) - math.pi
-            out[9 + i] = m.angle_gain[i] * err - m.rate_gain[i] * x[9 + i]
-        else:
-            out[9 + i] = m.rate_gain[i] * (sp[i] - x[9 + i])
+        out[9 + i] = m.rate_gain[i] * (sp[i] - x[9 + i])
 
 
 @implements(plant_period, InnerLoopModel)
