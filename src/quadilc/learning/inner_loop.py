@@ -1,19 +1,28 @@
 """Learning around an inner loop the learner does not own: the loop identified from data.
 
 When a controller commands setpoints (thrust and body rates, or thrust and attitude) to an
-autopilot whose gains it does not know (:mod:`quadilc.sim.autopilot`), the lifted model of
-the flown loop needs a model of that inner loop. Each angle axis is identified from the
-flown trial by least squares as
+autopilot whose gains it does not know (:mod:`quadilc.sim.autopilot`, RotorPy's
+``cmd_ctbr`` / ``cmd_ctatt``), the lifted model of the flown loop needs a model of that
+inner loop. It is identified from the flown trial by least squares, per axis:
 
-    η̈ = a (η_sp − η) + c (η̇_sp − η̇)
+- attitude setpoints, in body axes: ``ω̇ = −a e_R − c ω``, with ω the body rates and
+  ``e_R = vee(½ (R_spᵀ R − Rᵀ R_sp))`` the attitude past its setpoint (Lee et al. 2010).
+  That is the structure of RotorPy's ``cmd_ctatt`` (an attitude PD on SO(3)) and of common
+  autopilots (an attitude P in body axes feeding a rate loop). Written per Euler angle
+  (``η̈ = a (η_sp − η) − c η̇``, as before) it missed the coupling of roll, pitch and yaw
+  at a tilt: at 0.45 rad of roll a yaw error is also a pitch error to the body, which the
+  stiff pitch loop corrects, and the Euler-axis fit read RotorPy's (310, 57) roll/pitch
+  gains as (45–67, 9–14);
+- rate setpoints, per Euler axis: ``η̈ = c (η̇_sp − η̇)`` with η̇_sp the commanded body
+  rates as Euler-angle rates at the measured attitude.
 
-with η the measured Euler angle, η_sp the commanded one (attitude setpoints; c = 0 is then
-the rate damping −c η̇ with η̇_sp = 0) or η̇_sp the commanded Euler rate (body-rate setpoints,
-converted; a = 0), and η̈ the change of the measured rate over a period. The model plant
+ω̇ and η̈ are the change of the measured rate over a period. The model plant
 (:class:`InnerLoopModel`) flies the paper's translational equations with the thrust
-commanded and these angular dynamics; the learning linearization uses it in place of the
-controller's moment-level model. Nothing about the autopilot is assumed but that its loop is
-roughly second order per axis; its bandwidth, lag and damping are measured.
+commanded, the identified drag and these angular dynamics; the learning linearization uses
+it in place of the controller's moment-level model. Nothing about the autopilot is assumed
+but that its loop is roughly second order per axis; its bandwidth and damping are measured.
+The rotor lag is not modelled (the lifted model has no rotor state): the fit absorbs it as a
+lower bandwidth.
 """
 
 from __future__ import annotations
@@ -38,8 +47,9 @@ class InnerLoopModel(NamedTuple):
     Attributes:
         plant: the paper model's parameters (translational dynamics, thrust limits).
         mode: OUTPUT_RATES or OUTPUT_ATTITUDE (what the commands are).
-        angle_gain: (3,) a per axis, 1/s² (attitude setpoints).
-        rate_gain: (3,) c per axis, 1/s.
+        angle_gain: (3,) a per body axis, 1/s² (attitude setpoints).
+        rate_gain: (3,) c per axis (body axes for attitude setpoints, Euler axes for rate
+            setpoints), 1/s.
         drag: (3,) body-frame linear drag per unit mass (d_x, d_y, d_z), 1/s, identified by
             :func:`identify_drag` (``a_drag = −R diag(d) Rᵀ v``; zeros: none).
     """
@@ -120,7 +130,7 @@ def identify_drag(states: np.ndarray, commands: np.ndarray, mass: float, gravity
     t = control_period
     x = states[:-1]
     acc = (states[1:, 6:9] - x[:, 6:9]) / t
-    rot = _rotations(x[:, 3], x[:, 4], x[:, 5])
+    rot = rotations_zyx(x[:, 3:6])
     thrust = commands[:-1, 0] / mass
     resid = acc - rot[:, :, 2] * thrust[:, None]
     resid[:, 2] += gravity
@@ -141,15 +151,6 @@ def identify_drag(states: np.ndarray, commands: np.ndarray, mass: float, gravity
     out[0] = out[1] = max(-float(coef_xy[0]), 0.0)
     out[2] = max(-float(coef_z[0]), 0.0)
     return out
-
-
-def _rotations(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """Body-to-world ``R = Rz(ψ) Ry(θ) Rx(φ)`` for each sample, (N, 3, 3)."""
-    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    return np.stack([np.stack([ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp], -1),
-                     np.stack([ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp], -1),
-                     np.stack([-st, sf * ct, cf * ct], -1)], axis=1)
 
 
 def _euler_rate_setpoints(states: np.ndarray, commands: np.ndarray) -> np.ndarray:
