@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from quadilc.control.cascade import OUTPUT_ATTITUDE, OUTPUT_RATES
+from quadilc.control.cascade import OUTPUT_RATES
 from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
 from quadilc.learning.inner_loop import identify
@@ -37,32 +37,22 @@ def test_setpoints_reach_the_plant_through_the_autopilot():
         make_controller("se3", sc.reference, P, output="rates")
 
 
-@pytest.mark.parametrize("mode", [OUTPUT_RATES, OUTPUT_ATTITUDE])
-def test_the_inner_loop_is_identified_from_a_known_response(mode):
-    # a synthetic second-order response per axis: rate' = a (sp − η) − c η̇ (attitude) or
-    # c (sp − η̇) (rates), sampled like a flight
+def test_the_rate_loop_is_identified_from_a_known_response():
+    # a synthetic first-order rate response per axis, c (sp − η̇), sampled like a flight
+    # (the attitude loop's, in body axes: tests/learning/test_inner_loop.py)
     rng = np.random.default_rng(0)
     t, n = 0.01, 3000
-    a_true, c_true = np.array([25.0, 30.0, 8.0]), np.array([9.0, 10.0, 4.0])
+    c_true = np.array([9.0, 10.0, 4.0])
     states, commands = np.zeros((n, 12)), np.zeros((n, 4))
     sp = np.cumsum(rng.normal(scale=0.05, size=(n, 3)), axis=0) * 0.1
     for k in range(n - 1):
-        eta, rate = states[k, 3:6], states[k, 9:12]
+        rate = states[k, 9:12]
         commands[k, 1:] = sp[k]
-        if mode == OUTPUT_ATTITUDE:
-            acc = a_true * (sp[k] - eta) - c_true * rate
-        else:
-            acc = c_true * (sp[k] - rate)  # level flight: body rates are Euler rates
-        states[k + 1, 9:12] = rate + t * acc
-        if mode == OUTPUT_ATTITUDE:
-            states[k + 1, 3:6] = eta + t * rate
+        states[k + 1, 9:12] = rate + t * c_true * (sp[k] - rate)  # level: body = Euler rates
     commands[-1, 1:] = sp[-1]
-    a, c = identify(states, commands, mode, t)
+    a, c = identify(states, commands, OUTPUT_RATES, t)
     np.testing.assert_allclose(c, c_true, rtol=0.02)
-    if mode == OUTPUT_ATTITUDE:
-        np.testing.assert_allclose(a, a_true, rtol=0.02)
-    else:
-        assert np.all(a == 0)
+    assert np.all(a == 0)
 
 
 def test_mpc_ilc_learns_around_an_attitude_autopilot_every_trial():

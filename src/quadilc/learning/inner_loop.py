@@ -73,10 +73,14 @@ def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period
     setpoints: per Euler axis, ``η̈ = c (η̇_sp − η̇)``."""
     t = control_period
     if mode == OUTPUT_ATTITUDE:
+        # the law is linear in (e_R, ω): the mean of ω̇ over a period is the law at their
+        # means, taken as the mean of the ends (the setpoint held); regressors at the
+        # period's start instead read RotorPy's 310 1/s² as 232 on a synthetic flight
         w = body_rates_of(states)
         acc = (w[1:] - w[:-1]) / t
-        err = attitude_errors(states[:-1, 3:6], commands[:-1, 1:4])
-        return _fit_per_axis(np.stack([-err, -w[:-1]], axis=2), acc)
+        sp = commands[:-1, 1:4]
+        err = 0.5 * (attitude_errors(states[:-1, 3:6], sp) + attitude_errors(states[1:, 3:6], sp))
+        return _fit_per_axis(np.stack([-err, -0.5 * (w[:-1] + w[1:])], axis=2), acc)
     rate = states[:, 9:12]
     acc = (rate[1:] - rate[:-1]) / t
     sp = _euler_rate_setpoints(states[:-1], commands[:-1])
