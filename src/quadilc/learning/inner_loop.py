@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 from quadilc._dispatch import implements
-from quadilc.control.cascade import OUTPUT_ATTITUDE, OUTPUT_RATES
+from quadilc.control.cascade import OUTPUT_ATTITUDE
 from quadilc.learning.drag import add_body_drag
 from quadilc.plant.dynamics import PaperPlant
 from quadilc.plant.integrators import STATE_SIZES, plant_observe, plant_period, plant_reset
@@ -80,7 +80,8 @@ def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period
         acc = (w[1:] - w[:-1]) / t
         sp = commands[:-1, 1:4]
         err = 0.5 * (attitude_errors(states[:-1, 3:6], sp) + attitude_errors(states[1:, 3:6], sp))
-        return _fit_per_axis(np.stack([-err, -0.5 * (w[:-1] + w[1:])], axis=2), acc)
+        a, c = _fit_per_axis(np.stack([-err, -0.5 * (w[:-1] + w[1:])], axis=2), acc)
+        return a, c
     rate = states[:, 9:12]
     acc = (rate[1:] - rate[:-1]) / t
     sp = _euler_rate_setpoints(states[:-1], commands[:-1])
