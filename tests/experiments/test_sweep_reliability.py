@@ -34,6 +34,10 @@ duration = 1.0
 """
 
 
+#: seeds of the interrupted sweep (two controllers each)
+INTERRUPTED_SEEDS = 12
+
+
 def _rows(path):
     return list(csv.DictReader(io.StringIO(Path(path).read_text())))
 
@@ -190,7 +194,12 @@ def _cluster_helpers():
     return pids
 
 
-def test_ctrl_c_prints_one_line_and_leaves_the_store_consistent(tiny, tmp_path):
+def test_ctrl_c_prints_one_line_and_leaves_the_store_consistent(tmp_path):
+    # enough tasks that the interrupt lands while the sweep runs: the four of TINY can all
+    # finish between the first stored task and the signal
+    tiny = tmp_path / "longer.toml"
+    tiny.write_text(TINY.replace("seed = [0, 1]", f"seed = {list(range(INTERRUPTED_SEEDS))}")
+                    .replace("trials = [2]", "trials = [3]"))
     reference = tmp_path / "ref"
     run_sweep(load_sweep(tiny), reference, executor="sequential")
     before = set(_cluster_helpers())
@@ -209,7 +218,7 @@ def test_ctrl_c_prints_one_line_and_leaves_the_store_consistent(tiny, tmp_path):
     lines = [ln for ln in err.strip().splitlines() if not ln.startswith("task ")]
     assert len(lines) == 1 and lines[0].startswith("quadilc: interrupted; "), err
     stored = sorted(p.stem for p in (out / "tasks").glob("*.json"))
-    assert f"{len(stored)} of 4 tasks stored" in lines[0]
+    assert f"{len(stored)} of {2 * INTERRUPTED_SEEDS} tasks stored" in lines[0]
     assert [r["task_id"] for r in _rows(out / "results.csv")] == stored  # tables match store
     time.sleep(1)
     assert set(_cluster_helpers()) <= before  # the cluster went with it
