@@ -205,9 +205,12 @@ def test_ctrl_c_prints_one_line_and_leaves_the_store_consistent(tmp_path):
     before = set(_cluster_helpers())
     out = tmp_path / "int"
     cmd = [sys.executable, "-m", "quadilc", "sweep", str(tiny), "--out", str(out)]
-    # a session of its own, signalled as a terminal does: the whole process group
+    # a session of its own, signalled as a terminal does: the whole process group; with
+    # SIGINT handled by default whatever this suite inherited (a job started in the
+    # background by a shell without job control ignores it, and so would the sweep)
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 600  # a cold cache compiles in every worker first
     while time.time() < deadline and not list((out / "tasks").glob("*.json")):
         time.sleep(0.05)
