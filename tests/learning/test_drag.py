@@ -82,29 +82,36 @@ def test_the_drag_model_plant_decelerates_as_its_drag_says():
     assert np.array_equal(out[1][:6] - out[0][:6] != 0, [True] * 3 + [False] * 3)
 
 
-def _meets_the_mismatch_targets(cfg):
-    """Issue 13, item 4: never worse than the trial before (2 %, no rollback), <= 10 mm
-    3-D at trial 5, <= 5 mm at trial 10."""
+def _ten_trials(cfg):
+    """``mpc-ilc`` flies ten trials of ``cfg``: 3-D RMSE per trial (10,), m, and whether the
+    safety monitor rolled any back."""
     ctl = cfg.controller("mpc-ilc")
     r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(10)])
-    assert not any(e.rolled_back for e in ctl.events)
-    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
-    assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
+    return r3, any(e.rolled_back for e in ctl.events)
 
 
 def test_mpc_ilc_under_unmodelled_drag_meets_the_mismatch_targets():
     # the vehicle starts in the trim of its drag (plant/trim.py); started drag-free it
     # decelerated by 1.9 m/s² with its pitch authority saturated, a start transient that
     # repeated every trial and held the learning at 9.5 mm
-    _meets_the_mismatch_targets(_rigid_body(seconds=20.0))
+    r3, rolled_back = _ten_trials(_rigid_body(seconds=20.0))
+    # issue 13, item 4: never worse than the trial before (2 %, no rollback), <= 10 mm 3-D
+    # at trial 5, <= 5 mm at trial 10
+    assert not rolled_back
+    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
+    assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
 
 
 @pytest.mark.slow
 def test_mpc_ilc_on_rotorpy_meets_the_mismatch_targets():
     """configs/rotorpy.toml as shipped: RotorPy 3.0.0's plant through cmd_ctbm, rotor drag,
-    30 ms rotor lag; about two minutes of wall time."""
+    30 ms rotor lag; about a minute of wall time."""
     pytest.importorskip("rotorpy.vehicles.multirotor")
-    _meets_the_mismatch_targets(parse_config(read_toml("configs/rotorpy.toml"), "rotorpy"))
+    r3, rolled_back = _ten_trials(parse_config(read_toml("configs/rotorpy.toml"), "rotorpy"))
+    # issue 13, item 4, as above
+    assert not rolled_back
+    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
+    assert r3[4] <= 0.010 and r3[9] <= 0.005, r3
 
 
 def test_mass_and_drag_identified_on_rotorpy():
