@@ -28,7 +28,7 @@ import numpy as np
 
 from quadilc._dispatch import implements
 from quadilc.plant.dynamics import PaperPlant, derivative, paper_plant
-from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
+from quadilc.plant.mixer import input_forces
 from quadilc.plant.params import QuadrotorParams
 
 
@@ -38,7 +38,8 @@ def plant_period(plant, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficien
     ``u_cmd`` (4,) is the commanded paper input, held; ``d_half`` (2 n_sub + 1, 6) the
     disturbance at half-step times (N, N·m); ``ceiling`` the rotors' current maximum force
     (N; a fault may lower it) and ``efficiency`` (4,) the fraction of its force each rotor
-    delivers. Returns the input (4,) the rotors applied at the start of the period.
+    delivers. Returns the input the rotors applied at the start of the period: (4,), an
+    array or a 4-tuple (the paper model's, which allocates nothing).
     (Dispatched on ``plant``'s type; compiled code only.)
     """
     raise NotImplementedError
@@ -98,24 +99,26 @@ def _rk4_step(x, dt, u0, um, ue, d0, dm, de, plant):  # type: ignore[no-untyped-
             x[11] + h * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]))
 
 
-@implements(plant_period, PaperPlant)
+# Compiled without reference counting: the period allocates nothing (the targets, the rotor
+# forces and the state live in registers), and every array it reads would otherwise cost an
+# atomic increment and decrement per call.
+@implements(plant_period, PaperPlant, nrt=False)
 def _paper_period(plant, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency):  # type: ignore[no-untyped-def]
     rotor = actuator
     k = plant.yaw_moment_coefficient
     tau = plant.motor_time_constant
-    target = np.empty(4)
-    forces_from_input(u_cmd[0], u_cmd[1], u_cmd[2], u_cmd[3], k, target)
-    clip_rotor_forces(target, plant.min_rotor_thrust, ceiling)
-    for i in range(4):
-        target[i] *= efficiency[i]
+    lo = plant.min_rotor_thrust
+    # the rotor targets (forces_from_input, clip_rotor_forces, the efficiency) in registers
+    f = input_forces(u_cmd[0], u_cmd[1], u_cmd[2], u_cmd[3], k)
+    t0 = min(max(f[0], lo), ceiling) * efficiency[0]
+    t1 = min(max(f[1], lo), ceiling) * efficiency[1]
+    t2 = min(max(f[2], lo), ceiling) * efficiency[2]
+    t3 = min(max(f[3], lo), ceiling) * efficiency[3]
     if tau <= 0.0:
-        for i in range(4):
-            rotor[i] = target[i]
-    applied = np.empty(4)
-    _mix(rotor, k, applied)
-    a_half = math.exp(-0.5 * dt / tau) if tau > 0.0 else 0.0
-    t0, t1, t2, t3 = target[0], target[1], target[2], target[3]
+        rotor[0], rotor[1], rotor[2], rotor[3] = t0, t1, t2, t3
     r0, r1, r2, r3 = rotor[0], rotor[1], rotor[2], rotor[3]
+    applied = _mixed(r0, r1, r2, r3, k)
+    a_half = math.exp(-0.5 * dt / tau) if tau > 0.0 else 0.0
     # the state and rotor forces live in registers over the period (tuples, no allocation);
     # the arithmetic is the array version's, operation for operation
     xt = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])

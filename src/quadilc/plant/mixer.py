@@ -23,13 +23,20 @@ def mixer_matrix(yaw_moment_coefficient: float) -> np.ndarray:
 
 
 @numba.njit(cache=True, inline="always")
-def forces_from_input(u1, u2, u3, u4, k, out):  # type: ignore[no-untyped-def]
-    """Rotor forces (N) that produce the paper's input exactly (inverse of the mixer)."""
+def input_forces(u1, u2, u3, u4, k):  # type: ignore[no-untyped-def]
+    """Rotor forces (N) that produce the paper's input exactly (inverse of the mixer), as a
+    4-tuple (registers: no allocation)."""
     yaw = u4 / (4.0 * k)
-    out[0] = 0.25 * u1 - 0.5 * u3 - yaw
-    out[1] = 0.25 * u1 - 0.5 * u2 + yaw
-    out[2] = 0.25 * u1 + 0.5 * u3 - yaw
-    out[3] = 0.25 * u1 + 0.5 * u2 + yaw
+    return (0.25 * u1 - 0.5 * u3 - yaw, 0.25 * u1 - 0.5 * u2 + yaw,
+            0.25 * u1 + 0.5 * u3 - yaw, 0.25 * u1 + 0.5 * u2 + yaw)
+
+
+@numba.njit(cache=True, inline="always")
+def forces_from_input(u1, u2, u3, u4, k, out):  # type: ignore[no-untyped-def]
+    """Rotor forces (N) that produce the paper's input exactly, written into ``out`` (4,)."""
+    f = input_forces(u1, u2, u3, u4, k)
+    for i in range(4):
+        out[i] = f[i]
 
 
 @numba.njit(cache=True)

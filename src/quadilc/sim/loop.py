@@ -143,9 +143,9 @@ class TrialLog(NamedTuple):
     flags: np.ndarray
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def sense_period(k, data, st, out):  # type: ignore[no-untyped-def]
-    """The measurement of period ``k`` into ``out`` (12,)."""
+    """The measurement of period ``k`` into ``out`` (12,) (:func:`fly` makes the same calls)."""
     plant_observe(data.plant, st.plant, st.scratch)
     sense_from(k, data.sensor, st, st.scratch, out)
 
@@ -194,9 +194,12 @@ def violation(x, ref, b):  # type: ignore[no-untyped-def]
     return GO
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
-    """Fly period ``k`` under the command ``u`` (4,); log it; the stop code of instant k + 1."""
+    """Fly period ``k`` under the command ``u`` (4,); log it; the stop code of instant k + 1.
+
+    :func:`fly` makes the same calls, written out in its loop: keep the two alike (the tests
+    fly both ways and compare bit for bit)."""
     s = data.substeps
     cmd = st.commands
     _queue(k, data, cmd, u, log)
@@ -214,10 +217,6 @@ def actuate_period(k, data, st, u, log):  # type: ignore[no-untyped-def]
         step = stop
     return _settle(k, data, st, log)
 
-
-# sense_period and actuate_period are inlined into fly (numba IR inlining): called as
-# functions, each call paid an atomic reference-count increment and decrement for every
-# array of the bundles it was passed (about 50 per period, ~1 ms of a 20 s trial).
 
 # The period's bookkeeping, compiled without reference counting: in a kernel compiled with
 # it, every read of a bundle's array field costs an atomic increment and decrement, which
@@ -262,22 +261,52 @@ def fly(k0, data, ctrl, cs, ffs, st, log):  # type: ignore[no-untyped-def]
     BAD_COMMAND, the period whose command was not finite). Runs without the GIL, so
     threads fly trials side by side (:func:`quadilc.sim.batch.simulate_batch`).
     """
+    # The bodies of sense_period and actuate_period, written out (the same calls in the same
+    # order): called, or inlined by numba (which binds the bundles to new variables), each
+    # paid an atomic reference-count increment and decrement per period for every array of
+    # the bundles it was passed, about 100 per period, ~1 ms of a 20 s trial.
     n = data.sensor.mode.shape[0]
+    s = data.substeps
     meas = np.empty(12)
     u = np.empty(4)
     for k in range(k0, n):
-        sense_period(k, data, st, meas)
-        for i in range(12):
-            log.measurements[k, i] = meas[i]
-        for i in range(cs.shape[0]):
-            log.controller_states[k, i] = cs[i]
+        plant_observe(data.plant, st.plant, st.scratch)
+        sense_from(k, data.sensor, st, st.scratch, meas)
+        _log_step(k, meas, cs, log)
         log.flags[k] = controller_step(ctrl, k, meas, cs, ffs[k], u)
-        for i in range(4):
-            if not math.isfinite(u[i]):
-                for j in range(4):
-                    log.inputs[k, j] = u[j]
-                return BAD_COMMAND, k
-        code = actuate_period(k, data, st, u, log)
+        if not _finite_command(k, u, log):
+            return BAD_COMMAND, k
+        _queue(k, data, st.commands, u, log)
+        step, end = k * s, (k + 1) * s
+        while step < end:
+            stop = _switch(st.commands, step, end)
+            applied = drive(data.autopilot, data.plant, st, st.commands.active,
+                            data.disturbance[2 * step: 2 * stop + 1], data.plant_dt,
+                            stop - step, data.actuation.ceiling[k],
+                            data.actuation.efficiency[k])
+            if step == k * s:
+                _log_applied(k, applied, log)
+            step = stop
+        code = _settle(k, data, st, log)
         if code != GO:
             return code, k
     return GO, n
+
+
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
+def _log_step(k, meas, cs, log):  # type: ignore[no-untyped-def]
+    for i in range(12):
+        log.measurements[k, i] = meas[i]
+    for i in range(cs.shape[0]):
+        log.controller_states[k, i] = cs[i]
+
+
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
+def _finite_command(k, u, log):  # type: ignore[no-untyped-def]
+    """False (and the command logged) when the command ``u`` is not finite."""
+    for i in range(4):
+        if not math.isfinite(u[i]):
+            for j in range(4):
+                log.inputs[k, j] = u[j]
+            return False
+    return True
