@@ -485,7 +485,9 @@ def _stage_results(tmp: Path, result: ExperimentResult, wall_time: float) -> Non
             arrays[f"trial{j}_measurements"] = t.measurements
             arrays[f"trial{j}_rotor_states"] = t.rotor_states
             arrays[f"trial{j}_plant_states"] = t.plant_states
-        np.savez_compressed(tmp / "logs" / f"{name}.npz", **arrays)  # type: ignore[arg-type]
+        # stored, not deflated: float64 trajectories deflate by only about a fifth, and
+        # compressing them took ~0.6 s of CPU per `quadilc reproduce` (a tenth of its target)
+        np.savez(tmp / "logs" / f"{name}.npz", **arrays)  # type: ignore[arg-type]
 
 
 def write_results(result: ExperimentResult, out: str | Path, wall_time: float,
