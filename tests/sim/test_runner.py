@@ -182,6 +182,37 @@ def test_compiled_and_python_paths_fly_bit_identically():
     assert np.abs(compiled.feedforward).max() > 0
 
 
+@pytest.mark.parametrize("case", ["latency", "autopilot"])
+def test_the_compiled_loop_flies_every_command_segment_as_the_python_loop(case):
+    # fly() writes out the calls of sense_period/actuate_period (sim/loop.py): under a
+    # jittered latency a period holds two commands, each flown as its own segment, and an
+    # autopilot takes another path from the command to the plant; both ways must agree
+    from quadilc.control.base import CompiledController
+    from quadilc.experiments.registry import make_controller
+    from quadilc.references import Lemniscate
+    from quadilc.sim.autopilot import AutopilotSettings
+    from quadilc.sim.faults import ActuatorSaturation
+    from quadilc.sim.sensing import Latency
+
+    p = QuadrotorParams.paper()
+    extra: dict = {"latency": Latency(delay=0.004, jitter=0.005, seed=2),
+                   "faults": (ActuatorSaturation(start=0.6, end=0.9, max_rotor_thrust=4.0),)}
+    output = "moments"
+    if case == "autopilot":
+        extra, output = {"autopilot": AutopilotSettings(mode="rates")}, "rates"
+    sc = Scenario(p, Lemniscate(), PaperDisturbance(gains=(0.027,) * 3 + (0.0019,) * 2
+                                                    + (0.00011,)),
+                  TimeGrid(1.5, 0.01, 10), **extra)
+    compiled = make_controller("mpc", sc.reference, p, duration=1.5, output=output)
+    python = _ThroughTheContract(make_controller("mpc", sc.reference, p, duration=1.5,
+                                                 output=output))
+    assert isinstance(compiled, CompiledController)
+    a, b = run_trial(sc, compiled, 1), run_trial(sc, python, 1)
+    assert a.status.ok and b.status.ok
+    for name in ("states", "inputs", "applied_inputs", "measurements", "rotor_states"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
 @pytest.mark.parametrize(("built", "message"), [
     ({"reference": Hover()}, "was built for Hover"),
     ({"control_period": 0.005}, "runs at 0.005 s"),
