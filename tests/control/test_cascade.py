@@ -93,3 +93,41 @@ def test_the_steps_scratch_array_carries_nothing_from_one_step_to_the_next(varia
     for k, x in enumerate(flown.measurements):
         dirty.bundle.work[:] = np.nan
         np.testing.assert_array_equal(dirty.compute(k * 0.01, x), clean.compute(k * 0.01, x))
+
+
+def _after_a_cut(ff_z: float) -> tuple[np.ndarray, int]:
+    """The controller state after two steps at hover, rolled 0.3 rad, with a vertical
+    feedforward ``ff_z`` (m/s²) on both, and the steps whose command was cut."""
+    from quadilc.control.controllers import FeedbackController
+    from quadilc.experiments.registry import FEEDBACK
+    from quadilc.references import Hover
+
+    fb = FeedbackController(Hover(), P, FEEDBACK["mpc"], duration=1.0)
+    fb.begin_trial()
+    x = np.zeros(12)
+    x[2], x[3] = 1.0, 0.3
+    ff = np.array([0.0, 0.0, ff_z])
+    fb.compute_with_feedforward(0.0, x, ff)
+    # the second measurement is off what the first step predicted (a disturbance acted)
+    x2 = x.copy()
+    x2[6:9] = (0.05, -0.05, 0.1)
+    x2[9] = 0.5
+    fb.compute_with_feedforward(0.01, x2, ff)
+    return fb.state.copy(), fb.diagnostics.saturated_steps
+
+
+def test_the_step_is_continuous_in_the_feedforward_where_the_rotors_start_to_cut():
+    # a thrust near the rotors' ceiling leaves the roll command less room: somewhere between
+    # these feedforwards the first command starts to be cut. What the controller does next
+    # must not jump there (a hold of every estimate from the first cut on made the closed
+    # loop, and the learning's rehearsed steps, jump with a feedforward change of µm/s²)
+    lo, hi = 0.0, 15.0
+    assert _after_a_cut(lo)[1] == 0 and _after_a_cut(hi)[1] > 0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _after_a_cut(mid)[1] == 0 else (lo, mid)
+    below, above = _after_a_cut(lo)[0], _after_a_cut(hi)[0]
+    assert hi - lo < 1e-9
+    # across the onset the state moves by what a 1e-9 m/s² change explains, not by an
+    # estimator correction (of order 0.01-0.1 at this measurement)
+    assert np.abs(above - below).max() <= 1e-6, np.abs(above - below).max()

@@ -47,8 +47,7 @@ CS_STARTED = 0
 CS_POS = 1  # 3 axes x AXIS_SLOTS (loop_laws)
 CS_ATT = CS_POS + 3 * AXIS_SLOTS
 CS_LAST = CS_ATT + 3 * AXIS_SLOTS  # last finite measurement (12)
-CS_SATURATED = CS_LAST + 12  # 1 when the last command had to be cut to the rotor limits
-CONTROLLER_STATE_SIZE = CS_SATURATED + 1
+CONTROLLER_STATE_SIZE = CS_LAST + 12
 
 #: The controller-state entries that carry over from one step to the next (estimates and
 #: one-step predictions; held moves are recomputed before use when a loop runs every period).
@@ -172,9 +171,13 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
     tb = c.tables
     mass, g = c.mass, c.gravity
     started = cs[CS_STARTED] != 0.0
-    # conditional integration (anti-windup): after a command cut to the rotor limits, what
-    # the vehicle did says nothing about the disturbance, so the estimates hold
-    correct = started and cs[CS_SATURATED] == 0.0
+    # the estimates correct also after a command cut to the rotor limits: the one-step
+    # predictions are made with what the allocation applied (the thrust after its clip, the
+    # moments after its priority), so the prediction error is still the disturbance's. A
+    # hold after any cut (the former anti-windup) made the step jump with the feedforward
+    # where the cut starts (docs/paper-scenario.md); the estimates' bound to the command
+    # range (the laws') is the anti-windup left
+    correct = started
     pos_lim, att_lim = c.position_limits, c.attitude_limits
     # each read of a nested bundle costs a reference-count update per array inside it
     pos_law, att_law = c.position, c.attitude
@@ -220,7 +223,6 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         _setpoints(c, k, x, angle_cmd, thrust, u_out)
         _predict_position(pos_law, g, cs, x, a_cmd, u_out[0] / thrust, drag)
         cs[CS_STARTED] = 1.0
-        cs[CS_SATURATED] = 0.0
         return flags
 
     # ---- attitude loop -> angular accelerations; the reference's own attitude motion is
@@ -268,7 +270,6 @@ def cascade_step(c, k, meas, cs, ff, u_out):  # type: ignore[no-untyped-def]
         law_predict(att_law, cs, CS_ATT + AXIS_SLOTS * ax, x[3 + ax], x[9 + ax],
                     applied[ax])
     cs[CS_STARTED] = 1.0
-    cs[CS_SATURATED] = 1.0 if flags & FLAG_SATURATED else 0.0
     return flags
 
 

@@ -41,7 +41,10 @@ ATTITUDE_MPC = MPCSettings(period=0.01, horizon=10, control_horizon=5, q=1.0, q_
 ATTITUDE_PD = PIDGains(kp=36.0, kd=8.3)
 
 FEEDBACK: dict[str, FeedbackLaw] = {
-    "mpc": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC),
+    # the attitude limits follow the rotors' moment authority at the thrust commanded,
+    # never narrower than at hover (docs/paper-scenario.md)
+    "mpc": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC,
+                           dynamic_authority=True),
     "pid": CascadeSettings(position=PIDGains(kp=2.5, kd=1.6, ki=0.5), attitude=ATTITUDE_PD),
     # in its boundary layer the sliding mode is the PD ë = −(λ + c) ė − λ c e, c = K/Φ + k_s:
     # both poles (−λ, −c) at 1.5 rad/s, the position PID's time-scale separation below the
@@ -51,10 +54,9 @@ FEEDBACK: dict[str, FeedbackLaw] = {
     "smc": CascadeSettings(position=SMCGains(lam=1.5, gain=1.0, boundary=1.0, linear=0.5),
                            attitude=replace(ATTITUDE_PD,
                                             correction_gain=ATTITUDE_MPC.correction_gain)),
-    # the MPC cascade with the attitude limits at the thrust commanded (never narrower than
-    # at hover), for mpc-ilc-dynamic (docs/paper-scenario.md)
-    "mpc-dynamic": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC,
-                                   dynamic_authority=True),
+    # the MPC cascade with the fixed attitude limits of the hover thrust (mpc until the
+    # dynamic authority became its default), for mpc-ilc-fixed
+    "mpc-fixed": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC),
     # the MPC cascade with the attitude limits at the thrust commanded and a 6-channel
     # feedforward (moments after the attitude loop's limits), for mpc-ilc-moments
     "mpc-moments": CascadeSettings(position=POSITION_MPC, attitude=ATTITUDE_MPC,
@@ -84,13 +86,11 @@ LEARNING: dict[str, LearningPreset] = {
         "mpc", lambda: NormOptimalLaw(trust=TrustRegion()), SafetySettings(),
         "mpc-ilc whose feedback is also given the mass identified from each trial",
         IdentificationSettings(feedback=True)),
-    # not mpc-ilc's default: better at the full feasible torque and on circle, figure8 and
-    # three mismatch presets, the same on paper and realistic, but worse on mismatch-lighter
-    # (docs/paper-scenario.md gives the figures)
-    "mpc-ilc-dynamic": LearningPreset(
-        "mpc-dynamic", lambda: NormOptimalLaw(trust=TrustRegion()), SafetySettings(),
-        "mpc-ilc whose attitude loop's limits follow the rotors' authority at the thrust "
-        "commanded (never narrower than at hover)",
+    # mpc-ilc on the fixed attitude limits: 178 mm every trial at the full feasible torque
+    # (docs/paper-scenario.md gives the comparison)
+    "mpc-ilc-fixed": LearningPreset(
+        "mpc-fixed", lambda: NormOptimalLaw(trust=TrustRegion()), SafetySettings(),
+        "mpc-ilc on the MPC cascade with the fixed attitude limits of the hover thrust",
         IdentificationSettings()),
     "mpc-ilc-moments": LearningPreset(
         "mpc-moments",

@@ -46,7 +46,6 @@ from quadilc.control.cascade import (
     CONTROLLER_STATE_SIZE,
     CS_ATT,
     CS_POS,
-    CS_SATURATED,
     CS_STARTED,
     OUTPUT_MOMENTS,
     CascadeData,
@@ -635,7 +634,7 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
     nz = n + m
     for i in range(cs0.shape[0]):
         cs[i] = cs0[i]
-    correct = cs0[CS_STARTED] != 0.0 and cs0[CS_SATURATED] == 0.0
+    correct = cs0[CS_STARTED] != 0.0
     pos_law, att_law = c.position, c.attitude
     ix, iy, iz, arm, g = c.Ix, c.Iy, c.Iz, c.arm_length, c.gravity
     p_r, q_r, r_r = x0[9], x0[10], x0[11]
