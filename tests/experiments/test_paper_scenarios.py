@@ -47,15 +47,14 @@ def test_mpc_ilc_reaches_the_papers_row_on_the_papers_literal_scenario(controlle
 
 
 @pytest.mark.parametrize("controller", [
-    # the attitude-channel learning (moments where the rotors' authority limits) is what the
-    # item asks for; plain mpc-ilc learns the position loop's acceleration only
-    pytest.param("mpc-ilc", marks=pytest.mark.xfail(
-        strict=True, reason="plain mpc-ilc stays at 178.5 mm (3-D) every trial at the full "
-        "feasible torque: with the fixed attitude limits a learned acceleration cannot turn "
-        "the vehicle faster than its saturated attitude loop (mpc-ilc-dynamic can)")),
-    # the attitude loop's limits at the thrust commanded give it the turn it needs
-    "mpc-ilc-dynamic",
-    "mpc-ilc-moments"])
+    # mpc-ilc's attitude loop has the rotors' authority at the thrust commanded, so a learned
+    # acceleration can turn the vehicle; mpc-ilc-moments also learns the moments
+    "mpc-ilc",
+    "mpc-ilc-moments",
+    pytest.param("mpc-ilc-fixed", marks=pytest.mark.xfail(
+        strict=True, reason="with the fixed attitude limits of the hover thrust the learning "
+        "stays near 178 mm (3-D) every trial: a learned acceleration cannot turn the vehicle "
+        "faster than its saturated attitude loop"))])
 def test_mpc_ilc_converges_at_the_full_feasible_torque_disturbance(controller):
     trials = _fly("paper-full-torque.toml", controller, 5)
     rmse = np.array([t.rmse() for t in trials])
@@ -64,7 +63,7 @@ def test_mpc_ilc_converges_at_the_full_feasible_torque_disturbance(controller):
     assert np.all(rmse[4] <= 0.005), rmse[4]
 
 
-@pytest.mark.parametrize("controller", ["mpc-ilc", "mpc-ilc-dynamic", "mpc-ilc-moments"])
+@pytest.mark.parametrize("controller", ["mpc-ilc", "mpc-ilc-moments"])
 def test_mpc_ilc_reaches_1_mm_on_the_paper_preset(controller):
     trials = _fly("paper.toml", controller, 10)
     rmse = np.array([t.rmse() for t in trials])
