@@ -27,6 +27,13 @@ from quadilc.control.base import (
 )
 from quadilc.control.controllers import FeedbackController
 from quadilc.learning import inner_loop, rehearsal
+from quadilc.learning.clock import (
+    ClockSettings,
+    OffsetEstimate,
+    estimate_offset,
+    shifted,
+    shown_disturbance,
+)
 from quadilc.learning.drag import DragModelPlant, identify_with_drag
 from quadilc.learning.identification import IdentificationSettings, VehicleEstimate
 from quadilc.learning.laws import (
@@ -117,11 +124,15 @@ class LearningController:
         identification: identify the vehicle from each trial and linearize the learning's
             lifted model about it (:mod:`quadilc.learning.identification`); None: about
             the feedback's own model.
+        clock: align trials whose repeating disturbance runs on a clock offset from the
+            trial's (:mod:`quadilc.learning.clock`); None: the feedforward is read by the
+            trial's period index only.
     """
 
     def __init__(self, feedback: FeedbackController, law: LearningLaw, steps: int,
                  name: str = "ilc", safety: SafetySettings | None = None,
-                 identification: IdentificationSettings | None = None):
+                 identification: IdentificationSettings | None = None,
+                 clock: ClockSettings | None = ClockSettings()):
         self.feedback = feedback
         #: the vehicle model the controller was built with (the feedback's own model may be
         #: re-identified between trials: ``identification.feedback``)
@@ -147,7 +158,20 @@ class LearningController:
         self._fits: tuple[tuple[float, float], ...] = ()
         self._drift = 1.0
         self._feedforward_bound = self.safety.max_feedforward * _command_scale(feedback)
+        #: the learned feedforward (N, F) on the common clock (:mod:`quadilc.learning.clock`)
         self.feedforward = np.zeros((steps, self.feedforward_size))
+        self.clock = clock
+        #: what the trial being flown reads: the feedforward shifted by the trial's offset
+        self._readout = self.feedforward
+        #: the disturbance learned trials showed, aligned to the common clock (N, 6) N, the
+        #: trials averaged into it, the offsets (periods) of those trials, and the offset
+        #: the trial being flown is read with
+        self._profile: np.ndarray | None = None
+        self._profiled = 0
+        self._offsets: list[float] = []
+        self._shift = 0.0
+        #: the last trial's offset as estimated from the whole trial (None: not estimated)
+        self.offset_estimate: OffsetEstimate | None = None
         self.events: list[LearningEvent] = []
         self.last_record: TrialRecord | None = None  # what the last trial looked like
         self.memory = LawMemory()
@@ -173,12 +197,80 @@ class LearningController:
         self._cstates = np.zeros((n, self.feedback.new_state().shape[0]))
         self._commands = np.zeros((n, 4))
         self._seen = np.zeros(n, dtype=bool)
+        self._checkpoints: frozenset[int] = frozenset()
 
     # ---- the Controller contract
     def begin_trial(self) -> None:
         self.feedback.begin_trial()
         self._clock.begin()
         self._allocate()
+        # before the trial shows its offset, the mean of those estimated so far is the best
+        # guess (the common clock is the first trial's, itself offset)
+        self._shift = float(np.mean(self._offsets)) if self._offsets else 0.0
+        self._readout = (shifted(self.feedforward, self._shift) if self._shift
+                         else self.feedforward)
+        self._checkpoints = frozenset(self.checkpoints())
+
+    def checkpoints(self) -> tuple[int, ...]:
+        """The periods at which the trial being flown re-estimates its clock offset and
+        reads the feedforward shifted by it from then on (:meth:`checkpoint`); empty when
+        nothing is aligned (alignment off, no profile learned yet, an autopilot's
+        setpoints)."""
+        if self.clock is None or self._profile is None or self._setpoints():
+            return ()
+        every = max(1, int(round(self.clock.window / self.control_period)))
+        return tuple(range(every, self.steps, every))
+
+    def checkpoint(self, k: int, flight: CompiledFlight, feedforward: np.ndarray) -> None:
+        """After the first ``k`` periods of a compiled trial (``flight``): estimate the
+        trial's offset from them and write the feedforward read out from period ``k`` on
+        into ``feedforward`` (N, F), the array the compiled loop reads."""
+        self._states[:k] = flight.measurements[:k]
+        self._commands[:k] = flight.commands[:k]
+        self._realign(k)
+        feedforward[k:] = self._readout[k:]
+
+    def _realign(self, k: int) -> None:
+        """Re-estimate the offset from periods 0 .. k − 1 and read from period k on with it."""
+        est = self._offset_of(k)
+        if est.confident and est.shift != self._shift:
+            self._shift = est.shift
+            readout = self._readout.copy()  # the periods flown keep what they read
+            readout[k:] = shifted(self.feedforward, est.shift)[k:]
+            self._readout = readout
+
+    def _offset_of(self, k: int) -> OffsetEstimate:
+        """The offset shown by the first ``k`` periods against the learned profile."""
+        if self.clock is None or self._profile is None or k < 3:
+            return OffsetEstimate.none()
+        states = self._states[:k]
+        if not np.all(np.isfinite(states)):
+            return OffsetEstimate.none()
+        shown = shown_disturbance(states, self._commands[:k], self.feedback.model,
+                                  self.control_period)
+        lags = int(math.ceil(self.clock.max_offset / self.control_period))
+        return estimate_offset(shown, self._profile, lags, self.clock)
+
+    def _learn_clock(self, record: TrialRecord) -> float:
+        """The whole trial's offset (periods, 0 when none counts); the trial's disturbance,
+        aligned by it, averaged into the profile."""
+        if self.clock is None or self._setpoints() or record.steps < self.steps:
+            return 0.0
+        shown = shown_disturbance(record.states, record.commands, self.feedback.model,
+                                  self.control_period)
+        shown = np.vstack([shown, shown[-1:]])  # (N, 6): the last period repeats
+        if self._profile is None:  # the first trial learned sets the common clock
+            self._profile, self._profiled = shown, 1
+            self.offset_estimate = OffsetEstimate(0.0, True, 1.0, 0.0)
+            self._offsets.append(0.0)
+            return 0.0
+        lags = int(math.ceil(self.clock.max_offset / self.control_period))
+        est = self.offset_estimate = estimate_offset(shown, self._profile, lags, self.clock)
+        # the disturbance at the trial's period k is the profile's at k + shift
+        self._profiled += 1
+        self._profile += (shifted(shown, -est.shift) - self._profile) / self._profiled
+        self._offsets.append(est.shift)
+        return est.shift
 
     def compute(self, t: float, state: np.ndarray) -> np.ndarray:
         k = self._clock.period(t)
@@ -186,7 +278,9 @@ class LearningController:
         self._states[k] = meas
         self._cstates[k] = self.feedback.state
         self._seen[k] = True
-        u = self.feedback.compute_with_feedforward(t, meas, self.feedforward[k])
+        if k in self._checkpoints:
+            self._realign(k)
+        u = self.feedback.compute_with_feedforward(t, meas, self._readout[k])
         self._commands[k] = u
         return u
 
@@ -194,6 +288,9 @@ class LearningController:
         self._clock.end()
         self.feedback.end_trial()
         record = self._record()
+        self.offset_estimate = None
+        # the trial's offset from the whole trial, before anything is learned from it
+        shift = self._learn_clock(record) if record is not None else 0.0
         self.last_record = record
         trial = self._trial
         rolled_back = False
@@ -236,7 +333,7 @@ class LearningController:
                     self._best = (rmse, self.feedforward.copy())
                 step = LearningStep(trial, self._gain_scale, self._previous, self.memory,
                                     self.linearize)
-                update = self.law.update(self.feedforward[:flown], record, step)
+                update = self.law.update(self._readout[:flown], record, step)
                 lim = self._feedforward_bound
                 proposed = np.clip(update.feedforward, -lim, lim)
                 memory = update.memory
@@ -247,7 +344,13 @@ class LearningController:
                         fraction = self.repeatability.step_fraction
                     proposed, memory = self._rehearsed(record, proposed, memory, step,
                                                        fraction)
-                self.feedforward[:flown] = proposed
+                if shift or self._readout is not self.feedforward:
+                    # learned on the trial's clock, kept on the common one
+                    learned = self._readout.copy()
+                    learned[:flown] = proposed
+                    self.feedforward = shifted(learned, -shift)
+                else:
+                    self.feedforward[:flown] = proposed
                 self.memory = memory
                 self._follow_drift(trial)
                 if update.constraint_activity is not None:
@@ -275,7 +378,9 @@ class LearningController:
     # ---- the compiled loop
     def kernel_spec(self) -> KernelSpec:
         spec = self.feedback.kernel_spec()
-        return spec._replace(feedforward=self.feedforward)
+        # a copy when shifted: checkpoint() rewrites what is read from then on
+        return spec._replace(feedforward=self._readout.copy() if self._checkpoints
+                             else self._readout)
 
     def absorb(self, flight: CompiledFlight) -> None:
         k = flight.flags.shape[0]
@@ -515,6 +620,6 @@ class LearningController:
         rate[:n] = tables.velocity[:n] - states[:, 6:9]
         err[n], rate[n] = err[n - 1], rate[n - 1]
         return TrialRecord(states=states.copy(), controller_states=self._cstates[:n].copy(),
-                           feedforward=self.feedforward[:n].copy(), error=err, error_rate=rate,
+                           feedforward=self._readout[:n].copy(), error=err, error_rate=rate,
                            control_period=self.control_period,
                            commands=self._commands[:n].copy())

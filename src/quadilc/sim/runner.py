@@ -456,9 +456,7 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
     elif isinstance(controller, CompiledController):
         spec = controller.kernel_spec()
         log = prep.new_log(spec.state.shape[0])
-        code, k = loop.fly(0, prep.data, spec.bundle, spec.state,
-                           np.ascontiguousarray(spec.feedforward, dtype=float),
-                           prep.new_state(), log)
+        code, k = _fly_compiled(prep, controller, spec, log)
         flown = k + 1 if code != loop.GO else k
         controller.absorb(CompiledFlight(log.measurements[:flown],
                                          log.controller_states[:flown], log.flags[:flown],
@@ -468,6 +466,28 @@ def run_trial(scenario: Scenario, controller: Controller, trial: int = 0) -> Tri
         code, k = _fly_python(prep, controller, log)
     controller.end_trial()
     return trial_result(scenario, prep, log, code, k, trial, controller)
+
+
+def _fly_compiled(prep: PreparedTrial, controller: CompiledController, spec: Any,
+                  log: loop.TrialLog) -> tuple[int, int]:
+    """The whole trial in compiled code; paused at the controller's ``checkpoints()``
+    (if it has any) for its ``checkpoint(k, flight, feedforward)`` to rewrite the
+    feedforward read from period k on (a clock offset estimated from the trial so far,
+    :mod:`quadilc.learning.clock`)."""
+    ffs = np.ascontiguousarray(spec.feedforward, dtype=float)
+    st = prep.new_state()
+    stops = getattr(controller, "checkpoints", tuple)()
+    data, k0 = prep.data, 0
+    for stop in stops:  # the loop flies to the end of its sensor's schedule: cut it there
+        part = data._replace(sensor=data.sensor._replace(mode=data.sensor.mode[:stop]))
+        code, k = loop.fly(k0, part, spec.bundle, spec.state, ffs, st, log)
+        if code != loop.GO:
+            return code, k
+        controller.checkpoint(stop, CompiledFlight(  # type: ignore[attr-defined]
+            log.measurements[:stop], log.controller_states[:stop], log.flags[:stop],
+            log.inputs[:stop]), ffs)
+        k0 = stop
+    return loop.fly(k0, data, spec.bundle, spec.state, ffs, st, log)  # type: ignore[no-any-return]
 
 
 def _fly_python(prep: PreparedTrial, controller: Controller, log: loop.TrialLog
