@@ -11,8 +11,9 @@ matched against the profile learned so far, at every shift within a search range
 squares. Nothing here reads the simulator's offset.
 
 The estimate counts (:attr:`OffsetEstimate.confident`) only when a common clock is there to
-read: the profile explains at least half of the shown disturbance's variation at the best
-shift, the best shift lies inside the search range, and it differs from zero by more than
+read: at the best shift the profile misses the shown disturbance by at most half as much
+(squared) as the profile averaged over every shift searched does (the prediction with the
+offset unknown), the best shift lies inside the search range, and it differs from zero by more than
 ``t`` standard errors of the least-squares fit and by more than a tenth of a period.
 Otherwise it says "no shift" (0): no disturbance, a disturbance that does not repeat (a gust
 realization), or one that repeats on the trial's own clock.
@@ -42,14 +43,19 @@ class ClockSettings:
         max_offset: the largest offset searched, s (either sign); it must stay below half
             the disturbance's shortest repeating period, or a shift by a whole period looks
             alike.
-        window: a trial's offset is re-estimated from everything flown so far every
-            ``window`` s, and the feedforward read out shifted by it from then on, s.
+        first: the first estimate is made after ``first`` s of the trial, the next ones
+            after twice as long each time up to ``window``, then every ``window`` s; each
+            from everything flown so far, the feedforward read shifted by it from then on.
+            Early, because until the trial's offset is known the feedforward is read on
+            the wrong clock (and a late switch is a step in it), s.
+        window: the longest interval between estimates, s.
         significance: standard errors by which a shift must differ from zero to count.
-        explained: the share of the shown disturbance's variation the learned profile must
-            explain at the best shift (0 < explained < 1).
+        explained: the share of the miss of the profile averaged over all shifts that the
+            best shift must remove (0 < explained < 1).
     """
 
     max_offset: float = 0.1
+    first: float = 0.05
     window: float = 1.0
     significance: float = 3.0
     explained: float = 0.5
@@ -57,6 +63,7 @@ class ClockSettings:
     def __post_init__(self) -> None:
         positive("max_offset", self.max_offset)
         positive("window", self.window)
+        positive("first", self.first)
         positive("significance", self.significance)
         if not 0.0 < self.explained < 1.0:
             raise ValueError(f"explained: must be in (0, 1), got {self.explained!r}")
@@ -71,7 +78,7 @@ class OffsetEstimate:
             one: the disturbance at the trial's period k is the profile's at k + shift;
             0 unless ``confident``.
         confident: the tests of the module docstring passed.
-        explained: the share of the signal's variation the profile explained at the best
+        explained: the share of the miss of the shift-averaged profile removed at the best
             shift (0 when it could not be matched).
         standard_error: of the best shift, periods (inf when it could not be matched).
     """
@@ -93,8 +100,7 @@ def estimate_offset(signal: np.ndarray, profile: np.ndarray, max_shift: int,
 
     Args:
         signal: (K, C) what the trial showed over its first K periods (any units, the same
-            as ``profile``'s; each channel's mean over the window is removed: a constant is
-            no clock).
+            as ``profile``'s).
         profile: (N, C) the learned profile on the common clock, N ≥ K.
         max_shift: integer periods searched either side (≥ 1).
         settings: the tests' thresholds.
@@ -107,20 +113,29 @@ def estimate_offset(signal: np.ndarray, profile: np.ndarray, max_shift: int,
     if sig.ndim != 2 or prof.ndim != 2 or sig.shape[1] != prof.shape[1]:
         raise ValueError(f"signal: shape {sig.shape} does not match the profile's {prof.shape}")
     k_len, n_len = sig.shape[0], prof.shape[0]
-    lo, hi = max_shift, min(k_len, n_len - max_shift)
-    if max_shift < 1 or hi - lo < 4 * max_shift or not (np.all(np.isfinite(sig[lo:hi]))
-                                                       and np.all(np.isfinite(prof))):
+    hi = min(k_len, n_len)
+    if max_shift < 1 or hi < 3 or not (np.all(np.isfinite(sig[:hi]))
+                                       and np.all(np.isfinite(prof))):
         return OffsetEstimate.none()
-    s = sig[lo:hi] - sig[lo:hi].mean(axis=0)
-    total = float(np.sum(s * s))
-    if total <= 0.0:
-        return OffsetEstimate.none()
+    # the profile held at its ends beyond them (the first periods are matched at every shift)
+    prof = np.pad(prof, ((max_shift, max_shift), (0, 0)), mode="edge")
+    lo = 0
+    s = sig[:hi]
     lags = np.arange(-max_shift, max_shift + 1)
     r = np.empty(lags.size)
+    mean = np.zeros_like(s)
     for i, lag in enumerate(lags):
-        p = prof[lo + lag:hi + lag]
-        d = s - (p - p.mean(axis=0))
+        p = prof[max_shift + lag:max_shift + hi + lag]
+        mean += p
+        d = s - p
         r[i] = float(np.sum(d * d))
+    # what a clock must explain: the miss of the profile averaged over every shift searched
+    # (the prediction with the offset unknown); over a short window the level is most of
+    # what tells the phase, so it is matched too
+    base = s - mean / lags.size
+    total = float(np.sum(base * base))
+    if total <= 0.0:
+        return OffsetEstimate.none()
     best = int(np.argmin(r))
     explained = 1.0 - r[best] / total
     if best == 0 or best == lags.size - 1:  # at the edge: the offset may lie beyond
@@ -139,6 +154,18 @@ def estimate_offset(signal: np.ndarray, profile: np.ndarray, max_shift: int,
     confident = (explained >= settings.explained and abs(shift) > RESOLUTION
                  and abs(shift) > settings.significance * se)
     return OffsetEstimate(shift if confident else 0.0, confident, float(explained), se)
+
+
+def schedule(settings: ClockSettings, control_period: float, steps: int) -> tuple[int, ...]:
+    """The periods (ascending, within 1 .. steps − 1) after which a trial's offset is
+    re-estimated (:attr:`ClockSettings.first`)."""
+    every = max(1, int(round(settings.window / control_period)))
+    k = max(1, int(round(settings.first / control_period)))
+    out = []
+    while k < steps:
+        out.append(k)
+        k = min(2 * k, k + every)
+    return tuple(out)
 
 
 def shifted(series: np.ndarray, shift: float) -> np.ndarray:

@@ -31,6 +31,7 @@ from quadilc.learning.clock import (
     ClockSettings,
     OffsetEstimate,
     estimate_offset,
+    schedule,
     shifted,
     shown_disturbance,
 )
@@ -218,8 +219,7 @@ class LearningController:
         setpoints)."""
         if self.clock is None or self._profile is None or self._setpoints():
             return ()
-        every = max(1, int(round(self.clock.window / self.control_period)))
-        return tuple(range(every, self.steps, every))
+        return schedule(self.clock, self.control_period, self.steps)
 
     def checkpoint(self, k: int, flight: CompiledFlight, feedforward: np.ndarray) -> None:
         """After the first ``k`` periods of a compiled trial (``flight``): estimate the
