@@ -133,7 +133,7 @@ class LearningController:
     def __init__(self, feedback: FeedbackController, law: LearningLaw, steps: int,
                  name: str = "ilc", safety: SafetySettings | None = None,
                  identification: IdentificationSettings | None = None,
-                 clock: ClockSettings | None = ClockSettings()):
+                 clock: ClockSettings | None = None):
         self.feedback = feedback
         #: the vehicle model the controller was built with (the feedback's own model may be
         #: re-identified between trials: ``identification.feedback``)
