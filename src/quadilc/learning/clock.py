@@ -81,12 +81,14 @@ class OffsetEstimate:
         explained: the share of the miss of the shift-averaged profile removed at the best
             shift (0 when it could not be matched).
         standard_error: of the best shift, periods (inf when it could not be matched).
+        nuisance: the multiple of the nuisance fitted at the best integer shift (0 without).
     """
 
     shift: float
     confident: bool
     explained: float = 0.0
     standard_error: float = math.inf
+    nuisance: float = 0.0
 
     @staticmethod
     def none() -> OffsetEstimate:
@@ -95,7 +97,8 @@ class OffsetEstimate:
 
 
 def estimate_offset(signal: np.ndarray, profile: np.ndarray, max_shift: int,
-                    settings: ClockSettings) -> OffsetEstimate:
+                    settings: ClockSettings, nuisance: np.ndarray | None = None
+                    ) -> OffsetEstimate:
     """The shift (periods) at which ``profile`` best matches ``signal``.
 
     Args:
@@ -104,6 +107,9 @@ def estimate_offset(signal: np.ndarray, profile: np.ndarray, max_shift: int,
         profile: (N, C) the learned profile on the common clock, N ≥ K.
         max_shift: integer periods searched either side (≥ 1).
         settings: the tests' thresholds.
+        nuisance: (K, C) a direction the signal may hold an unknown multiple of besides
+            the profile (the rotors' wrench, for a thrust that drifts): fitted out at every
+            shift by least squares; None: none.
 
     Minimizes r(l) = Σ_k ‖s_k − p_{k+l}‖² over the integer shifts |l| ≤ max_shift (the
     same k for every l), then refines by the parabola through the best and its neighbours.
@@ -121,19 +127,29 @@ def estimate_offset(signal: np.ndarray, profile: np.ndarray, max_shift: int,
     prof = np.pad(prof, ((max_shift, max_shift), (0, 0)), mode="edge")
     lo = 0
     s = sig[:hi]
+    w = None if nuisance is None else np.asarray(nuisance, dtype=float)[:hi]
+    ww = 0.0 if w is None else float(np.sum(w * w))
+
+    def miss(d: np.ndarray) -> tuple[float, float]:
+        """Σ‖d − θ w‖² at the least-squares θ, and θ."""
+        dd = float(np.sum(d * d))
+        if w is None or not ww > 0.0:
+            return dd, 0.0
+        theta = float(np.sum(d * w)) / ww
+        return max(dd - theta * theta * ww, 0.0), theta
+
     lags = np.arange(-max_shift, max_shift + 1)
     r = np.empty(lags.size)
+    scales = np.empty(lags.size)
     mean = np.zeros_like(s)
     for i, lag in enumerate(lags):
         p = prof[max_shift + lag:max_shift + hi + lag]
         mean += p
-        d = s - p
-        r[i] = float(np.sum(d * d))
+        r[i], scales[i] = miss(s - p)
     # what a clock must explain: the miss of the profile averaged over every shift searched
     # (the prediction with the offset unknown); over a short window the level is most of
     # what tells the phase, so it is matched too
-    base = s - mean / lags.size
-    total = float(np.sum(base * base))
+    total = miss(s - mean / lags.size)[0]
     if total <= 0.0:
         return OffsetEstimate.none()
     best = int(np.argmin(r))
@@ -153,7 +169,8 @@ def estimate_offset(signal: np.ndarray, profile: np.ndarray, max_shift: int,
     se = math.sqrt(2.0 * sigma2 / curvature)
     confident = (explained >= settings.explained and abs(shift) > RESOLUTION
                  and abs(shift) > settings.significance * se)
-    return OffsetEstimate(shift if confident else 0.0, confident, float(explained), se)
+    return OffsetEstimate(shift if confident else 0.0, confident, float(explained), se,
+                          float(scales[best]))
 
 
 def schedule(settings: ClockSettings, control_period: float, steps: int) -> tuple[int, ...]:
@@ -179,12 +196,20 @@ def shifted(series: np.ndarray, shift: float) -> np.ndarray:
 
 
 def shown_disturbance(states: np.ndarray, commands: np.ndarray, params: QuadrotorParams,
-                      control_period: float) -> np.ndarray:
-    """The disturbance the measured motion shows, (K − 1, 6), in N: forces, and moments
-    divided by the arm length (the rotor force that would produce them), so that the
-    channels weigh alike in :func:`estimate_offset`. The paper model's inversion
-    (:func:`~quadilc.learning.rehearsal.disturbance_estimate`) of ``states`` (K, 12) and the
-    paper inputs ``commands`` (K, 4) of K periods; its last row (a repeat) is dropped."""
+                      control_period: float) -> tuple[np.ndarray, np.ndarray]:
+    """The disturbance the measured motion shows and the rotors' own wrench, each
+    (K − 1, 6), in N: forces, and moments divided by the arm length (the rotor force that
+    would produce them), so that the channels weigh alike in :func:`estimate_offset`.
+
+    The paper model's inversion (:func:`~quadilc.learning.rehearsal.disturbance_estimate`)
+    of ``states`` (K, 12) and the paper inputs ``commands`` (K, 4) of K periods, its last
+    row (a repeat) dropped. A vehicle whose thrust is not the model's (a sagging battery)
+    shows, besides the disturbance, that fraction of the rotors' wrench: the second array,
+    the nuisance :func:`estimate_offset` fits out.
+    """
     d = disturbance_estimate(states, commands, params, control_period)[:-1]
+    wrench = d - disturbance_estimate(states, np.zeros_like(commands), params,
+                                      control_period)[:-1]
     d[:, 3:] /= params.arm_length
-    return d
+    wrench[:, 3:] /= params.arm_length
+    return d, wrench

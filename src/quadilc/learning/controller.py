@@ -246,28 +246,32 @@ class LearningController:
         states = self._states[:k]
         if not np.all(np.isfinite(states)):
             return OffsetEstimate.none()
-        shown = shown_disturbance(states, self._commands[:k], self.feedback.model,
-                                  self.control_period)
+        shown, wrench = shown_disturbance(states, self._commands[:k], self.feedback.model,
+                                          self.control_period)
         lags = int(math.ceil(self.clock.max_offset / self.control_period))
-        return estimate_offset(shown, self._profile, lags, self.clock)
+        return estimate_offset(shown, self._profile, lags, self.clock, wrench)
 
     def _learn_clock(self, record: TrialRecord) -> float:
         """The whole trial's offset (periods, 0 when none counts); the trial's disturbance,
         aligned by it, averaged into the profile."""
         if self.clock is None or self._setpoints() or record.steps < self.steps:
             return 0.0
-        shown = shown_disturbance(record.states, record.commands, self.feedback.model,
-                                  self.control_period)
+        shown, wrench = shown_disturbance(record.states, record.commands, self.feedback.model,
+                                          self.control_period)
         shown = np.vstack([shown, shown[-1:]])  # (N, 6): the last period repeats
+        wrench = np.vstack([wrench, wrench[-1:]])
         if self._profile is None:  # the first trial learned sets the common clock
             self._profile, self._profiled = shown, 1
             self.offset_estimate = OffsetEstimate(0.0, True, 1.0, 0.0)
             self._offsets.append(0.0)
             return 0.0
         lags = int(math.ceil(self.clock.max_offset / self.control_period))
-        est = self.offset_estimate = estimate_offset(shown, self._profile, lags, self.clock)
-        # the disturbance at the trial's period k is the profile's at k + shift
+        est = self.offset_estimate = estimate_offset(shown, self._profile, lags, self.clock,
+                                                     wrench)
+        # the disturbance at the trial's period k is the profile's at k + shift; what the
+        # thrust's drift showed is not the disturbance
         self._profiled += 1
+        shown = shown - est.nuisance * wrench
         self._profile += (shifted(shown, -est.shift) - self._profile) / self._profiled
         self._offsets.append(est.shift)
         return est.shift
