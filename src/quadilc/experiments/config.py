@@ -35,6 +35,7 @@ from quadilc.disturbances import (
 )
 from quadilc.disturbances.registry import DISTURBANCES
 from quadilc.experiments.registry import CONTROLLERS, LEARNING, make_controller
+from quadilc.learning.clock import ClockSettings
 from quadilc.learning.controller import LearningController
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference, make_reference
@@ -53,7 +54,7 @@ class ConfigError(ValueError):
 SCHEMA: dict[str, set[str]] = {
     "": {"name", "description", "vehicle", "model", "reference", "disturbance", "noise",
          "grid", "experiment", "bounds", "faults", "limits", "autopilot", "latency",
-         "estimator", "variation"},
+         "estimator", "variation", "clock"},
     "vehicle": {"preset", "thrust_to_weight", "motor_time_constant", "mass", "arm_length", "Ix",
                 "Iy", "Iz", "gravity", "yaw_moment_coefficient", "plant", "layout",
                 "aerodynamics", "rotor_speed_max", "drag_scale"},
@@ -109,12 +110,17 @@ class ExperimentConfig:
     limits: Limits = field(default_factory=Limits)
     output: str = "moments"  # what the controllers command (the autopilot's setpoints)
     drag: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the model's linear drag, 1/s
+    #: learning controllers align trials on the disturbance's clock (learning/clock.py)
+    clock: ClockSettings | None = None
 
     def controller(self, name: str) -> FeedbackController | LearningController:
         """A fresh controller ``name`` for this experiment's flight."""
         grid = self.scenario.grid
-        return make_controller(name, self.scenario.reference, self.model, grid.control_period,
-                               grid.duration, self.output, self.drag)
+        ctl = make_controller(name, self.scenario.reference, self.model, grid.control_period,
+                              grid.duration, self.output, self.drag)
+        if isinstance(ctl, LearningController) and self.clock is not None:
+            ctl.clock = self.clock
+        return ctl
 
 
 def _check_keys(table: dict[str, Any], section: str) -> None:
@@ -434,6 +440,7 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
     latency = _settings(raw, "latency", Latency, _derive_seed(seed, 101))
     estimator = _settings(raw, "estimator", StateEstimator, _derive_seed(seed, 102))
     variation = _settings(raw, "variation", TrialVariation, _derive_seed(seed, 103))
+    clock = _settings(raw, "clock", ClockSettings)
     try:
         scenario = Scenario(
             params=plant, reference=reference, disturbance=disturbance, grid=grid,
@@ -454,7 +461,7 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
             raise ConfigError(f"{field_name}: controller {c!r} cannot fly this ({exc})") from None
     return ExperimentConfig(name=str(raw.get("name", name)), scenario=scenario, model=model,
                             controllers=tuple(controllers), trials=trials, seed=seed, raw=raw,
-                            limits=limits, output=output, drag=drag)
+                            limits=limits, output=output, drag=drag, clock=clock)
 
 
 def _grid(grid_t: dict[str, Any], limits: Limits, trials: int,

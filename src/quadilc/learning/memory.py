@@ -4,7 +4,8 @@ The file (NumPy ``.npz``) holds everything that crosses trials (the learned feed
 the trial the safety monitor compares with and its feedforward, the monitor's gain scale,
 the trial count, the last record a law compares with, the law's own memory: its lifted
 model, a cross-trial filter's estimate and a trust-region step's state; the vehicle
-identified last and the drift the feedback follows; the error the last step predicted
+identified last and the drift the feedback follows; the disturbance profile that defines
+the common clock and the offsets of the trials learned on it; the error the last step predicted
 for the next trial, which splits it into what repeats and what does not, and the RMSE of a
 trial a rollback rejected) and its provenance: the quadilc
 version, the controller and law, the reference, control period and trial length, the
@@ -83,6 +84,10 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
     # the drift the feedback follows (its factor on the mass, the last fitted masses)
     fits = np.array(getattr(ctl, "_fits", ()), dtype=float).reshape(-1)
     arrays["drift"] = np.array([getattr(ctl, "_drift", 1.0), *fits])
+    profile = getattr(ctl, "_profile", None)
+    if profile is not None:  # the disturbance's common clock (learning/clock.py)
+        arrays["clock_profile"] = profile
+        arrays["clock_offsets"] = np.array([ctl._profiled, *ctl._offsets], dtype=float)
     if ctl._expected is not None:  # the error the last step predicted for the next trial
         arrays["expected_error"] = ctl._expected
     if ctl._best is not None:
@@ -150,6 +155,11 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
         ctl._drift = float(data["drift"][0])
         fits = [float(v) for v in data["drift"][1:]]
         ctl._fits = tuple(zip(fits[::2], fits[1::2], strict=True))
+    ctl._profile, ctl._profiled, ctl._offsets = None, 0, []
+    if "clock_profile" in data:
+        ctl._profile = np.array(data["clock_profile"], dtype=float)
+        ctl._profiled = int(data["clock_offsets"][0])
+        ctl._offsets = [float(v) for v in data["clock_offsets"][1:]]
     ctl._gain_scale = float(data["scalars"][0])
     ctl._trial = int(data["scalars"][1])
     ctl._retried = bool(data["retried"]) if "retried" in data else False
