@@ -349,10 +349,13 @@ class LearningController:
                     proposed, memory = self._rehearsed(record, proposed, memory, step,
                                                        fraction)
                 if shift or self._readout is not self.feedforward:
-                    # learned on the trial's clock, kept on the common one
-                    learned = self._readout.copy()
-                    learned[:flown] = proposed
-                    self.feedforward = shifted(learned, -shift)
+                    # learned on the trial's clock, kept on the common one: only the step
+                    # is moved there (the memory read and written back through two
+                    # interpolations every trial would be low-passed trial after trial)
+                    change = np.zeros_like(self.feedforward)
+                    change[:flown] = proposed - self._readout[:flown]
+                    self.feedforward = np.clip(self.feedforward + shifted(change, -shift),
+                                               -lim, lim)
                 else:
                     self.feedforward[:flown] = proposed
                 self.memory = memory
