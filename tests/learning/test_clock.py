@@ -125,3 +125,49 @@ def test_the_controller_reads_the_offset_from_the_flight_not_the_simulator():
     # where nothing varies there is no shift
     still = _flights(Scenario(**{**base.__dict__, "disturbance": _Late(offsets[:1] * 3)}), 3)
     assert all(e.shift == 0.0 for _, e in still[1:])
+
+
+class _Kept:
+    """A law that keeps the feedforward (a frozen learned one)."""
+
+    name = "kept"
+
+    def update(self, ff, record, step):
+        from quadilc.learning.laws import LawUpdate
+
+        return LawUpdate(ff.copy(), step.memory)
+
+
+def test_a_learned_feedforward_flown_on_another_clock_does_better_aligned(tmp_path):
+    import copy
+
+    # learned on trials whose disturbance clock moves, then flown once more far from them
+    offsets = (0.0, 0.03, -0.02, 0.01, 0.07)
+    sc = Scenario(params=QuadrotorParams.paper(), reference=Circle(),
+                  grid=TimeGrid(4.0, 0.01, 10), initial="trim", disturbance=_Late(offsets))
+    ctl = make_controller("mpc-ilc", Circle(), QuadrotorParams.paper(), duration=4.0)
+    ctl.clock = ClockSettings()
+    for j in range(4):
+        run_trial(sc, ctl, trial=j)
+    path = ctl.save(tmp_path / "memory.npz")
+    rmse = {}
+    for aligned in (True, False):
+        flown = copy.deepcopy(ctl)
+        flown.law = _Kept()
+        if not aligned:
+            flown.clock, flown._offsets = None, []
+        rmse[aligned] = run_trial(sc, flown, trial=4).rmse_3d()
+    assert rmse[True] < rmse[False], rmse
+    # the common clock persists with the memory
+    again = make_controller("mpc-ilc", Circle(), QuadrotorParams.paper(), duration=4.0)
+    again.load(path)
+    np.testing.assert_array_equal(again._profile, ctl._profile)
+    assert again._offsets == ctl._offsets
+
+
+def test_a_config_names_a_bad_clock_field():
+    from quadilc.experiments.config import ConfigError, parse_config
+
+    raw = {"reference": {"type": "circle"}, "clock": {"max_offset": -1.0}}
+    with pytest.raises(ConfigError, match="clock.max_offset"):
+        parse_config(raw)
