@@ -151,13 +151,15 @@ def test_a_learned_feedforward_flown_on_another_clock_does_better_aligned(tmp_pa
         run_trial(sc, ctl, trial=j)
     path = ctl.save(tmp_path / "memory.npz")
     rmse = {}
-    for aligned in (True, False):
+    for how in ("online", "prior", "none"):
         flown = copy.deepcopy(ctl)
         flown.law = _Kept()
-        if not aligned:
+        if how == "prior":  # read at the mean of the offsets so far, never re-estimated
+            flown.clock = ClockSettings(first=10.0, window=10.0)
+        if how == "none":
             flown.clock, flown._offsets = None, []
-        rmse[aligned] = run_trial(sc, flown, trial=4).rmse_3d()
-    assert rmse[True] < rmse[False], rmse
+        rmse[how] = run_trial(sc, flown, trial=4).rmse_3d()
+    assert rmse["online"] < rmse["prior"] < rmse["none"], rmse
     # the common clock persists with the memory
     again = make_controller("mpc-ilc", Circle(), QuadrotorParams.paper(), duration=4.0)
     again.load(path)
