@@ -125,7 +125,6 @@ def estimate_offset(signal: np.ndarray, profile: np.ndarray, max_shift: int,
         return OffsetEstimate.none()
     # the profile held at its ends beyond them (the first periods are matched at every shift)
     prof = np.pad(prof, ((max_shift, max_shift), (0, 0)), mode="edge")
-    lo = 0
     s = sig[:hi]
     w = None if nuisance is None else np.asarray(nuisance, dtype=float)[:hi]
     ww = 0.0 if w is None else float(np.sum(w * w))

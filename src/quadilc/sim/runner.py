@@ -476,7 +476,7 @@ def _fly_compiled(prep: PreparedTrial, controller: CompiledController, spec: Any
     :mod:`quadilc.learning.clock`)."""
     ffs = np.ascontiguousarray(spec.feedforward, dtype=float)
     st = prep.new_state()
-    stops = getattr(controller, "checkpoints", tuple)()
+    stops: tuple[int, ...] = getattr(controller, "checkpoints", tuple)()
     data, k0 = prep.data, 0
     for stop in stops:  # the loop flies to the end of its sensor's schedule: cut it there
         part = data._replace(sensor=data.sensor._replace(mode=data.sensor.mode[:stop]))
