@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, filtfilt
 
 from quadilc._validate import positive, positive_int
 
@@ -29,6 +28,10 @@ class QFilter:
 
     def apply(self, signal: np.ndarray, sample_period: float) -> np.ndarray:
         """Filter ``signal`` (N, channels) sampled every ``sample_period`` s."""
+        # scipy.signal (with scipy.stats) costs about a second to import: every CLI command
+        # imports this module, few filter
+        from scipy.signal import butter, filtfilt
+
         nyquist = 0.5 / sample_period
         if self.cutoff >= nyquist:
             return signal.copy()
