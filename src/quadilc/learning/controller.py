@@ -325,9 +325,10 @@ class LearningController:
                                             motor_time_constant=0.0))
                 plant = DragModelPlant(paper, found.drag) if np.any(found.drag) else paper
         elif mode:
-            a, c = inner_loop.identify(record.states, record.commands, mode,
-                                       self.control_period)
             model = replace(self.feedback.model, motor_time_constant=0.0)
+            # the loop is fitted through the rotors' limits of the learner's vehicle model
+            a, c = inner_loop.identify(record.states, record.commands, mode,
+                                       self.control_period, paper_plant(model))
             # the vehicle's drag, as flown, is part of the loop the learning steps through
             drag = inner_loop.identify_drag(record.states, record.commands, model.mass,
                                             model.gravity, self.control_period)

@@ -37,6 +37,7 @@ from quadilc._dispatch import implements
 from quadilc.control.cascade import OUTPUT_ATTITUDE
 from quadilc.learning.drag import add_body_drag
 from quadilc.plant.dynamics import PaperPlant
+from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
 from quadilc.plant.integrators import STATE_SIZES, plant_observe, plant_period, plant_reset
 from quadilc.plant.rotations import body_rates, euler_rates, rotation_zyx, rotations_zyx
 
@@ -52,6 +53,9 @@ class InnerLoopModel(NamedTuple):
             setpoints), 1/s.
         drag: (3,) body-frame linear drag per unit mass (d_x, d_y, d_z), 1/s, identified by
             :func:`identify_drag` (``a_drag = −R diag(d) Rᵀ v``; zeros: none).
+        rotor_limits: attitude setpoints: the loop's demanded angular acceleration acts
+            through the rotors, each clipped to its thrust range (:func:`applied_through_rotors`),
+            and the collective thrust is what the clipped rotors give.
     """
 
     plant: PaperPlant
@@ -59,17 +63,19 @@ class InnerLoopModel(NamedTuple):
     angle_gain: np.ndarray
     rate_gain: np.ndarray
     drag: np.ndarray = np.zeros(3)
+    rotor_limits: bool = True
 
 
 STATE_SIZES[InnerLoopModel] = (12, 4)
 
 
-def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period: float
-             ) -> tuple[np.ndarray, np.ndarray]:
+def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period: float,
+             plant: PaperPlant | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares ``(a, c)`` per axis (3,) each from measured ``states`` (N, 12) and the
     ``commands`` (N, 4) the controller issued (setpoints in columns 1..3).
 
-    Attitude setpoints: per body axis, ``ω̇ = −a e_R − c ω`` (the module docstring); rate
+    Attitude setpoints: per body axis, ``ω̇ = −a e_R − c ω`` (the module docstring), through
+    the rotors' limits of ``plant`` (the learner's model of the vehicle) when given; rate
     setpoints: per Euler axis, ``η̈ = c (η̇_sp − η̇)``."""
     t = control_period
     if mode == OUTPUT_ATTITUDE:
@@ -80,13 +86,70 @@ def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period
         acc = (w[1:] - w[:-1]) / t
         sp = commands[:-1, 1:4]
         err = 0.5 * (attitude_errors(states[:-1, 3:6], sp) + attitude_errors(states[1:, 3:6], sp))
-        a, c = _fit_per_axis(np.stack([-err, -0.5 * (w[:-1] + w[1:])], axis=2), acc)
+        w_mid = 0.5 * (w[:-1] + w[1:])
+        a, c = _fit_per_axis(np.stack([-err, -w_mid], axis=2), acc)
+        if plant is not None:
+            a, c = _fit_through_rotors(plant, (a, c), commands[:-1, 0], (err, w_mid), acc)
         return a, c
     rate = states[:, 9:12]
     acc = (rate[1:] - rate[:-1]) / t
     sp = _euler_rate_setpoints(states[:-1], commands[:-1])
     c = _fit_per_axis((sp - rate[:-1])[:, :, None], acc)[0]
     return np.zeros(3), c
+
+
+def applied_through_rotors(plant: PaperPlant, thrust: np.ndarray, demand: np.ndarray,
+                           rates: np.ndarray) -> np.ndarray:
+    """The body angular accelerations (N, 3), rad/s², the rotors give when an autopilot asks
+    for collective ``thrust`` (N,) N and angular accelerations ``demand`` (N, 3) at body
+    ``rates`` (N, 3) rad/s: the moments ``J ω̇ + ω × J ω`` allocated to the four rotors,
+    each clipped to ``[min_rotor_thrust, max_rotor_thrust]`` (the model kernel's rule)."""
+    p = plant
+    j = np.array([p.Ix, p.Iy, p.Iz])
+    gyro = np.cross(rates, rates * j)
+    m = demand * j + gyro
+    u2, u3, yaw = m[:, 0] / p.arm_length, m[:, 1] / p.arm_length, m[:, 2] / (
+        4.0 * p.yaw_moment_coefficient)
+    q = 0.25 * thrust
+    f = np.clip(np.stack([q - 0.5 * u3 - yaw, q - 0.5 * u2 + yaw, q + 0.5 * u3 - yaw,
+                          q + 0.5 * u2 + yaw], axis=1), p.min_rotor_thrust, p.max_rotor_thrust)
+    given = np.stack([p.arm_length * (f[:, 3] - f[:, 1]), p.arm_length * (f[:, 2] - f[:, 0]),
+                      p.yaw_moment_coefficient * (f[:, 1] + f[:, 3] - f[:, 0] - f[:, 2])],
+                     axis=1)
+    return (given - gyro) / j
+
+
+def _fit_through_rotors(plant: PaperPlant, start: tuple[np.ndarray, np.ndarray],
+                        thrust: np.ndarray, regressors: tuple[np.ndarray, np.ndarray],
+                        acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(a, c)`` (3,) each minimizing the squared miss of the measured ``acc`` (N, 3) by
+    the law's demand ``−a e − c ω`` (``regressors`` = (e, ω), (N, 3) each) after the rotors'
+    limits (:func:`applied_through_rotors`), from the unclipped fit ``start``.
+
+    Where the law asks for more than the rotors give (a stiff autopilot on a vehicle of
+    little angular authority: RotorPy's 310 1/s² on the paper vehicle clips rotors whenever
+    the attitude is off by a few degrees), the unclipped fit reads the shortfall as a lower
+    gain and the model then under-responds wherever the rotors are not clipped."""
+    from scipy.optimize import least_squares
+
+    err, w = regressors
+    good = (np.all(np.isfinite(err), axis=1) & np.all(np.isfinite(w), axis=1)
+            & np.all(np.isfinite(acc), axis=1) & np.isfinite(thrust))
+    if np.count_nonzero(good) < 10:
+        return start
+    err, w, acc, thrust = err[good], w[good], acc[good], thrust[good]
+    scale = np.maximum(np.concatenate(start), 1e-3)
+
+    def miss(theta: np.ndarray) -> np.ndarray:
+        g = theta * scale
+        return (applied_through_rotors(plant, thrust, -g[:3] * err - g[3:] * w, w)
+                - acc).ravel()
+
+    found = least_squares(miss, np.ones(6), bounds=(0.0, np.inf), diff_step=1e-4)
+    if not (found.success and np.all(np.isfinite(found.x))):
+        return start
+    g = found.x * scale
+    return g[:3], g[3:]
 
 
 def _fit_per_axis(regressors: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -168,8 +231,32 @@ def _euler_rate_setpoints(states: np.ndarray, commands: np.ndarray) -> np.ndarra
 
 
 @numba.njit(cache=True, inline="always")
-def _attitude_acceleration(m, x, u, out):  # type: ignore[no-untyped-def]
-    """Euler-angle accelerations into ``out[9:12]`` of ``ω̇ = −a e_R − c ω`` (body axes)."""
+def _through_rotors(p, thrust, wd, w, ceiling):  # type: ignore[no-untyped-def]
+    """The collective thrust (N) the rotors give, and the body angular acceleration ``wd``
+    (3,) rad/s² they give in place of the demanded one (overwritten), when the autopilot
+    asks for ``thrust`` and ``wd`` at body rates ``w``: moments ``J ω̇ + ω × J ω`` allocated
+    to the four rotors and each clipped to ``[min_rotor_thrust, ceiling]`` (what RotorPy's
+    autopilot does, and any mixer without a priority scheme)."""
+    jx, jy, jz = p.Ix, p.Iy, p.Iz
+    gx = (jz - jy) * w[1] * w[2]  # (ω × J ω), the gyroscopic moment the law cancels
+    gy = (jx - jz) * w[0] * w[2]
+    gz = (jy - jx) * w[0] * w[1]
+    f = np.empty(4)
+    forces_from_input(thrust, (jx * wd[0] + gx) / p.arm_length,
+                      (jy * wd[1] + gy) / p.arm_length, jz * wd[2] + gz,
+                      p.yaw_moment_coefficient, f)
+    clip_rotor_forces(f, p.min_rotor_thrust, ceiling)
+    k = p.yaw_moment_coefficient
+    wd[0] = (p.arm_length * (f[3] - f[1]) - gx) / jx
+    wd[1] = (p.arm_length * (f[2] - f[0]) - gy) / jy
+    wd[2] = (k * (f[1] + f[3] - f[0] - f[2]) - gz) / jz
+    return f[0] + f[1] + f[2] + f[3]
+
+
+@numba.njit(cache=True, inline="always")
+def _attitude_acceleration(m, x, u, ceiling, out):  # type: ignore[no-untyped-def]
+    """Euler-angle accelerations into ``out[9:12]`` of ``ω̇ = −a e_R − c ω`` (body axes),
+    through the rotors' limits when ``m.rotor_limits``; the collective thrust applied, N."""
     phi, theta = x[3], x[4]
     r = np.empty((3, 3))
     rd = np.empty((3, 3))
@@ -192,30 +279,34 @@ def _attitude_acceleration(m, x, u, out):  # type: ignore[no-untyped-def]
     wd = np.empty(3)
     for i in range(3):
         wd[i] = -m.angle_gain[i] * err[i] - m.rate_gain[i] * w[i]
+    thrust = u[0]
+    if m.rotor_limits:
+        thrust = _through_rotors(m.plant, u[0], wd, w, ceiling)
     euler_rates(phi, theta, wd[0] - h0, wd[1] - h1, wd[2] - h2, out[9:12])
+    return thrust
 
 
 @numba.njit(cache=True, inline="always")
-def _derivative(m, x, u, out):  # type: ignore[no-untyped-def]
+def _derivative(m, x, u, ceiling, out):  # type: ignore[no-untyped-def]
     p = m.plant
     phi, theta, psi = x[3], x[4], x[5]
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
     u1 = u[0]
+    if m.mode == OUTPUT_ATTITUDE:
+        u1 = _attitude_acceleration(m, x, u, ceiling, out)
+    else:
+        sp = np.empty(3)
+        euler_rates(phi, theta, u[1], u[2], u[3], sp)
+        for i in range(3):
+            out[9 + i] = m.rate_gain[i] * (sp[i] - x[9 + i])
     for i in range(6):
         out[i] = x[6 + i]
     out[6] = (cphi * sth * cpsi + sphi * spsi) * u1 / p.mass
     out[7] = (cphi * sth * spsi - sphi * cpsi) * u1 / p.mass
     out[8] = cphi * cth * u1 / p.mass - p.gravity
     add_body_drag(m.drag, x, out)
-    if m.mode == OUTPUT_ATTITUDE:
-        _attitude_acceleration(m, x, u, out)
-        return
-    sp = np.empty(3)
-    euler_rates(phi, theta, u[1], u[2], u[3], sp)
-    for i in range(3):
-        out[9 + i] = m.rate_gain[i] * (sp[i] - x[9 + i])
 
 
 @implements(plant_period, InnerLoopModel)
@@ -230,16 +321,16 @@ def _inner_period(m, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency)
     k4 = np.empty(12)
     xs = np.empty(12)
     for _ in range(n_sub):
-        _derivative(m, x, u, k1)
+        _derivative(m, x, u, ceiling, k1)
         for i in range(12):
             xs[i] = x[i] + 0.5 * dt * k1[i]
-        _derivative(m, xs, u, k2)
+        _derivative(m, xs, u, ceiling, k2)
         for i in range(12):
             xs[i] = x[i] + 0.5 * dt * k2[i]
-        _derivative(m, xs, u, k3)
+        _derivative(m, xs, u, ceiling, k3)
         for i in range(12):
             xs[i] = x[i] + dt * k3[i]
-        _derivative(m, xs, u, k4)
+        _derivative(m, xs, u, ceiling, k4)
         for i in range(12):
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return u
