@@ -326,13 +326,11 @@ class LearningController:
                 plant = DragModelPlant(paper, found.drag) if np.any(found.drag) else paper
         elif mode:
             model = replace(self.feedback.model, motor_time_constant=0.0)
-            # the loop is fitted through the rotors' limits of the learner's vehicle model
-            a, c = inner_loop.identify(record.states, record.commands, mode,
-                                       self.control_period, paper_plant(model))
             # the vehicle's drag, as flown, is part of the loop the learning steps through
             drag = inner_loop.identify_drag(record.states, record.commands, model.mass,
                                             model.gravity, self.control_period)
-            plant = inner_loop.InnerLoopModel(paper_plant(model), mode, a, c, drag)
+            plant = inner_loop.identify_model(record.states, record.commands, mode,
+                                              self.control_period, paper_plant(model), drag)
         return linearize_closed_loop(self.feedback, record.states, record.controller_states,
                                      record.feedforward, plant=plant)
 

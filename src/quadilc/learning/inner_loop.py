@@ -63,39 +63,78 @@ class InnerLoopModel(NamedTuple):
     angle_gain: np.ndarray
     rate_gain: np.ndarray
     drag: np.ndarray = np.zeros(3)
-    rotor_limits: bool = True
+    rotor_limits: bool = False
 
 
 STATE_SIZES[InnerLoopModel] = (12, 4)
 
 
-def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period: float,
-             plant: PaperPlant | None = None) -> tuple[np.ndarray, np.ndarray]:
+def identify(states: np.ndarray, commands: np.ndarray, mode: int, control_period: float
+             ) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares ``(a, c)`` per axis (3,) each from measured ``states`` (N, 12) and the
-    ``commands`` (N, 4) the controller issued (setpoints in columns 1..3).
+    ``commands`` (N, 4) the controller issued (setpoints in columns 1..3), the loop taken
+    as unclipped.
 
-    Attitude setpoints: per body axis, ``ω̇ = −a e_R − c ω`` (the module docstring), through
-    the rotors' limits of ``plant`` (the learner's model of the vehicle) when given; rate
+    Attitude setpoints: per body axis, ``ω̇ = −a e_R − c ω`` (the module docstring); rate
     setpoints: per Euler axis, ``η̈ = c (η̇_sp − η̇)``."""
     t = control_period
     if mode == OUTPUT_ATTITUDE:
-        # the law is linear in (e_R, ω): the mean of ω̇ over a period is the law at their
-        # means, taken as the mean of the ends (the setpoint held); regressors at the
-        # period's start instead read RotorPy's 310 1/s² as 232 on a synthetic flight
-        w = body_rates_of(states)
-        acc = (w[1:] - w[:-1]) / t
-        sp = commands[:-1, 1:4]
-        err = 0.5 * (attitude_errors(states[:-1, 3:6], sp) + attitude_errors(states[1:, 3:6], sp))
-        w_mid = 0.5 * (w[:-1] + w[1:])
+        err, w_mid, acc = _attitude_samples(states, commands, t)
         a, c = _fit_per_axis(np.stack([-err, -w_mid], axis=2), acc)
-        if plant is not None:
-            a, c = _fit_through_rotors(plant, (a, c), commands[:-1, 0], (err, w_mid), acc)
         return a, c
     rate = states[:, 9:12]
     acc = (rate[1:] - rate[:-1]) / t
     sp = _euler_rate_setpoints(states[:-1], commands[:-1])
     c = _fit_per_axis((sp - rate[:-1])[:, :, None], acc)[0]
     return np.zeros(3), c
+
+
+def identify_model(states: np.ndarray, commands: np.ndarray, mode: int,
+                   control_period: float, plant: PaperPlant,
+                   drag: np.ndarray | None = None) -> InnerLoopModel:
+    """The model plant of the inner loop flown in ``states`` (N, 12) with ``commands``
+    (N, 4): :func:`identify`'s fit on ``plant`` (the learner's model of the vehicle, its
+    rotor limits), with ``drag`` (3,) 1/s (None: none).
+
+    Attitude setpoints are also fitted through the rotors' limits
+    (:func:`applied_through_rotors`); that model is kept when it explains the measured
+    angular accelerations better than the unclipped one. A stiff autopilot on a vehicle of
+    little angular authority asks for more than the rotors give whenever the attitude is a
+    few degrees off (RotorPy's 310 1/s² on the paper vehicle, I_x = 0.042 kg m²): fitted
+    unclipped, the shortfall reads as a softer loop (126 1/s² for 310), which then
+    under-responds wherever the rotors are not clipped. An autopilot that allocates by
+    priority or bounds its rate setpoints (:mod:`quadilc.sim.autopilot`) is not clipped
+    that way, and keeps the unclipped fit."""
+    a, c = identify(states, commands, mode, control_period)
+    d = np.zeros(3) if drag is None else np.asarray(drag, dtype=float)
+    if mode != OUTPUT_ATTITUDE:
+        return InnerLoopModel(plant, mode, a, c, d, rotor_limits=False)
+    err, w, acc = _attitude_samples(states, commands, control_period)
+    thrust = commands[:-1, 0]
+    good = (np.all(np.isfinite(err), axis=1) & np.all(np.isfinite(w), axis=1)
+            & np.all(np.isfinite(acc), axis=1) & np.isfinite(thrust))
+    if np.count_nonzero(good) < 10:
+        return InnerLoopModel(plant, mode, a, c, d, rotor_limits=False)
+    err, w, acc, thrust = err[good], w[good], acc[good], thrust[good]
+    free = float(np.sum((acc + a * err + c * w) ** 2))
+    ac, cc, clipped = _fit_through_rotors(plant, (a, c), thrust, (err, w), acc)
+    if clipped < free:
+        return InnerLoopModel(plant, mode, ac, cc, d, rotor_limits=True)
+    return InnerLoopModel(plant, mode, a, c, d, rotor_limits=False)
+
+
+def _attitude_samples(states: np.ndarray, commands: np.ndarray, t: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per period (N − 1 rows, (3,) each): the attitude error past the setpoint and the
+    body rates, each the mean of the period's ends, and the body angular acceleration
+    (change of the body rates over the period, rad/s²)."""
+    # the law is linear in (e_R, ω): the mean of ω̇ over a period is the law at their
+    # means, taken as the mean of the ends (the setpoint held); regressors at the
+    # period's start instead read RotorPy's 310 1/s² as 232 on a synthetic flight
+    w = body_rates_of(states)
+    sp = commands[:-1, 1:4]
+    err = 0.5 * (attitude_errors(states[:-1, 3:6], sp) + attitude_errors(states[1:, 3:6], sp))
+    return err, 0.5 * (w[:-1] + w[1:]), (w[1:] - w[:-1]) / t
 
 
 def applied_through_rotors(plant: PaperPlant, thrust: np.ndarray, demand: np.ndarray,
@@ -121,23 +160,14 @@ def applied_through_rotors(plant: PaperPlant, thrust: np.ndarray, demand: np.nda
 
 def _fit_through_rotors(plant: PaperPlant, start: tuple[np.ndarray, np.ndarray],
                         thrust: np.ndarray, regressors: tuple[np.ndarray, np.ndarray],
-                        acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                        acc: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """``(a, c)`` (3,) each minimizing the squared miss of the measured ``acc`` (N, 3) by
     the law's demand ``−a e − c ω`` (``regressors`` = (e, ω), (N, 3) each) after the rotors'
-    limits (:func:`applied_through_rotors`), from the unclipped fit ``start``.
-
-    Where the law asks for more than the rotors give (a stiff autopilot on a vehicle of
-    little angular authority: RotorPy's 310 1/s² on the paper vehicle clips rotors whenever
-    the attitude is off by a few degrees), the unclipped fit reads the shortfall as a lower
-    gain and the model then under-responds wherever the rotors are not clipped."""
+    limits (:func:`applied_through_rotors`), from the unclipped fit ``start``; and that
+    squared miss ((rad/s²)², inf when the fit failed)."""
     from scipy.optimize import least_squares
 
     err, w = regressors
-    good = (np.all(np.isfinite(err), axis=1) & np.all(np.isfinite(w), axis=1)
-            & np.all(np.isfinite(acc), axis=1) & np.isfinite(thrust))
-    if np.count_nonzero(good) < 10:
-        return start
-    err, w, acc, thrust = err[good], w[good], acc[good], thrust[good]
     scale = np.maximum(np.concatenate(start), 1e-3)
 
     def miss(theta: np.ndarray) -> np.ndarray:
@@ -147,9 +177,9 @@ def _fit_through_rotors(plant: PaperPlant, start: tuple[np.ndarray, np.ndarray],
 
     found = least_squares(miss, np.ones(6), bounds=(0.0, np.inf), diff_step=1e-4)
     if not (found.success and np.all(np.isfinite(found.x))):
-        return start
+        return start[0], start[1], math.inf
     g = found.x * scale
-    return g[:3], g[3:]
+    return g[:3], g[3:], float(np.sum(found.fun ** 2))
 
 
 def _fit_per_axis(regressors: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, ...]:
