@@ -331,6 +331,10 @@ class LearningController:
                                             model.gravity, self.control_period)
             plant = inner_loop.identify_model(record.states, record.commands, mode,
                                               self.control_period, paper_plant(model), drag)
+            if plant.rotor_lag > 0.0:  # the rotor forces become states of the lifted model
+                return inner_loop.linearize_lagged(self.feedback, record.states,
+                                                   record.controller_states,
+                                                   record.feedforward, record.commands, plant)
         return linearize_closed_loop(self.feedback, record.states, record.controller_states,
                                      record.feedforward, plant=plant)
 

@@ -36,6 +36,7 @@ import numpy as np
 from quadilc._dispatch import implements
 from quadilc.control.cascade import OUTPUT_ATTITUDE
 from quadilc.learning.drag import add_body_drag
+from quadilc.learning.lifted import LTVModel, _controller_jacobian
 from quadilc.plant.dynamics import PaperPlant
 from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
 from quadilc.plant.integrators import STATE_SIZES, plant_observe, plant_period, plant_reset
@@ -56,6 +57,10 @@ class InnerLoopModel(NamedTuple):
         rotor_limits: attitude setpoints: the loop's demanded angular acceleration acts
             through the rotors, each clipped to its thrust range (:func:`applied_through_rotors`),
             and the collective thrust is what the clipped rotors give.
+        rotor_lag: with ``rotor_limits``, the rotors' first-order time constant, s,
+            identified from the flight (0: none). The 12-state kernel ignores it; the
+            learner's lifted model then carries the four rotor forces as states
+            (:func:`linearize_lagged`).
     """
 
     plant: PaperPlant
@@ -64,6 +69,7 @@ class InnerLoopModel(NamedTuple):
     rate_gain: np.ndarray
     drag: np.ndarray = np.zeros(3)
     rotor_limits: bool = False
+    rotor_lag: float = 0.0
 
 
 STATE_SIZES[InnerLoopModel] = (12, 4)
@@ -119,7 +125,8 @@ def identify_model(states: np.ndarray, commands: np.ndarray, mode: int,
     free = float(np.sum((acc + a * err + c * w) ** 2))
     ac, cc, clipped = _fit_through_rotors(plant, (a, c), thrust, (err, w), acc)
     if clipped < free:
-        return InnerLoopModel(plant, mode, ac, cc, d, rotor_limits=True)
+        limited = InnerLoopModel(plant, mode, ac, cc, d, rotor_limits=True)
+        return identify_rotor_lag(limited, states, commands, control_period)
     return InnerLoopModel(plant, mode, a, c, d, rotor_limits=False)
 
 
@@ -261,32 +268,36 @@ def _euler_rate_setpoints(states: np.ndarray, commands: np.ndarray) -> np.ndarra
 
 
 @numba.njit(cache=True, inline="always")
-def _through_rotors(p, thrust, wd, w, ceiling):  # type: ignore[no-untyped-def]
-    """The collective thrust (N) the rotors give, and the body angular acceleration ``wd``
-    (3,) rad/s² they give in place of the demanded one (overwritten), when the autopilot
-    asks for ``thrust`` and ``wd`` at body rates ``w``: moments ``J ω̇ + ω × J ω`` allocated
-    to the four rotors and each clipped to ``[min_rotor_thrust, ceiling]`` (what RotorPy's
-    autopilot does, and any mixer without a priority scheme)."""
+def _commanded_forces(p, thrust, wd, w, ceiling, f):  # type: ignore[no-untyped-def]
+    """The rotor forces (4,) N, into ``f``, an autopilot commands for collective ``thrust``
+    and body angular acceleration ``wd`` (3,) at body rates ``w``: the moments
+    ``J ω̇ + ω × J ω`` allocated to the four rotors, each clipped to
+    ``[min_rotor_thrust, ceiling]`` (what RotorPy's autopilot does, and any mixer without
+    a priority scheme)."""
     jx, jy, jz = p.Ix, p.Iy, p.Iz
-    gx = (jz - jy) * w[1] * w[2]  # (ω × J ω), the gyroscopic moment the law cancels
-    gy = (jx - jz) * w[0] * w[2]
-    gz = (jy - jx) * w[0] * w[1]
-    f = np.empty(4)
-    forces_from_input(thrust, (jx * wd[0] + gx) / p.arm_length,
-                      (jy * wd[1] + gy) / p.arm_length, jz * wd[2] + gz,
-                      p.yaw_moment_coefficient, f)
+    forces_from_input(thrust, (jx * wd[0] + (jz - jy) * w[1] * w[2]) / p.arm_length,
+                      (jy * wd[1] + (jx - jz) * w[0] * w[2]) / p.arm_length,
+                      jz * wd[2] + (jy - jx) * w[0] * w[1], p.yaw_moment_coefficient, f)
     clip_rotor_forces(f, p.min_rotor_thrust, ceiling)
+
+
+@numba.njit(cache=True, inline="always")
+def _given_by(p, f, w, wd):  # type: ignore[no-untyped-def]
+    """The body angular acceleration (3,) rad/s², into ``wd``, and the collective thrust
+    (N, returned) that rotor forces ``f`` (4,) N give at body rates ``w``."""
     k = p.yaw_moment_coefficient
-    wd[0] = (p.arm_length * (f[3] - f[1]) - gx) / jx
-    wd[1] = (p.arm_length * (f[2] - f[0]) - gy) / jy
-    wd[2] = (k * (f[1] + f[3] - f[0] - f[2]) - gz) / jz
+    wd[0] = (p.arm_length * (f[3] - f[1]) - (p.Iz - p.Iy) * w[1] * w[2]) / p.Ix
+    wd[1] = (p.arm_length * (f[2] - f[0]) - (p.Ix - p.Iz) * w[0] * w[2]) / p.Iy
+    wd[2] = (k * (f[1] + f[3] - f[0] - f[2]) - (p.Iy - p.Ix) * w[0] * w[1]) / p.Iz
     return f[0] + f[1] + f[2] + f[3]
 
 
 @numba.njit(cache=True, inline="always")
-def _attitude_acceleration(m, x, u, ceiling, out):  # type: ignore[no-untyped-def]
+def _attitude_acceleration(m, x, u, ceiling, lagged, out):  # type: ignore[no-untyped-def]
     """Euler-angle accelerations into ``out[9:12]`` of ``ω̇ = −a e_R − c ω`` (body axes),
-    through the rotors' limits when ``m.rotor_limits``; the collective thrust applied, N."""
+    through the rotors' limits when ``m.rotor_limits`` (and, ``lagged``, from the rotor
+    forces ``x[12:16]``, N, whose rates go into ``out[12:16]``); the collective thrust
+    applied, N."""
     phi, theta = x[3], x[4]
     r = np.empty((3, 3))
     rd = np.empty((3, 3))
@@ -311,13 +322,20 @@ def _attitude_acceleration(m, x, u, ceiling, out):  # type: ignore[no-untyped-de
         wd[i] = -m.angle_gain[i] * err[i] - m.rate_gain[i] * w[i]
     thrust = u[0]
     if m.rotor_limits:
-        thrust = _through_rotors(m.plant, u[0], wd, w, ceiling)
+        f = np.empty(4)
+        _commanded_forces(m.plant, u[0], wd, w, ceiling, f)
+        if lagged:
+            # the rotors follow their command with a first-order lag
+            for i in range(4):
+                out[12 + i] = (f[i] - x[12 + i]) / m.rotor_lag
+                f[i] = x[12 + i]
+        thrust = _given_by(m.plant, f, w, wd)
     euler_rates(phi, theta, wd[0] - h0, wd[1] - h1, wd[2] - h2, out[9:12])
     return thrust
 
 
 @numba.njit(cache=True, inline="always")
-def _derivative(m, x, u, ceiling, out):  # type: ignore[no-untyped-def]
+def _derivative(m, x, u, ceiling, lagged, out):  # type: ignore[no-untyped-def]
     p = m.plant
     phi, theta, psi = x[3], x[4], x[5]
     cphi, sphi = math.cos(phi), math.sin(phi)
@@ -325,7 +343,7 @@ def _derivative(m, x, u, ceiling, out):  # type: ignore[no-untyped-def]
     cpsi, spsi = math.cos(psi), math.sin(psi)
     u1 = u[0]
     if m.mode == OUTPUT_ATTITUDE:
-        u1 = _attitude_acceleration(m, x, u, ceiling, out)
+        u1 = _attitude_acceleration(m, x, u, ceiling, lagged, out)
     else:
         sp = np.empty(3)
         euler_rates(phi, theta, u[1], u[2], u[3], sp)
@@ -339,30 +357,45 @@ def _derivative(m, x, u, ceiling, out):  # type: ignore[no-untyped-def]
     add_body_drag(m.drag, x, out)
 
 
-@implements(plant_period, InnerLoopModel)
-def _inner_period(m, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency):  # type: ignore[no-untyped-def]
+@numba.njit(cache=True, inline="always")
+def _rk4(m, x, u, ceiling, dt, n_sub, lagged):  # type: ignore[no-untyped-def]
+    """``n_sub`` RK4 steps of ``dt`` s of the model with the command ``u`` held, on ``x``:
+    the 12-state, or (``lagged``) the 12-state then the four rotor forces, N."""
+    size = 16 if lagged else 12
+    k1 = np.zeros(16)
+    k2 = np.zeros(16)
+    k3 = np.zeros(16)
+    k4 = np.zeros(16)
+    xs = np.empty(size)
+    for _ in range(n_sub):
+        _derivative(m, x, u, ceiling, lagged, k1)
+        for i in range(size):
+            xs[i] = x[i] + 0.5 * dt * k1[i]
+        _derivative(m, xs, u, ceiling, lagged, k2)
+        for i in range(size):
+            xs[i] = x[i] + 0.5 * dt * k2[i]
+        _derivative(m, xs, u, ceiling, lagged, k3)
+        for i in range(size):
+            xs[i] = x[i] + dt * k3[i]
+        _derivative(m, xs, u, ceiling, lagged, k4)
+        for i in range(size):
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@numba.njit(cache=True, inline="always")
+def _held(m, u_cmd, ceiling):  # type: ignore[no-untyped-def]
     u = np.empty(4)
     for i in range(4):
         u[i] = u_cmd[i]
     u[0] = min(4.0 * ceiling, max(4.0 * m.plant.min_rotor_thrust, u[0]))
-    k1 = np.empty(12)
-    k2 = np.empty(12)
-    k3 = np.empty(12)
-    k4 = np.empty(12)
-    xs = np.empty(12)
-    for _ in range(n_sub):
-        _derivative(m, x, u, ceiling, k1)
-        for i in range(12):
-            xs[i] = x[i] + 0.5 * dt * k1[i]
-        _derivative(m, xs, u, ceiling, k2)
-        for i in range(12):
-            xs[i] = x[i] + 0.5 * dt * k2[i]
-        _derivative(m, xs, u, ceiling, k3)
-        for i in range(12):
-            xs[i] = x[i] + dt * k3[i]
-        _derivative(m, xs, u, ceiling, k4)
-        for i in range(12):
-            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return u
+
+
+@implements(plant_period, InnerLoopModel)
+def _inner_period(m, x, actuator, u_cmd, d_half, dt, n_sub, ceiling, efficiency):  # type: ignore[no-untyped-def]
+    # the 12-state model: the rotors follow their command at once
+    u = _held(m, u_cmd, ceiling)
+    _rk4(m, x, u, ceiling, dt, n_sub, False)
     return u
 
 
@@ -378,3 +411,187 @@ def _inner_reset(m, x, actuator, state12, forces):  # type: ignore[no-untyped-de
         x[i] = state12[i]
     for i in range(4):
         actuator[i] = forces[i]
+
+
+# ---- the rotor lag: identified, and carried as four states of the lifted model
+
+
+@numba.njit(cache=True)
+def _rotor_track(m, states, commands, ceiling, dt, n_sub, rotors, predicted):  # type: ignore[no-untyped-def]
+    """Along a flown trial (``states`` (N, 12), ``commands`` (N, 4)): the rotor forces
+    ``rotors`` (N, 4), N, the lagged model carries from period to period with the plant
+    state reset to the measured one each period (the first at the command's own forces),
+    and the 12-state each period then predicts, ``predicted`` (N − 1, 12)."""
+    n = states.shape[0]
+    x = np.empty(16)
+    w = np.empty(3)
+    wd = np.zeros(3)
+    f = np.empty(4)
+    body_rates(states[0, 3], states[0, 4], states[0, 9:12], w)
+    _commanded_forces(m.plant, commands[0, 0], wd, w, ceiling, f)
+    for i in range(4):
+        rotors[0, i] = f[i]
+    for k in range(n - 1):
+        for i in range(12):
+            x[i] = states[k, i]
+        for i in range(4):
+            x[12 + i] = rotors[k, i]
+        _rk4(m, x, _held(m, commands[k], ceiling), ceiling, dt, n_sub, True)
+        finite = True
+        for i in range(16):
+            finite = finite and math.isfinite(x[i])
+        for i in range(4):
+            rotors[k + 1, i] = x[12 + i] if finite else rotors[k, i]
+        for i in range(12):
+            predicted[k, i] = x[i]
+
+
+def _track(model: InnerLoopModel, states: np.ndarray, commands: np.ndarray,
+           control_period: float, n_sub: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    n = states.shape[0]
+    rotors, predicted = np.zeros((n, 4)), np.zeros((max(n - 1, 0), 12))
+    _rotor_track(model, np.ascontiguousarray(states, dtype=float),
+                 np.ascontiguousarray(commands, dtype=float), model.plant.max_rotor_thrust,
+                 control_period / n_sub, n_sub, rotors, predicted)
+    return rotors, predicted
+
+
+def identify_rotor_lag(model: InnerLoopModel, states: np.ndarray, commands: np.ndarray,
+                       control_period: float) -> InnerLoopModel:
+    """``model`` (attitude setpoints, ``rotor_limits``) refitted with the rotors' lag: the
+    gains and the time constant (s) minimizing the squared miss of the measured body rates
+    one period ahead, the rotor forces carried from period to period (:func:`_rotor_track`).
+    The lag is kept when it predicts the flight better than the rotors following at once.
+
+    A rotor's speed follows its command with a lag (RotorPy's motors: a first-order time
+    constant; 30 ms is typical): behind a stiff attitude loop that lag is not fast against
+    the loop (57 1/s of rate damping against 1/0.03 s) and no second-order fit absorbs it.
+    """
+    from scipy.optimize import least_squares
+
+    if model.mode != OUTPUT_ATTITUDE or not model.rotor_limits:
+        return model
+    w_meas = body_rates_of(states[1:])
+    good = np.all(np.isfinite(w_meas), axis=1) & np.all(np.isfinite(states[:-1]), axis=1)
+    if np.count_nonzero(good) < 10:
+        return model
+    scale = np.concatenate([np.maximum(model.angle_gain, 1e-3),
+                            np.maximum(model.rate_gain, 1e-3), [0.01]])
+
+    def candidate(theta: np.ndarray) -> InnerLoopModel:
+        g = theta * scale
+        return model._replace(angle_gain=g[:3], rate_gain=g[3:6], rotor_lag=float(g[6]))
+
+    def miss(theta: np.ndarray) -> np.ndarray:
+        _, pred = _track(candidate(theta), states, commands, control_period)
+        r = (body_rates_of(pred) - w_meas)[good] / control_period
+        return np.nan_to_num(r, nan=1e3, posinf=1e3, neginf=-1e3).ravel()
+
+    # no lag: the rotors at their command within one RK4 step (stiff, the model's floor)
+    base = float(np.sum(miss(np.array([1.0, 1, 1, 1, 1, 1, 0.1])) ** 2))
+    found = least_squares(miss, np.array([1.0, 1, 1, 1, 1, 1, 2.0]),
+                          bounds=(np.array([0.0] * 6 + [0.2]), np.inf), diff_step=1e-3)
+    if not (found.success and np.all(np.isfinite(found.x))) or float(
+            np.sum(found.fun ** 2)) >= base:
+        return model
+    return candidate(found.x)
+
+
+@numba.njit(cache=True)
+def _lagged_range(ctrl, trajectory, layout, m, period, a_out, b_out):  # type: ignore[no-untyped-def]
+    """The lifted model's Jacobians along the trial with the rotor forces as states:
+    ``z = [12-state, rotor forces (4), carried controller state]``; ``trajectory`` =
+    (measured states (N, 12), controller states, feedforward (N, F), rotor forces (N, 4)),
+    ``layout`` = (carried, slot_of), ``period`` = (rotor ceiling N, RK4 step s, steps).
+    The controller's step by finite differences, then the lagged model's period (16 states
+    and the command) by finite differences, chained."""
+    states, cstates, ffs, rotors = trajectory
+    carried, slot_of = layout
+    ceiling, dt, n_sub = period
+    nc = carried.shape[0]
+    n_ctrl = 12 + nc
+    mf = ffs.shape[1]
+    x = np.empty(12)
+    cs = np.empty(cstates.shape[1])
+    ff = np.empty(mf)
+    u = np.empty(4)
+    u_base = np.empty(4)
+    jac = np.empty((4 + nc, n_ctrl + mf))
+    work = (x, cs, ff, u, u_base)
+    tangent = np.empty((16, 20))
+    z = np.empty(16)
+    base = np.empty(16)
+    uu = np.empty(4)
+    for k in range(states.shape[0]):
+        _controller_jacobian(ctrl, k, (states[k], cstates[k], ffs[k]), carried, work, jac)
+        for j in range(21):
+            for i in range(12):
+                z[i] = states[k, i]
+            for i in range(4):
+                z[12 + i] = rotors[k, i]
+                uu[i] = u_base[i]
+            h = 0.0
+            if j > 0:
+                jj = j - 1
+                if jj < 16:
+                    h = 1e-6 * max(1.0, abs(z[jj]))
+                    z[jj] += h
+                else:
+                    h = 1e-6 * max(1.0, abs(uu[jj - 16]))
+                    uu[jj - 16] += h
+            _rk4(m, z, _held(m, uu, ceiling), ceiling, dt, n_sub, True)
+            if j == 0:
+                for i in range(16):
+                    base[i] = z[i]
+            else:
+                for i in range(16):
+                    tangent[i, j - 1] = (z[i] - base[i]) / h
+        for i in range(16):
+            for j in range(n_ctrl + mf):
+                s = 0.0
+                for q in range(4):
+                    s += tangent[i, 16 + q] * jac[q, j]
+                if j < 12:
+                    a_out[k, i, j] = tangent[i, j] + s
+                elif j < n_ctrl:
+                    a_out[k, i, 4 + j] = s
+                else:
+                    b_out[k, i, j - n_ctrl] = s
+            for r in range(4):
+                a_out[k, i, 12 + r] = tangent[i, 12 + r]
+        for i in range(nc):
+            for j in range(n_ctrl + mf):
+                if j < 12:
+                    a_out[k, 16 + i, j] = jac[4 + i, j]
+                elif j < n_ctrl:
+                    a_out[k, 16 + i, 4 + j] = jac[4 + i, j]
+                else:
+                    b_out[k, 16 + i, j - n_ctrl] = jac[4 + i, j]
+
+
+def linearize_lagged(controller, states: np.ndarray, cstates: np.ndarray,  # type: ignore[no-untyped-def]
+                     feedforward: np.ndarray, commands: np.ndarray, model: InnerLoopModel,
+                     plant_substeps: int = 10) -> LTVModel:
+    """The lifted model (:class:`~quadilc.learning.lifted.LTVModel`) of ``controller``'s
+    loop through the inner loop ``model`` with its rotor lag, along a trial (``states``
+    (N, 12), ``cstates`` (N, C), ``feedforward`` (N, F), ``commands`` (N, 4)): as
+    :func:`~quadilc.learning.lifted.linearize_closed_loop`, with the four rotor forces
+    (N) as states after the 12-state, at the values the model carries along the trial
+    (:func:`_rotor_track`). ``z[:3]`` is still the position, which is all a law reads."""
+    carried = controller.carried_state
+    n_steps = states.shape[0]
+    nc = len(carried)
+    n = 16 + nc
+    a = np.zeros((n_steps, n, n))
+    b = np.zeros((n_steps, n, feedforward.shape[1]))
+    cst = np.ascontiguousarray(cstates, dtype=float)
+    slot_of = np.full(cst.shape[1], -1, dtype=np.int64)
+    slot_of[carried] = 12 + np.arange(nc)
+    rotors, _ = _track(model, states, commands, controller.control_period, plant_substeps)
+    trajectory = (np.ascontiguousarray(states, dtype=float), cst,
+                  np.ascontiguousarray(feedforward, dtype=float), rotors)
+    period = (float(model.plant.max_rotor_thrust),
+              controller.control_period / plant_substeps, plant_substeps)
+    _lagged_range(controller.bundle, trajectory, (np.asarray(carried, dtype=np.int64), slot_of),
+                  model, period, a, b)
+    return LTVModel(a, b)
