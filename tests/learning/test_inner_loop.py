@@ -186,3 +186,44 @@ def test_a_loop_the_rotors_do_not_clip_keeps_the_unclipped_fit():
     a, c = identify(states, commands, OUTPUT_ATTITUDE, 0.01)
     np.testing.assert_array_equal(model.angle_gain, a)
     np.testing.assert_array_equal(model.rate_gain, c)
+
+
+def _lagged_flight(lag, n=1500, t=0.01):
+    """The rotor-limited loop at RotorPy's gains with rotors that follow their command with
+    a first-order ``lag`` (s), flown by the model's own lagged kernel from random
+    setpoint steps; 12-states (n, 12) and commands (n, 4)."""
+    from quadilc.learning.inner_loop import _held, _rk4
+
+    truth = InnerLoopModel(PAPER, OUTPUT_ATTITUDE, A_RPY, C_RPY, rotor_limits=True,
+                           rotor_lag=lag)
+    rng = np.random.default_rng(3)
+    hold = int(0.3 / t)
+    sp = np.repeat(rng.uniform(-0.3, 0.3, size=(n // hold + 1, 3)), hold, axis=0)[:n]
+    x = np.zeros(16)
+    x[8] = 0.0
+    x[12:] = 0.25 * 0.8 * 9.8
+    states, commands = np.zeros((n, 12)), np.zeros((n, 4))
+    for k in range(n):
+        states[k] = x[:12]
+        commands[k] = [0.8 * 9.8 * (1.0 + 0.2 * np.sin(k * t)), *sp[k]]
+        _rk4(truth, x, _held(truth, commands[k], PAPER.max_rotor_thrust),
+             PAPER.max_rotor_thrust, t / 10, 10, True)
+    return states, commands
+
+
+@pytest.mark.parametrize("lag", [0.03, 0.06])
+def test_the_rotor_lag_is_identified_with_the_loop(lag):
+    states, commands = _lagged_flight(lag)
+    model = identify_model(states, commands, OUTPUT_ATTITUDE, 0.01, PAPER)
+    assert model.rotor_limits
+    assert model.rotor_lag == pytest.approx(lag, rel=0.1)
+    np.testing.assert_allclose(model.angle_gain, A_RPY, rtol=0.1)
+    np.testing.assert_allclose(model.rate_gain, C_RPY, rtol=0.1)
+
+
+def test_no_lag_is_identified_where_the_rotors_follow_at_once():
+    states, commands = _clipped_flight()
+    model = identify_model(states, commands, OUTPUT_ATTITUDE, 0.01, PAPER)
+    # the rotors of _clipped_flight follow at once: what is fitted is at most the
+    # resolution of the model's integration (a few ms), not a lag of the loop
+    assert model.rotor_lag < 0.005
