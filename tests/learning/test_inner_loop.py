@@ -227,3 +227,20 @@ def test_no_lag_is_identified_where_the_rotors_follow_at_once():
     # the rotors of _clipped_flight follow at once: what is fitted is at most the
     # resolution of the model's integration (a few ms), not a lag of the loop
     assert model.rotor_lag < 0.005
+
+
+@pytest.mark.slow
+def test_mpc_ilc_through_rotorpy_cmd_ctatt_meets_the_target():
+    """configs/rotorpy-ctatt.toml as shipped: RotorPy 3.0.0's attitude PD (310 1/s², 57 1/s
+    roll and pitch), per-rotor clipping, 30 ms rotor lag; a few minutes of wall time."""
+    pytest.importorskip("rotorpy.vehicles.multirotor")
+    from quadilc.experiments.config import parse_config, read_toml
+    from quadilc.sim.runner import run_trial
+
+    cfg = parse_config(read_toml("configs/rotorpy-ctatt.toml"), "rotorpy-ctatt")
+    ctl = cfg.controller("mpc-ilc")
+    r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(5)])
+    # issue 15, item 1: falls every trial (no rollback), <= 10 mm 3-D at trial 5
+    assert not any(e.rolled_back for e in ctl.events), r3
+    assert np.all(r3[1:] < r3[:-1]), r3
+    assert r3[4] <= 0.010, r3

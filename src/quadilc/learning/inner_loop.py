@@ -21,8 +21,13 @@ inner loop. It is identified from the flown trial by least squares, per axis:
 commanded, the identified drag and these angular dynamics; the learning linearization uses
 it in place of the controller's moment-level model. Nothing about the autopilot is assumed
 but that its loop is roughly second order per axis; its bandwidth and damping are measured.
-The rotor lag is not modelled (the lifted model has no rotor state): the fit absorbs it as a
-lower bandwidth.
+
+For attitude setpoints the loop is also fitted through the rotors' limits (the demanded
+moments allocated to the four rotors of the learner's vehicle model, each clipped) and then
+with the rotors' first-order lag, each kept only where it explains the flight better
+(:func:`identify_model`; docs/learning.md). With a lag the learner's lifted model carries
+the four rotor forces as states (:func:`linearize_lagged`); the 12-state kernel
+(``plant_period``) flies the rotors at their command.
 """
 
 from __future__ import annotations
@@ -38,8 +43,8 @@ from quadilc.control.cascade import OUTPUT_ATTITUDE
 from quadilc.learning.drag import add_body_drag
 from quadilc.learning.lifted import LTVModel, _controller_jacobian
 from quadilc.plant.dynamics import PaperPlant
-from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
 from quadilc.plant.integrators import STATE_SIZES, plant_observe, plant_period, plant_reset
+from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
 from quadilc.plant.rotations import body_rates, euler_rates, rotation_zyx, rotations_zyx
 
 
