@@ -1019,37 +1019,106 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
 def _riccati_gains(a, b, q, r, r_rate, gains, g_inv):  # type: ignore[no-untyped-def]
     """The backward Riccati recursion of the augmented problem (comment above): the
     feedback gains ``K_k`` (N, F, m) and ``G_k⁻¹ = (r_rate I + B̂ᵀ S_{k+1} B̂)⁻¹`` (N, F, F).
-    (Small BLAS products: on this machine faster than the same recursion written out on
-    the blocks of Â and B̂ with the zeros of ``A_k`` skipped, measured.)"""
+
+    On the blocks of ``Â = [[A, B], [0, I]]`` and ``B̂ = [B; I]``: two matrix products per
+    sample, into work arrays (no allocation). ``SÂ = S[:, :n] [A | B]`` plus ``S[:, n:]``
+    on its last F columns, whose last F columns are ``S B̂``; ``P = ÂᵀSÂ = [A | B]ᵀ
+    (SÂ)[:n] + (SÂ)[n:]`` on its last F rows, whose last F columns are ``M = ÂᵀSB̂``. Then
+    ``G = r_rate I + B̂ᵀSB̂``, ``K = G⁻¹Mᵀ`` and ``S ← P − MK``, symmetrized. (The two
+    products by BLAS: at 33 × 30 × 33 it ran twice as fast as the same loops compiled here,
+    measured; the rest is O(m² F).)"""
     n_steps, n, mi = a.shape[0], a.shape[1], b.shape[2]
     m = n + mi
-    s_mat = np.zeros((m, m))
+    s = np.zeros((m, m))
     for i in range(3):
-        s_mat[i, i] = q
+        s[i, i] = q
     for i in range(mi):
-        s_mat[n + i, n + i] = r
-    r_eye = r_rate * np.eye(mi)
-    aa = np.zeros((m, m))
-    bb = np.zeros((m, mi))
-    for i in range(mi):
-        aa[n + i, n + i] = 1.0
-        bb[n + i, i] = 1.0
+        s[n + i, n + i] = r
+    ab = np.empty((n, m))  # [A_k | B_k], the rows of Â above its identity
+    sa = np.empty((m, m))
+    p = np.empty((m, m))
+    gm = np.empty((mi, mi))
+    gi = np.empty((mi, mi))
     for k in range(n_steps - 1, -1, -1):
-        aa[:n, :n] = a[k]
-        aa[:n, n:] = b[k]
-        bb[:n, :] = b[k]
-        sb = s_mat @ bb
-        gi = np.linalg.inv(r_eye + bb.T @ sb)
-        kk = gi @ (sb.T @ aa)
-        gains[k] = kk
-        g_inv[k] = gi
-        s_mat = aa.T @ (s_mat @ (aa - bb @ kk))
-        s_mat = 0.5 * (s_mat + s_mat.T)
+        ak, bk = a[k], b[k]
+        for i in range(n):
+            for j in range(n):
+                ab[i, j] = ak[i, j]
+            for j in range(mi):
+                ab[i, n + j] = bk[i, j]
+        np.dot(s[:n].T, ab, sa)  # S[:, :n] [A | B] (S is symmetric)
+        for i in range(m):
+            for j in range(mi):
+                sa[i, n + j] += s[i, n + j]
+        np.dot(ab.T, sa[:n], p)
+        for i in range(mi):
+            for j in range(m):
+                p[n + i, j] += sa[n + i, j]
+        for i in range(mi):
+            for j in range(mi):
+                v = sa[n + i, n + j]
+                for t in range(n):
+                    v += bk[t, i] * sa[t, n + j]
+                gm[i, j] = v
+        for i in range(mi):  # G symmetric to the bit
+            gm[i, i] += r_rate
+            for j in range(i):
+                gm[i, j] = gm[j, i] = 0.5 * (gm[i, j] + gm[j, i])
+        _spd_inverse(gm, gi)
+        kk = gains[k]
+        for i in range(mi):
+            for j in range(m):
+                v = 0.0
+                for t in range(mi):
+                    v += gi[i, t] * p[j, n + t]
+                kk[i, j] = v
+            for t in range(mi):
+                g_inv[k, i, t] = gi[i, t]
+        # S ← P − M G⁻¹ Mᵀ on the upper triangle, mirrored: exactly symmetric
+        for i in range(m):
+            for j in range(i, m):
+                v = p[i, j]
+                for t in range(mi):
+                    v -= p[i, n + t] * kk[t, j]
+                s[i, j] = v
+            for j in range(i):
+                s[i, j] = s[j, i]
         if k > 0:
             for i in range(3):
-                s_mat[i, i] += q
+                s[i, i] += q
             for i in range(mi):
-                s_mat[n + i, n + i] += r
+                s[n + i, n + i] += r
+
+
+@numba.njit(cache=True, nogil=True)
+def _spd_inverse(g, out):  # type: ignore[no-untyped-def]
+    """The inverse of a small symmetric positive definite ``g`` (F, F) into ``out``, by its
+    Cholesky factor (no allocation)."""
+    f = g.shape[0]
+    lo = out  # the factor L in the lower triangle first, then the inverse over it
+    for i in range(f):
+        for j in range(i + 1):
+            v = g[i, j]
+            for p in range(j):
+                v -= lo[i, p] * lo[j, p]
+            lo[i, j] = math.sqrt(v) if i == j else v / lo[j, j]
+    # L⁻¹ in place (lower), then G⁻¹ = L⁻ᵀ L⁻¹
+    for i in range(f):
+        lo[i, i] = 1.0 / lo[i, i]
+        for j in range(i):
+            v = 0.0
+            for p in range(j, i):
+                v -= lo[i, p] * lo[p, j]
+            lo[i, j] = v * lo[i, i]
+    for i in range(f):
+        for j in range(i + 1):
+            v = 0.0
+            for p in range(i, f):
+                v += lo[p, i] * lo[p, j]
+            out[j, i] = v
+    for i in range(f):
+        for j in range(i):
+            out[i, j] = out[j, i]
 
 
 @numba.njit(cache=True, nogil=True)
