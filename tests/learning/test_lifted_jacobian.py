@@ -8,7 +8,7 @@ import pytest
 
 from quadilc.control.base import controller_step
 from quadilc.control.mpc import MPCSettings, axis_mpc_gradient, build_axis_mpc, solve_axis_mpc
-from quadilc.control.qp import DenseQP, solution_derivative
+from quadilc.control.qp import DenseQP, free_derivative, free_set_holds, solution_derivative
 from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
 from quadilc.learning import lifted
@@ -63,6 +63,36 @@ def test_qp_solution_derivative_reports_a_kink():
     b_far = np.array([1e-3])
     qp.solve(f, b_far)
     assert solution_derivative(qp.data, b_far, df, db, np.full(2, 1e-6), dz)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_empty_set_tables_give_the_general_derivative_and_verdict(seed):
+    """With no row active, the precomputed tables (qp.free_derivative) give the same
+    derivative and the same kink verdict as solution_derivative: far from every row, and
+    with one row's slack within the step (a kink)."""
+    rng = np.random.default_rng(seed)
+    h, a, _, _ = _random_qp(rng)
+    qp = DenseQP(h, a)
+    df, db = rng.normal(size=(6, 3)), rng.normal(size=(20, 3))
+    free_dz, rates = np.zeros((6, 3)), np.zeros((20, 3))
+    free_derivative(qp.data, df, db, free_dz, rates)
+    f = 0.1 * rng.normal(size=6)
+    z0 = -np.linalg.solve(h, f)
+    for gap in (1.0, 1e-9):
+        b = a @ z0 + 1.0  # every row slack by 1 at the unconstrained optimum
+        b[3] = a[3] @ z0 + gap  # row 3 slack by ``gap``
+        sol = qp.solve(f, b)
+        assert sol.ok and not sol.active.any()
+        dz = np.zeros((6, 3))
+        general = solution_derivative(qp.data, b, df, db, np.full(3, 1e-6), dz)
+        assert general == (gap > 1e-3)
+        assert free_set_holds(qp.data, b, rates, np.full(3, 1e-6)) == general
+        np.testing.assert_array_equal(free_dz, dz)
+    # a solve with a row active is not the table's
+    b = rng.uniform(0.1, 1.0, size=20)
+    sol = qp.solve(3.0 * rng.normal(size=6), b)
+    assert sol.ok and sol.active.any()
+    assert not free_set_holds(qp.data, b, rates, np.full(3, 1e-6))
 
 
 def _move(data, inputs):
@@ -140,3 +170,65 @@ def test_exact_period_jacobian_equals_finite_differences(monkeypatch, limits, ve
     whole = ctl.linearize(rec)
     np.testing.assert_allclose(exact.a, whole.a, rtol=0, atol=1e-5 * np.abs(whole.a).max())
     np.testing.assert_allclose(exact.b, whole.b, rtol=0, atol=1e-5 * np.abs(whole.b).max())
+
+
+def _axis_inputs(rec, k, axis):
+    """An axis command's inputs at sample ``k`` of ``rec`` (as lifted._cascade_jacobian
+    builds them): measured pair, (commanded angle,) the three carried slots."""
+    base, ax, att = axis
+    x, cs = rec.states[k], rec.controller_states[k]
+    if att:
+        return np.array([x[3 + ax], x[9 + ax], 0.01 * np.sin(k), *cs[base:base + 3], 0.0])
+    return np.array([x[ax], x[6 + ax], *cs[base:base + 3], 0.0, 0.0])
+
+
+@pytest.mark.parametrize("bounded", [False, True])
+def test_exact_mpc_axis_blocks_equal_differencing_the_axis(bounded):
+    """An MPC axis's exact partials (the QP's active set, the estimate and the guards) equal
+    finite differences of the axis command with a re-solve per input (lifted._axis_blocks),
+    every axis of both loops along a flown trial; ``bounded`` puts the disturbance estimate
+    at its bound (the estimate's clip, one-sided)."""
+    from quadilc.control.cascade import AXIS_SLOTS, CS_ATT, CS_POS
+
+    ctl, rec = _flown()
+    c = ctl.feedback.bundle
+    cs = np.empty(rec.controller_states.shape[1])
+    worst = 0.0
+    for k in range(5, rec.steps, 23):
+        cs0 = rec.controller_states[k].copy()
+        for att, law in ((False, c.position), (True, c.attitude)):
+            for ax in range(3):
+                base = (CS_ATT if att else CS_POS) + AXIS_SLOTS * ax
+                axis = (base, ax, att)
+                inp = _axis_inputs(rec, k, axis)
+                lim = c.attitude_limits[ax] if att else c.position_limits[ax]
+                if bounded:  # d̂ beyond half the command range: clipped by the estimate
+                    inp[3 if att else 2] = 0.6 * max(abs(lim[0]), abs(lim[1]))
+                out = []
+                for fn in (lifted._mpc_axis_blocks, lifted._axis_blocks):
+                    work = np.zeros((16, 7))
+                    work[0, :2] = lim
+                    cmd, d_cmd = np.zeros(5), np.zeros((5, 7))
+                    ok = fn(law, c, cs, cs0, axis, k, inp, True, (cmd, d_cmd, work))
+                    assert ok is None or ok
+                    out.append(d_cmd)
+                scale = max(1.0, np.abs(out[1]).max())
+                np.testing.assert_allclose(out[0], out[1], rtol=0, atol=1e-5 * scale)
+                worst = max(worst, np.abs(out[0][1]).max())
+    assert worst > 0.0
+
+
+def test_exact_mpc_prediction_equals_differencing_it():
+    """The MPC prediction's exact partials equal finite differences of the prediction."""
+    ctl, rec = _flown()
+    c = ctl.feedback.bundle
+    cs = np.zeros(rec.controller_states.shape[1])
+    rng = np.random.default_rng(3)
+    for law in (c.position, c.attitude):
+        for _ in range(5):
+            pred_in = rng.normal(size=7)
+            exact, fd = np.zeros((3, 7)), np.zeros((3, 7))
+            lifted._mpc_predict_blocks(law.mpc, exact)
+            lifted._predict_blocks(law, cs, 1, pred_in, fd, np.zeros((3, 7)))
+            np.testing.assert_allclose(exact, fd, rtol=0, atol=1e-7)
+            assert exact[1, 6] > 0.0

@@ -30,7 +30,15 @@ from quadilc._dispatch import implements
 from quadilc._validate import finite, nonnegative, positive, positive_int
 from quadilc.control.base import FLAG_QP_FAILED, FLAG_SLACK
 from quadilc.control.loop_laws import law_command, law_estimate, law_predict, periods_in
-from quadilc.control.qp import QP_SOLVED, QPData, setup_qp, solution_derivative, solve_qp_kernel
+from quadilc.control.qp import (
+    QP_SOLVED,
+    QPData,
+    free_derivative,
+    free_set_holds,
+    setup_qp,
+    solution_derivative,
+    solve_qp_kernel,
+)
 
 #: Stand-in for an absent bound: finite so the QP data stay finite, never active.
 UNBOUNDED = 1e6
@@ -117,6 +125,8 @@ class AxisMPCData(NamedTuple):
     sens_f: np.ndarray  # (M + 1, 5): slopes of f against (e, ė, d̂, u_min, u_max)
     sens_b: np.ndarray  # (2M + 1 + 2p, 5): slopes of b against the same
     dz: np.ndarray  # work, (M + 1, 5): the solution's derivatives (axis_mpc_gradient)
+    free_dz: np.ndarray  # (M + 1, 5): those derivatives with no active row (constant)
+    free_rates: np.ndarray  # (2M + 1 + 2p, 5): each row's slack rate then (qp.free_derivative)
 
 
 def _double_integrator(t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -147,17 +157,21 @@ def build_axis_mpc(s: MPCSettings, control_period: float) -> AxisMPCData:
             np.hstack([-pos_rows, -np.ones((p, 1))])]
     constraints = np.vstack(rows)
     sens_f, sens_b = _sensitivities(phi, gamma, q_diag, s.alpha, constraints.shape[0])
+    # warm start: consecutive steps mostly share their active set (same bits as cold)
+    qp = setup_qp(h, constraints, warm_start=True)
+    free_dz = np.zeros((m + 1, 5))
+    free_rates = np.zeros((constraints.shape[0], 5))
+    free_derivative(qp, sens_f, sens_b, free_dz, free_rates)
     ea, eb = _double_integrator(control_period)
     return AxisMPCData(
         phi=phi, gamma=gamma,
         q_diag=q_diag,
         scalars=np.array([s.alpha, s.error_bound, s.correction_gain, s.period]),
         est_a=ea, est_b=eb, est_bpinv=eb / float(eb @ eb),
-        # warm start: consecutive steps mostly share their active set (same bits as cold)
-        qp=setup_qp(h, constraints, warm_start=True),
+        qp=qp,
         f=np.zeros(m + 1), b=np.zeros(constraints.shape[0]), z=np.zeros(m + 1),
         free=np.zeros(2 * p), ff_acc=np.zeros(p), sens_f=sens_f, sens_b=sens_b,
-        dz=np.zeros((m + 1, 5)))
+        dz=np.zeros((m + 1, 5)), free_dz=free_dz, free_rates=free_rates)
 
 
 @numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
@@ -218,6 +232,19 @@ def axis_mpc_gradient(data, steps, grad):  # type: ignore[no-untyped-def]
     caller re-solves for a one-sided slope), or the QP was not solved (the move is then the
     fallback 0).
     """
+    if free_set_holds(data.qp, data.b, data.free_rates, steps):
+        # no active row (the common case): the derivative is a constant of the MPC
+        for c in range(5):
+            grad[c] = data.free_dz[0, c]
+        return True
+    return _active_set_gradient(data, steps, grad)
+
+
+@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
+def _active_set_gradient(data, steps, grad):  # type: ignore[no-untyped-def]
+    """:func:`axis_mpc_gradient` with rows active: from the solve's factorisation. (A call
+    of its own: in the same function as the fast path it made that path 3x slower,
+    measured.)"""
     stable = solution_derivative(data.qp, data.b, data.sens_f, data.sens_b, steps, data.dz)
     for c in range(5):
         grad[c] = data.dz[0, c]

@@ -90,6 +90,8 @@ __all__ = [
     "QPData",
     "QPSolution",
     "setup_qp",
+    "free_derivative",
+    "free_set_holds",
     "solution_derivative",
     "solve_qp_kernel",
 ]
@@ -815,6 +817,56 @@ def solution_derivative(
             if s * data.row_inv_norm[i] + tol <= steps[c] * abs(ds) * data.row_inv_norm[i]:
                 stable = False
     return stable
+
+
+@numba.njit(**_KERNEL_OPTS)
+def free_derivative(data: QPData, df: np.ndarray, db: np.ndarray, dz: np.ndarray,
+                    rates: np.ndarray) -> None:
+    """:func:`solution_derivative`'s tables for the empty working set, for data that move
+    along fixed directions (``df`` (n, d), ``db`` (m, d), as a caller with constant
+    slopes has): ``dz = -H^{-1} df`` (n, d), the same bits as that function computes, and
+    ``rates`` (m, d) the rate ``|db - A dz| / ||a_i||`` at which each row's normalised
+    slack moves along each direction. With them :func:`free_set_holds` checks a solve
+    that ended with no active row in O(m n) instead of O(m n d)."""
+    At = data.At
+    n, m = At.shape
+    for c in range(df.shape[1]):
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s -= data.Hinv[i, j] * df[j, c]
+            dz[i, c] = s
+        for i in range(m):
+            ds = db[i, c]
+            for j in range(n):
+                ds -= At[j, i] * dz[j, c]
+            rates[i, c] = abs(ds) * data.row_inv_norm[i]
+
+
+@numba.njit(**_KERNEL_OPTS)
+def free_set_holds(data: QPData, b: np.ndarray, rates: np.ndarray, steps: np.ndarray) -> bool:
+    """:func:`solution_derivative`'s verdict for a solve that ended with no active row,
+    from :func:`free_derivative`'s ``rates``: True when the solve succeeded with the set
+    empty and no row's slack reaches 0 for a change ``t`` of the data along direction
+    ``c`` with ``|t| <= steps[c]`` (so the derivative is the table's ``dz``). False
+    otherwise (a set that is not empty: call :func:`solution_derivative`)."""
+    if data.info[2] != QP_SOLVED or data.info[1] != 0:
+        return False
+    At, z = data.At, data.work[0]
+    n, m = At.shape
+    zmax = 0.0
+    for j in range(n):
+        zmax = max(zmax, abs(z[j]))
+    for i in range(m):
+        s = b[i]
+        for j in range(n):
+            s -= At[j, i] * z[j]
+        rinv = data.row_inv_norm[i]
+        tol = data.primal_tol * (1.0 + abs(b[i]) * rinv + zmax)
+        for c in range(rates.shape[1]):
+            if s * rinv + tol <= steps[c] * rates[i, c]:
+                return False
+    return True
 
 
 # Not inlined: inlined into the kernel it made every cold solve ~70 % slower (measured).

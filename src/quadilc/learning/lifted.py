@@ -446,16 +446,43 @@ def _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignor
 _KINK_STEP = 1e-5
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _clip_slope(v, lo, hi, g):  # type: ignore[no-untyped-def]
+    """The slope of ``min(hi, max(lo, v))`` along a change of ``v`` at rate ``g``: ``g``
+    inside, 0 beyond a bound, and at a bound the one-sided slope a positive change sees
+    (as finite differences and the clips elsewhere)."""
+    if lo < v < hi:
+        return g
+    if v == hi and g < 0.0:
+        return g
+    if v == lo and g > 0.0:
+        return g
+    return 0.0
+
+
 @numba.njit(**_LEAF)  # type: ignore[call-overload]
-def _estimate_slots(law, cs, base, inp, off, lim, correct, out):  # type: ignore[no-untyped-def]
-    """The axis's three carried slots after its estimate (``law_estimate``), from ``inp`` =
-    the axis command's inputs (measured pair first, the three slots from ``off``)."""
+def _estimate_jacobian(mpc, inp, off, lim, correct, d_est):  # type: ignore[no-untyped-def]
+    """The MPC estimate's exact partials (its ``law_estimate``): ``d_est`` (3, 7), the
+    three carried slots after the estimate against the axis command's inputs ``inp``
+    (measured pair first, the three slots from ``off``). The estimate
+    ``d̂ + K b⁺·([pos, rate] − prediction)`` (``mpc.update_disturbance_estimate``) is
+    affine, then bounded to half the command range (``mpc._bounded``); the predictions
+    pass through."""
     for i in range(3):
-        cs[base + i] = inp[off + i]
-    if correct:
-        law_estimate(law, cs, base, inp[0], inp[1], lim)
-    for i in range(3):
-        out[i] = cs[base + i]
+        for j in range(7):
+            d_est[i, j] = 0.0
+        d_est[i, off + i] = 1.0
+    if not correct:
+        return
+    gain = mpc.scalars[2]
+    g_pos, g_rate = gain * mpc.est_bpinv[0], gain * mpc.est_bpinv[1]
+    v = inp[off] + g_pos * (inp[0] - inp[off + 1]) + g_rate * (inp[1] - inp[off + 2])
+    span = 0.5 * max(abs(lim[0]), abs(lim[1]))
+    d_est[0, 0] = _clip_slope(v, -span, span, g_pos)
+    d_est[0, 1] = _clip_slope(v, -span, span, g_rate)
+    d_est[0, off] = _clip_slope(v, -span, span, 1.0)
+    d_est[0, off + 1] = _clip_slope(v, -span, span, -g_pos)
+    d_est[0, off + 2] = _clip_slope(v, -span, span, -g_rate)
 
 
 @numba.njit(**_LEAF)  # type: ignore[call-overload]
@@ -464,7 +491,7 @@ def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: i
 
     The move's derivative comes from the QP's active set (:func:`~quadilc.control.mpc.
     axis_mpc_gradient`, exact), the braking guard's and the limits' exactly (one-sided at
-    a bound, as finite differences see it); the estimate, a few flops, is differenced.
+    a bound, as finite differences see it), the estimate's too (:func:`_estimate_jacobian`).
     ``out`` = (``cmd_out``, ``d_cmd``, ``work``): ``work`` (16, 7) scratch whose rows 0 and 1
     hold the command's limits (2,) and their derivative in the thrust, from the caller.
     Returns False where the active set is at a kink (or the QP failed): the caller then
@@ -475,7 +502,7 @@ def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: i
     dynamic = att and c.dynamic_authority[0] > 0.0
     n_in = (7 if dynamic else 6) if att else 5
     lim, lim_slope = work[0, :2], work[1, :2]
-    grad, steps, est, moved, inp = work[2, :5], work[3, :5], work[4, :3], work[4, 3:6], work[5]
+    grad, steps = work[2, :5], work[3, :5]
     d_est, d_lim, d_move, d_law = work[6:9], work[9:11], work[11], work[12]
     _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct, lim, cmd_out)
     for i in range(5):
@@ -490,23 +517,12 @@ def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: i
         return False
     off = 3 if att else 2
     lim_est = c.attitude_limits[ax] if att else c.position_limits[ax]
-    _estimate_slots(law, cs, base, cmd_in, off, lim_est, correct, est)
     for j in range(7):
-        for i in range(3):
-            d_est[i, j] = 0.0
         for i in range(2):
             d_lim[i, j] = lim_slope[i] if dynamic and j == 6 else 0.0
         d_move[j] = 0.0
         d_law[j] = 0.0
-    for j in range(n_in):
-        if j < 2 or off <= j < off + 3:
-            for i in range(n_in):
-                inp[i] = cmd_in[i]
-            h = _fd_step(inp[j])
-            inp[j] += h
-            _estimate_slots(law, cs, base, inp, off, lim_est, correct, moved)
-            for i in range(3):
-                d_est[i, j] = (moved[i] - est[i]) / h
+    _estimate_jacobian(law.mpc, cmd_in, off, lim_est, correct, d_est)
     # the law's command is table − d̂ + move (mpc._mpc_command); the move is held between
     # solves
     for j in range(n_in):
@@ -583,6 +599,41 @@ def _predict_blocks(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-un
         _axis_predict(law, cs, base, inp, out)
         for i in range(3):
             d_pred[i, j] = (out[i] - ref[i]) / h
+
+
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
+def _mpc_predict_blocks(mpc, d_pred):  # type: ignore[no-untyped-def]
+    """The MPC prediction's exact partials (3, 7) (as :func:`_predict_blocks`): d̂ passes
+    through; ``[position, rate]`` ← ``est_a [pos, rate] + est_b (applied + d̂)``
+    (``mpc.predict_one_step``), affine with constant slopes."""
+    for i in range(3):
+        for j in range(7):
+            d_pred[i, j] = 0.0
+    d_pred[0, 0] = 1.0
+    for i in range(2):
+        d_pred[1 + i, 0] = mpc.est_b[i]
+        d_pred[1 + i, 4] = mpc.est_a[i, 0]
+        d_pred[1 + i, 5] = mpc.est_a[i, 1]
+        d_pred[1 + i, 6] = mpc.est_b[i]
+
+
+def _prediction_blocks(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-untyped-def]
+    """An axis prediction's partials (3, 7) (as :func:`_predict_blocks`): exact for an MPC
+    axis, by differencing for any other law (chosen by numba from the law's type)."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_prediction_blocks, jit_options={**_CACHED, "_nrt": False},  # type: ignore[typeddict-item]
+          strict=False)
+def _prediction_blocks_impl(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-untyped-def]
+    if isinstance(law, types.BaseNamedTuple) and getattr(law, "instance_class", None) is MPCLaw:
+        def mpc(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-untyped-def]
+            _mpc_predict_blocks(law.mpc, d_pred)
+        return mpc
+
+    def generic(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-untyped-def]
+        _predict_blocks(law, cs, base, pred_in, d_pred, work)
+    return generic
 
 
 @numba.njit(**_LEAF)  # type: ignore[call-overload]
@@ -826,9 +877,9 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
             pred_in[5] = x0[rate_i]
             pred_in[6] = applied
             if loop == 0:
-                _predict_blocks(pos_law, cs, base, pred_in, d_pred, pred_work)
+                _prediction_blocks(pos_law, cs, base, pred_in, d_pred, pred_work)
             else:
-                _predict_blocks(att_law, cs, base, pred_in, d_pred, pred_work)
+                _prediction_blocks(att_law, cs, base, pred_in, d_pred, pred_work)
             prow[:, :] = 0.0
             for i in range(4):
                 prow[i, :] = post[ax, i]
