@@ -1021,8 +1021,9 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     n_steps = states.shape[0]
     n = 12 + len(carried)
     m = feedforward.shape[1]
-    a = np.zeros((n_steps, n, n))
-    b = np.zeros((n_steps, n, m))
+    # every entry is written by _linearize_range: no zero fill of the (N, n, n) arrays
+    a = np.empty((n_steps, n, n))
+    b = np.empty((n_steps, n, m))
     dt = controller.control_period / plant_substeps
     cstates = np.ascontiguousarray(cstates)
     slot_of = np.full(cstates.shape[1], -1, dtype=np.int64)
