@@ -187,7 +187,7 @@ def test_exact_mpc_axis_blocks_equal_differencing_the_axis(bounded):
     """An MPC axis's exact partials (the QP's active set, the estimate and the guards) equal
     finite differences of the axis command with a re-solve per input (lifted._axis_blocks),
     every axis of both loops along a flown trial; ``bounded`` puts the disturbance estimate
-    at its bound (the estimate's clip, one-sided)."""
+    beyond its bound (the estimate's clip: it then holds, in every input)."""
     from quadilc.control.cascade import AXIS_SLOTS, CS_ATT, CS_POS
 
     ctl, rec = _flown()
@@ -215,7 +215,7 @@ def test_exact_mpc_axis_blocks_equal_differencing_the_axis(bounded):
                 scale = max(1.0, np.abs(out[1]).max())
                 np.testing.assert_allclose(out[0], out[1], rtol=0, atol=1e-5 * scale)
                 worst = max(worst, np.abs(out[0][1]).max())
-    assert worst > 0.0
+    assert (worst == 0.0) if bounded else (worst > 0.0)
 
 
 def test_exact_mpc_prediction_equals_differencing_it():
