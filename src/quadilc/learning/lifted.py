@@ -674,10 +674,10 @@ def _moments(c, inp, u, out):  # type: ignore[no-untyped-def]
 @numba.njit(cache=True, nogil=True)
 def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  # type: ignore[no-untyped-def]
     """The cascade's step Jacobian (as :func:`_controller_jacobian`) by the chain rule over
-    its blocks: each axis law's estimate and command by finite differences of its own few
-    inputs (its measured pair, its carried slots, a commanded angle), its prediction
-    likewise, the inversion and the allocation by finite differences of theirs, the clipping
-    of the feedforward and the predictions' applied accelerations exactly. ``slot_of[i]`` is
+    its blocks: each axis law's estimate, command and prediction (exactly for an MPC axis,
+    else by finite differences of its own few inputs: its measured pair, its carried slots,
+    a commanded angle), the inversion and the allocation by finite differences of theirs,
+    the clipping of the feedforward and the predictions' applied accelerations exactly. ``slot_of[i]`` is
     the column of ``z`` of controller-state entry ``i`` (−1: not carried)."""
     nc = carried.shape[0]
     n = 12 + nc
