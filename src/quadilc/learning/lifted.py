@@ -677,8 +677,9 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
     its blocks: each axis law's estimate, command and prediction (exactly for an MPC axis,
     else by finite differences of its own few inputs: its measured pair, its carried slots,
     a commanded angle), the inversion and the allocation by finite differences of theirs,
-    the clipping of the feedforward and the predictions' applied accelerations exactly. ``slot_of[i]`` is
-    the column of ``z`` of controller-state entry ``i`` (−1: not carried)."""
+    the clipping of the feedforward and the predictions' applied accelerations exactly.
+    ``slot_of[i]`` is the column of ``z`` of controller-state entry ``i`` (−1: not
+    carried)."""
     nc = carried.shape[0]
     n = 12 + nc
     m = ff0.shape[0]
