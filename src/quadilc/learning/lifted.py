@@ -445,16 +445,43 @@ def _axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: ignor
 _KINK_STEP = 1e-5
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _clip_slope(v, lo, hi, g):  # type: ignore[no-untyped-def]
+    """The slope of ``min(hi, max(lo, v))`` along a change of ``v`` at rate ``g``: ``g``
+    inside, 0 beyond a bound, and at a bound the one-sided slope a positive change sees
+    (as finite differences and the clips elsewhere)."""
+    if lo < v < hi:
+        return g
+    if v == hi and g < 0.0:
+        return g
+    if v == lo and g > 0.0:
+        return g
+    return 0.0
+
+
 @numba.njit(**_LEAF)  # type: ignore[call-overload]
-def _estimate_slots(law, cs, base, inp, off, lim, correct, out):  # type: ignore[no-untyped-def]
-    """The axis's three carried slots after its estimate (``law_estimate``), from ``inp`` =
-    the axis command's inputs (measured pair first, the three slots from ``off``)."""
+def _estimate_jacobian(mpc, inp, off, lim, correct, d_est):  # type: ignore[no-untyped-def]
+    """The MPC estimate's exact partials (its ``law_estimate``): ``d_est`` (3, 7), the
+    three carried slots after the estimate against the axis command's inputs ``inp``
+    (measured pair first, the three slots from ``off``). The estimate
+    ``d̂ + K b⁺·([pos, rate] − prediction)`` (``mpc.update_disturbance_estimate``) is
+    affine, then bounded to half the command range (``mpc._bounded``); the predictions
+    pass through."""
     for i in range(3):
-        cs[base + i] = inp[off + i]
-    if correct:
-        law_estimate(law, cs, base, inp[0], inp[1], lim)
-    for i in range(3):
-        out[i] = cs[base + i]
+        for j in range(7):
+            d_est[i, j] = 0.0
+        d_est[i, off + i] = 1.0
+    if not correct:
+        return
+    gain = mpc.scalars[2]
+    g_pos, g_rate = gain * mpc.est_bpinv[0], gain * mpc.est_bpinv[1]
+    v = inp[off] + g_pos * (inp[0] - inp[off + 1]) + g_rate * (inp[1] - inp[off + 2])
+    span = 0.5 * max(abs(lim[0]), abs(lim[1]))
+    d_est[0, 0] = _clip_slope(v, -span, span, g_pos)
+    d_est[0, 1] = _clip_slope(v, -span, span, g_rate)
+    d_est[0, off] = _clip_slope(v, -span, span, 1.0)
+    d_est[0, off + 1] = _clip_slope(v, -span, span, -g_pos)
+    d_est[0, off + 2] = _clip_slope(v, -span, span, -g_rate)
 
 
 @numba.njit(**_LEAF)  # type: ignore[call-overload]
@@ -463,7 +490,7 @@ def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: i
 
     The move's derivative comes from the QP's active set (:func:`~quadilc.control.mpc.
     axis_mpc_gradient`, exact), the braking guard's and the limits' exactly (one-sided at
-    a bound, as finite differences see it); the estimate, a few flops, is differenced.
+    a bound, as finite differences see it), the estimate's too (:func:`_estimate_jacobian`).
     ``out`` = (``cmd_out``, ``d_cmd``, ``work``): ``work`` (16, 7) scratch whose rows 0 and 1
     hold the command's limits (2,) and their derivative in the thrust, from the caller.
     Returns False where the active set is at a kink (or the QP failed): the caller then
@@ -474,7 +501,7 @@ def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: i
     dynamic = att and c.dynamic_authority[0] > 0.0
     n_in = (7 if dynamic else 6) if att else 5
     lim, lim_slope = work[0, :2], work[1, :2]
-    grad, steps, est, moved, inp = work[2, :5], work[3, :5], work[4, :3], work[4, 3:6], work[5]
+    grad, steps = work[2, :5], work[3, :5]
     d_est, d_lim, d_move, d_law = work[6:9], work[9:11], work[11], work[12]
     _axis_command(law, c, cs, cs0, axis, k, cmd_in, correct, lim, cmd_out)
     for i in range(5):
@@ -489,23 +516,12 @@ def _mpc_axis_blocks(law, c, cs, cs0, axis, k, cmd_in, correct, out):  # type: i
         return False
     off = 3 if att else 2
     lim_est = c.attitude_limits[ax] if att else c.position_limits[ax]
-    _estimate_slots(law, cs, base, cmd_in, off, lim_est, correct, est)
     for j in range(7):
-        for i in range(3):
-            d_est[i, j] = 0.0
         for i in range(2):
             d_lim[i, j] = lim_slope[i] if dynamic and j == 6 else 0.0
         d_move[j] = 0.0
         d_law[j] = 0.0
-    for j in range(n_in):
-        if j < 2 or off <= j < off + 3:
-            for i in range(n_in):
-                inp[i] = cmd_in[i]
-            h = _fd_step(inp[j])
-            inp[j] += h
-            _estimate_slots(law, cs, base, inp, off, lim_est, correct, moved)
-            for i in range(3):
-                d_est[i, j] = (moved[i] - est[i]) / h
+    _estimate_jacobian(law.mpc, cmd_in, off, lim_est, correct, d_est)
     # the law's command is table − d̂ + move (mpc._mpc_command); the move is held between
     # solves
     for j in range(n_in):
@@ -585,6 +601,41 @@ def _predict_blocks(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-un
 
 
 @numba.njit(**_LEAF)  # type: ignore[call-overload]
+def _mpc_predict_blocks(mpc, d_pred):  # type: ignore[no-untyped-def]
+    """The MPC prediction's exact partials (3, 7) (as :func:`_predict_blocks`): d̂ passes
+    through; ``[position, rate]`` ← ``est_a [pos, rate] + est_b (applied + d̂)``
+    (``mpc.predict_one_step``), affine with constant slopes."""
+    for i in range(3):
+        for j in range(7):
+            d_pred[i, j] = 0.0
+    d_pred[0, 0] = 1.0
+    for i in range(2):
+        d_pred[1 + i, 0] = mpc.est_b[i]
+        d_pred[1 + i, 4] = mpc.est_a[i, 0]
+        d_pred[1 + i, 5] = mpc.est_a[i, 1]
+        d_pred[1 + i, 6] = mpc.est_b[i]
+
+
+def _prediction_blocks(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-untyped-def]
+    """An axis prediction's partials (3, 7) (as :func:`_predict_blocks`): exact for an MPC
+    axis, by differencing for any other law (chosen by numba from the law's type)."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_prediction_blocks, jit_options={**_CACHED, "_nrt": False},  # type: ignore[typeddict-item]
+          strict=False)
+def _prediction_blocks_impl(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-untyped-def]
+    if isinstance(law, types.BaseNamedTuple) and getattr(law, "instance_class", None) is MPCLaw:
+        def mpc(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-untyped-def]
+            _mpc_predict_blocks(law.mpc, d_pred)
+        return mpc
+
+    def generic(law, cs, base, pred_in, d_pred, work):  # type: ignore[no-untyped-def]
+        _predict_blocks(law, cs, base, pred_in, d_pred, work)
+    return generic
+
+
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
 def _invert(c, k, a_cmd, out):  # type: ignore[no-untyped-def]
     """The cascade's exact inversion with its tilt guard: ``out`` = [thrust, commanded roll,
     commanded pitch, the vertical acceleration commanded after the guard]."""
@@ -623,11 +674,12 @@ def _moments(c, inp, u, out):  # type: ignore[no-untyped-def]
 @numba.njit(cache=True, nogil=True)
 def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  # type: ignore[no-untyped-def]
     """The cascade's step Jacobian (as :func:`_controller_jacobian`) by the chain rule over
-    its blocks: each axis law's estimate and command by finite differences of its own few
-    inputs (its measured pair, its carried slots, a commanded angle), its prediction
-    likewise, the inversion and the allocation by finite differences of theirs, the clipping
-    of the feedforward and the predictions' applied accelerations exactly. ``slot_of[i]`` is
-    the column of ``z`` of controller-state entry ``i`` (−1: not carried)."""
+    its blocks: each axis law's estimate, command and prediction (exactly for an MPC axis,
+    else by finite differences of its own few inputs: its measured pair, its carried slots,
+    a commanded angle), the inversion and the allocation by finite differences of theirs,
+    the clipping of the feedforward and the predictions' applied accelerations exactly.
+    ``slot_of[i]`` is the column of ``z`` of controller-state entry ``i`` (−1: not
+    carried)."""
     nc = carried.shape[0]
     n = 12 + nc
     m = ff0.shape[0]
@@ -825,9 +877,9 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
             pred_in[5] = x0[rate_i]
             pred_in[6] = applied
             if loop == 0:
-                _predict_blocks(pos_law, cs, base, pred_in, d_pred, pred_work)
+                _prediction_blocks(pos_law, cs, base, pred_in, d_pred, pred_work)
             else:
-                _predict_blocks(att_law, cs, base, pred_in, d_pred, pred_work)
+                _prediction_blocks(att_law, cs, base, pred_in, d_pred, pred_work)
             prow[:, :] = 0.0
             for i in range(4):
                 prow[i, :] = post[ax, i]
@@ -969,8 +1021,9 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     n_steps = states.shape[0]
     n = 12 + len(carried)
     m = feedforward.shape[1]
-    a = np.zeros((n_steps, n, n))
-    b = np.zeros((n_steps, n, m))
+    # every entry is written by _linearize_range: no zero fill of the (N, n, n) arrays
+    a = np.empty((n_steps, n, n))
+    b = np.empty((n_steps, n, m))
     dt = controller.control_period / plant_substeps
     cstates = np.ascontiguousarray(cstates)
     slot_of = np.full(cstates.shape[1], -1, dtype=np.int64)
@@ -1018,37 +1071,106 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
 def _riccati_gains(a, b, q, r, r_rate, gains, g_inv):  # type: ignore[no-untyped-def]
     """The backward Riccati recursion of the augmented problem (comment above): the
     feedback gains ``K_k`` (N, F, m) and ``G_k⁻¹ = (r_rate I + B̂ᵀ S_{k+1} B̂)⁻¹`` (N, F, F).
-    (Small BLAS products: on this machine faster than the same recursion written out on
-    the blocks of Â and B̂ with the zeros of ``A_k`` skipped, measured.)"""
+
+    On the blocks of ``Â = [[A, B], [0, I]]`` and ``B̂ = [B; I]``: two matrix products per
+    sample, into work arrays (no allocation). ``SÂ = S[:, :n] [A | B]`` plus ``S[:, n:]``
+    on its last F columns, whose last F columns are ``S B̂``; ``P = ÂᵀSÂ = [A | B]ᵀ
+    (SÂ)[:n] + (SÂ)[n:]`` on its last F rows, whose last F columns are ``M = ÂᵀSB̂``. Then
+    ``G = r_rate I + B̂ᵀSB̂``, ``K = G⁻¹Mᵀ`` and ``S ← P − MK``, symmetrized. (The two
+    products by BLAS: at 33 × 30 × 33 it ran twice as fast as the same loops compiled here,
+    measured; the rest is O(m² F).)"""
     n_steps, n, mi = a.shape[0], a.shape[1], b.shape[2]
     m = n + mi
-    s_mat = np.zeros((m, m))
+    s = np.zeros((m, m))
     for i in range(3):
-        s_mat[i, i] = q
+        s[i, i] = q
     for i in range(mi):
-        s_mat[n + i, n + i] = r
-    r_eye = r_rate * np.eye(mi)
-    aa = np.zeros((m, m))
-    bb = np.zeros((m, mi))
-    for i in range(mi):
-        aa[n + i, n + i] = 1.0
-        bb[n + i, i] = 1.0
+        s[n + i, n + i] = r
+    ab = np.empty((n, m))  # [A_k | B_k], the rows of Â above its identity
+    sa = np.empty((m, m))
+    p = np.empty((m, m))
+    gm = np.empty((mi, mi))
+    gi = np.empty((mi, mi))
     for k in range(n_steps - 1, -1, -1):
-        aa[:n, :n] = a[k]
-        aa[:n, n:] = b[k]
-        bb[:n, :] = b[k]
-        sb = s_mat @ bb
-        gi = np.linalg.inv(r_eye + bb.T @ sb)
-        kk = gi @ (sb.T @ aa)
-        gains[k] = kk
-        g_inv[k] = gi
-        s_mat = aa.T @ (s_mat @ (aa - bb @ kk))
-        s_mat = 0.5 * (s_mat + s_mat.T)
+        ak, bk = a[k], b[k]
+        for i in range(n):
+            for j in range(n):
+                ab[i, j] = ak[i, j]
+            for j in range(mi):
+                ab[i, n + j] = bk[i, j]
+        np.dot(s[:n].T, ab, sa)  # S[:, :n] [A | B] (S is symmetric)
+        for i in range(m):
+            for j in range(mi):
+                sa[i, n + j] += s[i, n + j]
+        np.dot(ab.T, sa[:n], p)
+        for i in range(mi):
+            for j in range(m):
+                p[n + i, j] += sa[n + i, j]
+        for i in range(mi):
+            for j in range(mi):
+                v = sa[n + i, n + j]
+                for t in range(n):
+                    v += bk[t, i] * sa[t, n + j]
+                gm[i, j] = v
+        for i in range(mi):  # G symmetric to the bit
+            gm[i, i] += r_rate
+            for j in range(i):
+                gm[i, j] = gm[j, i] = 0.5 * (gm[i, j] + gm[j, i])
+        _spd_inverse(gm, gi)
+        kk = gains[k]
+        for i in range(mi):
+            for j in range(m):
+                v = 0.0
+                for t in range(mi):
+                    v += gi[i, t] * p[j, n + t]
+                kk[i, j] = v
+            for t in range(mi):
+                g_inv[k, i, t] = gi[i, t]
+        # S ← P − M G⁻¹ Mᵀ on the upper triangle, mirrored: exactly symmetric
+        for i in range(m):
+            for j in range(i, m):
+                v = p[i, j]
+                for t in range(mi):
+                    v -= p[i, n + t] * kk[t, j]
+                s[i, j] = v
+            for j in range(i):
+                s[i, j] = s[j, i]
         if k > 0:
             for i in range(3):
-                s_mat[i, i] += q
+                s[i, i] += q
             for i in range(mi):
-                s_mat[n + i, n + i] += r
+                s[n + i, n + i] += r
+
+
+@numba.njit(cache=True, nogil=True)
+def _spd_inverse(g, out):  # type: ignore[no-untyped-def]
+    """The inverse of a small symmetric positive definite ``g`` (F, F) into ``out``, by its
+    Cholesky factor (no allocation)."""
+    f = g.shape[0]
+    lo = out  # the factor L in the lower triangle first, then the inverse over it
+    for i in range(f):
+        for j in range(i + 1):
+            v = g[i, j]
+            for p in range(j):
+                v -= lo[i, p] * lo[j, p]
+            lo[i, j] = math.sqrt(v) if i == j else v / lo[j, j]
+    # L⁻¹ in place (lower), then G⁻¹ = L⁻ᵀ L⁻¹
+    for i in range(f):
+        lo[i, i] = 1.0 / lo[i, i]
+        for j in range(i):
+            v = 0.0
+            for p in range(j, i):
+                v -= lo[i, p] * lo[p, j]
+            lo[i, j] = v * lo[i, i]
+    for i in range(f):
+        for j in range(i + 1):
+            v = 0.0
+            for p in range(i, f):
+                v += lo[p, i] * lo[p, j]
+            out[j, i] = v
+    for i in range(f):
+        for j in range(i):
+            out[i, j] = out[j, i]
 
 
 @numba.njit(cache=True, nogil=True)
