@@ -146,6 +146,7 @@ def test_mpc_ilc_survives_gusts_noise_and_mass_mismatch():
     r3 = np.array([t.rmse_3d() for t in run.trials])
     assert np.all(r3[1:] <= r3[0]), r3
     assert r3[-1] < 0.5 * r3[0]
+    assert r3[-1] <= 0.042, r3  # no worse than the 0.042 m at trial 20 it flew before
 
 
 def test_smc_ilc_and_robust_ilc_converge_but_stay_behind_mpc_ilc():
