@@ -71,6 +71,17 @@ def test_mpc_ilc_reaches_1_mm_on_the_paper_preset(controller):
     assert np.all(rmse[9] <= 0.0005), rmse[9]
 
 
+@pytest.mark.parametrize("config", ["circle.toml", "figure8.toml"])
+def test_mpc_ilc_reaches_the_same_order_on_other_references(config):
+    # the settings that reach 1 mm on the lemniscate are not tuned to it: the same order
+    # (1 mm per axis at trial 5) on the circle and the figure-8, falling every trial
+    trials = _fly(config, "mpc-ilc", 5)
+    rmse = np.array([t.rmse() for t in trials])
+    r3 = np.sqrt(np.sum(rmse ** 2, axis=1))
+    assert np.all(r3[1:] <= 1.02 * r3[:-1]), r3
+    assert np.all(rmse[4] <= 0.001), rmse[4]
+
+
 def test_smc_ilc_and_robust_ilc_fly_the_papers_literal_scenario_to_the_end():
     # their own budget (disturbance estimates, loops scaled to the actuators); their figures
     # are reported beside the paper's (docs/paper-scenario.md), no target on them
