@@ -69,6 +69,16 @@ def test_the_body_frame_loop_is_identified_at_a_tilt():
     np.testing.assert_allclose(c, C_TRUE, rtol=0.1)
 
 
+def _one_step(model, x, u, p, dt=1e-6):
+    """One RK4 step of ``dt`` s of the model plant from ``x`` under ``u``: the state after
+    it, the body rates before, their rate of change over it and the attitude error."""
+    xs = x.copy()
+    advance(model, xs, np.zeros(4), u, np.zeros((3, 6)), dt, 1, p.max_rotor_thrust,
+            np.ones(4))
+    w0, w1 = body_rates_of(np.stack([x, xs]))
+    return xs, w0, (w1 - w0) / dt, attitude_errors(x[None, 3:6], u[None, 1:4])[0]
+
+
 def test_the_model_plant_flies_the_identified_body_frame_loop():
     # one short period of the model plant against the same law stepped by hand
     p = QuadrotorParams.paper()
@@ -78,14 +88,8 @@ def test_the_model_plant_flies_the_identified_body_frame_loop():
     x[3:6] = [0.45, -0.2, 0.3]
     x[9:12] = [0.3, -1.2, 0.4]
     u = np.array([p.mass * p.gravity, 0.2, 0.1, 0.25])
-    dt = 1e-6
-    xs = x.copy()
-    advance(model, xs, np.zeros(4), u, np.zeros((3, 6)), dt, 1, p.max_rotor_thrust,
-            np.ones(4))
-    w0, w1 = body_rates_of(np.stack([x, xs]))
-    e = attitude_errors(x[None, 3:6], u[None, 1:4])[0]
-    np.testing.assert_allclose((w1 - w0) / dt, -A_TRUE * e - C_TRUE * w0, rtol=1e-3,
-                               atol=1e-3)
+    _, w0, wd, e = _one_step(model, x, u, p)
+    np.testing.assert_allclose(wd, -A_TRUE * e - C_TRUE * w0, rtol=1e-3, atol=1e-3)
 
 
 @pytest.mark.parametrize("bad", [np.nan])
@@ -152,15 +156,11 @@ def test_the_model_plant_flies_the_loop_through_the_rotors():
     x[9:12] = [0.5, -0.4, 0.1]
     u = np.array([0.6 * p.mass * p.gravity, 0.0, 0.1, 0.25])
     dt = 1e-6
-    xs = x.copy()
-    advance(model, xs, np.zeros(4), u, np.zeros((3, 6)), dt, 1, p.max_rotor_thrust,
-            np.ones(4))
-    w0, w1 = body_rates_of(np.stack([x, xs]))
-    e = attitude_errors(x[None, 3:6], u[None, 1:4])[0]
+    xs, w0, wd, e = _one_step(model, x, u, p, dt)
     demand = -A_RPY * e - C_RPY * w0
     given = applied_through_rotors(PAPER, u[:1], demand[None], w0[None])[0]
     assert np.max(np.abs(given - demand)) > 10.0  # the case is a clipped one
-    np.testing.assert_allclose((w1 - w0) / dt, given, rtol=1e-3, atol=1e-3)
+    np.testing.assert_allclose(wd, given, rtol=1e-3, atol=1e-3)
     # the vertical acceleration is the clipped rotors' thrust, not the commanded one
     r = rotations_zyx(x[None, 3:6])[0]
     q = 0.25 * u[0]

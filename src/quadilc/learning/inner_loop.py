@@ -154,20 +154,13 @@ def applied_through_rotors(plant: PaperPlant, thrust: np.ndarray, demand: np.nda
     """The body angular accelerations (N, 3), rad/s², the rotors give when an autopilot asks
     for collective ``thrust`` (N,) N and angular accelerations ``demand`` (N, 3) at body
     ``rates`` (N, 3) rad/s: the moments ``J ω̇ + ω × J ω`` allocated to the four rotors,
-    each clipped to ``[min_rotor_thrust, max_rotor_thrust]`` (the model kernel's rule)."""
-    p = plant
-    j = np.array([p.Ix, p.Iy, p.Iz])
-    gyro = np.cross(rates, rates * j)
-    m = demand * j + gyro
-    u2, u3, yaw = m[:, 0] / p.arm_length, m[:, 1] / p.arm_length, m[:, 2] / (
-        4.0 * p.yaw_moment_coefficient)
-    q = 0.25 * thrust
-    f = np.clip(np.stack([q - 0.5 * u3 - yaw, q - 0.5 * u2 + yaw, q + 0.5 * u3 - yaw,
-                          q + 0.5 * u2 + yaw], axis=1), p.min_rotor_thrust, p.max_rotor_thrust)
-    given = np.stack([p.arm_length * (f[:, 3] - f[:, 1]), p.arm_length * (f[:, 2] - f[:, 0]),
-                      p.yaw_moment_coefficient * (f[:, 1] + f[:, 3] - f[:, 0] - f[:, 2])],
-                     axis=1)
-    return (given - gyro) / j
+    each clipped to ``[min_rotor_thrust, max_rotor_thrust]`` (the model kernel's own rule,
+    :func:`_commanded_forces` then :func:`_given_by`)."""
+    out = np.empty((np.shape(thrust)[0], 3))
+    _applied_rows(plant, np.ascontiguousarray(thrust, dtype=float),
+                  np.ascontiguousarray(demand, dtype=float),
+                  np.ascontiguousarray(rates, dtype=float), out)
+    return out
 
 
 def _fit_through_rotors(plant: PaperPlant, start: tuple[np.ndarray, np.ndarray],
@@ -295,6 +288,18 @@ def _given_by(p, f, w, wd):  # type: ignore[no-untyped-def]
     wd[1] = (p.arm_length * (f[2] - f[0]) - (p.Ix - p.Iz) * w[0] * w[2]) / p.Iy
     wd[2] = (k * (f[1] + f[3] - f[0] - f[2]) - (p.Iy - p.Ix) * w[0] * w[1]) / p.Iz
     return f[0] + f[1] + f[2] + f[3]
+
+
+@numba.njit(cache=True)
+def _applied_rows(p, thrust, demand, rates, out):  # type: ignore[no-untyped-def]
+    """:func:`applied_through_rotors`, row by row, into ``out`` (N, 3)."""
+    f = np.empty(4)
+    wd = np.empty(3)
+    for n in range(thrust.shape[0]):
+        _commanded_forces(p, thrust[n], demand[n], rates[n], p.max_rotor_thrust, f)
+        _given_by(p, f, rates[n], wd)
+        for i in range(3):
+            out[n, i] = wd[i]
 
 
 @numba.njit(cache=True, inline="always")
