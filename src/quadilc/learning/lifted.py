@@ -30,8 +30,9 @@ from __future__ import annotations
 import copy
 import math
 import multiprocessing
+import weakref
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numba
@@ -72,6 +73,11 @@ class LTVModel:
 
     a: np.ndarray
     b: np.ndarray
+    #: the model's factorizations by (regularization, smoothness): a cache, since the
+    #: Riccati gains depend on the model and the weights alone (:meth:`NormOptimalSolver.
+    #: factor`); a model is never written after it is built, so they stay valid
+    factored: dict[tuple[float, float], NormOptimalSolver] = field(
+        default_factory=dict, compare=False, repr=False)
 
     @property
     def steps(self) -> int:
@@ -1004,7 +1010,7 @@ def _linearize_range(lo, hi, trajectory, layout, ctrl, period, a_out, b_out):  #
 
 def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  # type: ignore[no-untyped-def]
                           feedforward: np.ndarray, plant_substeps: int = 10,
-                          plant: object = None) -> LTVModel:
+                          plant: object = None, reuse: bool = True) -> LTVModel:
     """Jacobians of one closed-loop period of ``controller`` and its model along a trial.
 
     ``controller`` is a compiled feedback controller (``bundle``, ``model``,
@@ -1015,15 +1021,14 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     held at their recorded values (a time-varying model of a multi-rate loop is exact in
     that sense). ``plant`` is the model plant's kernel bundle (default: the paper model of
     ``controller.model`` without motor lag).
+
+    With ``reuse``, the model of an earlier call for the same controller, plant and layout
+    is returned (the same object, so its factorizations come with it) when it predicts this
+    trajectory from its own to within :data:`REUSE_TOLERANCE` (:func:`_still_valid`,
+    docs/architecture.md "Reuse between trials"); :func:`forget` drops what is kept.
     """
     model = replace(controller.model, motor_time_constant=0.0)
     carried = controller.carried_state
-    n_steps = states.shape[0]
-    n = 12 + len(carried)
-    m = feedforward.shape[1]
-    # every entry is written by _linearize_range: no zero fill of the (N, n, n) arrays
-    a = np.empty((n_steps, n, n))
-    b = np.empty((n_steps, n, m))
     dt = controller.control_period / plant_substeps
     cstates = np.ascontiguousarray(cstates)
     slot_of = np.full(cstates.shape[1], -1, dtype=np.int64)
@@ -1039,19 +1044,150 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     layout = (carried, slot_of, structured)
     period = (paper_plant(model) if plant is None else plant,
               float(model.max_rotor_thrust), dt, plant_substeps)
+    kept = _kept_for(controller) if reuse else []
+    found = _still_valid(kept, bundle, trajectory, layout, period)
+    if found is not None:
+        return found
+    lin = _linearized(trajectory, layout, bundle, period)
+    if reuse:
+        # most recent first; the oldest dropped (each model is N·n² doubles: 1.4 GB at 200k)
+        kept.insert(0, _Kept(bundle, tuple(np.array(v) for v in trajectory), layout, period,
+                             lin))
+        del kept[_KEPT:]
+    return lin
+
+
+def _linearized(trajectory, layout, bundle, period) -> LTVModel:  # type: ignore[no-untyped-def]
+    """The Jacobians along ``trajectory``, sample ranges shared between threads."""
+    states = trajectory[0]
+    n_steps, m = states.shape[0], trajectory[2].shape[1]
+    n = 12 + layout[0].shape[0]
+    # every entry is written by _linearize_range: no zero fill of the (N, n, n) arrays
+    a = np.empty((n_steps, n, n))
+    b = np.empty((n_steps, n, m))
     # the samples are independent: threads take contiguous shares
     parts = max(1, min(_threads(), n_steps // _SAMPLES_PER_THREAD))
     if parts == 1:
-        _linearize_range(0, n_steps, trajectory, layout, controller.bundle, period, a, b)
+        _linearize_range(0, n_steps, trajectory, layout, bundle, period, a, b)
         return LTVModel(a, b)
     bounds = [i * n_steps // parts for i in range(parts + 1)]
-    bundles = [controller.bundle, *(copy.deepcopy(controller.bundle) for _ in range(parts - 1))]
+    bundles = [bundle, *(copy.deepcopy(bundle) for _ in range(parts - 1))]
     with ThreadPoolExecutor(parts) as pool:
         done = [pool.submit(_linearize_range, bounds[i], bounds[i + 1], trajectory, layout,
                             bundles[i], period, a, b) for i in range(parts)]
         for f in done:
             f.result()
     return LTVModel(a, b)
+
+
+# ---- reuse between trials and iterations
+#
+# Once the learning converges the trajectory barely moves from one trial (or one rehearsal
+# iteration) to the next, and the Jacobians along it, with the Riccati factorization that
+# depends on them and the weights alone, stay what they were. Whether they do is judged by
+# the kept model itself: from its own trajectory and the feedforward change it predicts the
+# new trajectory's positions (one forward sweep, O(N n²)); for a map F with F(f + δ) − F(f)
+# = P δ + r, r ≈ ½ F''δδ, the model at the new point differs from the kept one along δ by
+# about F''δδ = 2 r. The trust region trusts a model whose achieved reduction is at least
+# ``TrustRegion.good`` = 3/4 of the predicted one, i.e. a relative misprediction of 1/4:
+# so a kept model is used while 2‖r‖ ≤ ‖P δ‖ / 4 (summed over the trial), else the trajectory
+# is linearized afresh. A trajectory that did not move (a converged trial, a repeated
+# rehearsal) has r = 0 and Pδ = 0 and keeps the model; one moved by something the model
+# cannot predict (another disturbance, noise, an unmodelled vehicle) does not.
+
+#: ‖r‖ / ‖P δ‖ up to which a kept linearization serves a new trajectory (see above).
+REUSE_TOLERANCE = 0.125
+#: Linearizations kept per controller: the trial's and its rehearsal's.
+_KEPT = 2
+
+
+@dataclass(frozen=True)
+class _Kept:
+    """A linearization kept for reuse: what it was taken with and the model."""
+
+    bundle: Any
+    trajectory: tuple[np.ndarray, np.ndarray, np.ndarray]
+    layout: tuple[np.ndarray, np.ndarray, bool]
+    period: tuple[Any, float, float, int]
+    model: LTVModel
+
+
+#: per controller (weakly: a controller's linearizations go with it), most recent first
+_LINEARIZED: weakref.WeakKeyDictionary[Any, list[_Kept]] = weakref.WeakKeyDictionary()
+
+
+def _kept_for(controller: object) -> list[_Kept]:
+    try:
+        return _LINEARIZED.setdefault(controller, [])
+    except TypeError:  # not weakly referable or not hashable: nothing is kept
+        return []
+
+
+def forget(controller: object) -> None:
+    """Drop the linearizations kept for ``controller`` (the next one is taken afresh)."""
+    _LINEARIZED.pop(controller, None)
+
+
+def _same(x: object, y: object) -> bool:
+    """Bundles (named tuples of numbers and arrays) equal by value."""
+    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+        return (isinstance(x, np.ndarray) and isinstance(y, np.ndarray)
+                and x.shape == y.shape and bool(np.array_equal(x, y)))
+    if isinstance(x, tuple) or isinstance(y, tuple):
+        return (type(x) is type(y) and len(x) == len(y)  # type: ignore[arg-type]
+                and all(_same(p, q) for p, q in zip(x, y)))  # type: ignore[call-overload]
+    return type(x) is type(y) and x == y
+
+
+def _still_valid(kept: list[_Kept], bundle, trajectory, layout, period) -> LTVModel | None:  # type: ignore[no-untyped-def]
+    """The first kept model that predicts ``trajectory`` from its own (see above)."""
+    states, cstates, ff = trajectory
+    for i, old in enumerate(kept):
+        o_states, o_cstates, o_ff = old.trajectory
+        if (old.bundle is not bundle or o_states.shape != states.shape
+                or o_cstates.shape != cstates.shape or o_ff.shape != ff.shape
+                or old.layout[2] != layout[2] or not _same(old.layout[0], layout[0])
+                or not _same(old.period, period)):
+            continue
+        carried = layout[0]
+        z0 = np.concatenate([states[0] - o_states[0], cstates[0, carried] - o_cstates[0, carried]])
+        z0[3:6] = _wrapped(z0[3:6])
+        res, pred = _misprediction(old.model.a, old.model.b, z0, ff - o_ff,
+                                   np.ascontiguousarray(states[:, :3] - o_states[:, :3]))
+        if math.isfinite(res) and res <= REUSE_TOLERANCE ** 2 * pred:
+            kept.insert(0, kept.pop(i))
+            return old.model
+    return None
+
+
+def _wrapped(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@numba.njit(cache=True, nogil=True)
+def _misprediction(a, b, z0, delta, moved):  # type: ignore[no-untyped-def]
+    """(Σ_k ‖r_k‖², Σ_k ‖p_k‖²), m²: ``p`` the positions' change (N, 3) the model predicts
+    from the change ``z0`` of its initial state and ``delta`` (N, F) of its feedforward,
+    ``r = moved − p`` with ``moved`` (N, 3) the change seen."""
+    n_steps, n, m = b.shape
+    z = z0.copy()
+    nxt = np.empty(n)
+    res = 0.0
+    pred = 0.0
+    for k in range(n_steps):
+        for i in range(3):
+            r = moved[k, i] - z[i]
+            res += r * r
+            pred += z[i] * z[i]
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += a[k, i, j] * z[j]
+            for j in range(m):
+                s += b[k, i, j] * delta[k, j]
+            nxt[i] = s
+        z, nxt = nxt, z
+    return res, pred
 
 
 # ---- the norm-optimal update: LQ tracking on the lifted model
@@ -1270,11 +1406,16 @@ class NormOptimalSolver:
                smoothness: float = 1e-2) -> NormOptimalSolver:
         reg = positive("regularization", regularization)
         smooth = positive("smoothness", smoothness)
+        done = model.factored.get((reg, smooth))
+        if done is not None:  # a model kept between trials brings its factorization
+            return done
         n_steps, n, mi = model.b.shape
         gains = np.empty((n_steps, mi, n + mi))
         g_inv = np.empty((n_steps, mi, mi))
         _riccati_gains(model.a, model.b, 1.0, reg, smooth, gains, g_inv)
-        return cls(model, reg, smooth, gains, g_inv)
+        solver = cls(model, reg, smooth, gains, g_inv)
+        model.factored[(reg, smooth)] = solver
+        return solver
 
     def step(self, error: np.ndarray) -> np.ndarray:
         """The change of the feedforward (N, F) for ``error`` (N + 1, 3) m, the trial's
