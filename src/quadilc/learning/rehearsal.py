@@ -27,6 +27,7 @@ depend on the feedforward, to first order).
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -150,6 +151,31 @@ def _fly(ctrl, plant, start, inputs, period, out):  # type: ignore[no-untyped-de
     return n
 
 
+@dataclass(frozen=True)
+class _Flown:
+    """A rehearsal kept with everything it was flown from (``fly``'s arguments)."""
+
+    bundle: object
+    params: QuadrotorParams
+    start: tuple[np.ndarray, np.ndarray]
+    inputs: tuple[np.ndarray, np.ndarray]
+    substeps: int
+    rehearsed: Rehearsed
+
+    def flies(self, bundle: object, params: QuadrotorParams, start: tuple[np.ndarray, ...],
+              inputs: tuple[np.ndarray, ...], substeps: int) -> bool:
+        return (bundle is self.bundle and params == self.params and substeps == self.substeps
+                and all(a.shape == b.shape and np.array_equal(a, b)
+                        for a, b in zip((*start, *inputs), (*self.start, *self.inputs),
+                                        strict=True)))
+
+
+#: Rehearsals kept per feedback controller: a base flight and a Gauss-Newton search's
+#: three candidates, which a converged trial flies again exactly.
+_KEPT = 4
+_FLOWN: weakref.WeakKeyDictionary[object, list[_Flown]] = weakref.WeakKeyDictionary()
+
+
 def fly(feedback, params: QuadrotorParams, start: tuple[np.ndarray, np.ndarray],  # type: ignore[no-untyped-def]
         feedforward: np.ndarray, disturbance: np.ndarray, plant_substeps: int = 10
         ) -> Rehearsed:
@@ -163,18 +189,37 @@ def fly(feedback, params: QuadrotorParams, start: tuple[np.ndarray, np.ndarray],
         feedforward: (N, F), the learned input per period.
         disturbance: (N, 6), the paper model's ``d`` per period (N, N·m).
         plant_substeps: RK4 steps per control period.
+
+    The flight is a deterministic function of these, so one flown from exactly the same
+    ones as a recent one (the same controller object, bit for bit: a converged trial
+    rehearses its feedforward and its search's candidates again) is that one, returned
+    without flying (its arrays are read-only).
     """
     model = replace(params, motor_time_constant=0.0)
     ff = np.ascontiguousarray(feedforward, dtype=float)
     n = ff.shape[0]
+    begin = (np.array(start[0], dtype=float), np.array(start[1], dtype=float))
+    inputs = (ff, np.ascontiguousarray(disturbance[:n], dtype=float))
+    try:
+        kept = _FLOWN.setdefault(feedback, [])
+    except TypeError:  # not weakly referable or not hashable: nothing is kept
+        kept = []
+    for i, old in enumerate(kept):
+        if old.flies(feedback.bundle, model, begin, inputs, plant_substeps):
+            kept.insert(0, kept.pop(i))
+            return old.rehearsed
     states = np.full((n + 1, 12), np.nan)
-    cstates = np.zeros((n, np.asarray(start[1]).shape[0]))
-    flown = _fly(feedback.bundle, paper_plant(model),
-                 (np.array(start[0], dtype=float), np.array(start[1], dtype=float)),
-                 (ff, np.ascontiguousarray(disturbance[:n], dtype=float)),
+    cstates = np.zeros((n, begin[1].shape[0]))
+    flown = _fly(feedback.bundle, paper_plant(model), begin, inputs,
                  (float(model.max_rotor_thrust), feedback.control_period / plant_substeps,
                   plant_substeps), (states, cstates))
-    return Rehearsed(states[:flown + 1], cstates[:flown], flown == n)
+    states, cstates = states[:flown + 1], cstates[:flown]
+    states.flags.writeable = cstates.flags.writeable = False
+    done = Rehearsed(states, cstates, flown == n)
+    kept.insert(0, _Flown(feedback.bundle, model, begin, (ff.copy(), inputs[1].copy()),
+                          plant_substeps, done))
+    del kept[_KEPT:]
+    return done
 
 
 #: A rehearsal's error (reference − position, (N + 1, 3) m) and the rehearsal itself.
