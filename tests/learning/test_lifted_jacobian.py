@@ -168,6 +168,7 @@ def test_exact_period_jacobian_equals_finite_differences(monkeypatch, limits, ve
     exact = ctl.linearize(rec)
     monkeypatch.setattr(lifted, "CARRIED_STATE", np.array([-1]))  # differenced whole
     whole = ctl.linearize(rec)
+    assert whole is not exact  # another layout: not the kept model
     np.testing.assert_allclose(exact.a, whole.a, rtol=0, atol=1e-5 * np.abs(whole.a).max())
     np.testing.assert_allclose(exact.b, whole.b, rtol=0, atol=1e-5 * np.abs(whole.b).max())
 

@@ -31,7 +31,9 @@ def test_threaded_linearization_is_the_serial_one_bit_for_bit(monkeypatch):
     monkeypatch.setattr(lifted, "_threads", lambda: 3)  # three uneven shares
     threaded = ctl.linearize(rec)
     monkeypatch.setattr(lifted, "_threads", lambda: 1)
+    lifted.forget(ctl.feedback)  # else the kept threaded model is returned
     serial = ctl.linearize(rec)
+    assert serial is not threaded
     assert threaded.a.shape == (n, serial.a.shape[1], serial.a.shape[1])
     assert np.abs(serial.a).max() > 0.0 and np.abs(serial.b).max() > 0.0
     np.testing.assert_array_equal(threaded.a, serial.a)
@@ -53,6 +55,7 @@ def test_block_jacobians_are_the_whole_period_differenced(monkeypatch, name, dra
     blocks = ctl.linearize(rec)
     monkeypatch.setattr(lifted, "CARRIED_STATE", np.array([-1]))  # not the cascade's layout
     whole_step = ctl.linearize(rec)
+    assert whole_step is not blocks  # another layout: not the kept model
     scale = np.abs(whole_step.a).max()
     np.testing.assert_allclose(blocks.a, whole_step.a, rtol=0, atol=1e-5 * scale)
     np.testing.assert_allclose(blocks.b, whole_step.b, rtol=0, atol=1e-5 * np.abs(blocks.b).max())

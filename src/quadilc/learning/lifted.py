@@ -90,12 +90,23 @@ class LTVModel:
 
 @numba.njit(cache=True, nogil=True)
 def _forward(a, b, delta):  # type: ignore[no-untyped-def]
-    n_steps, n = a.shape[0], a.shape[1]
+    # written out: two small BLAS products per sample cost their call and a temporary each,
+    # five times the arithmetic at n = 30
+    n_steps, n, m = b.shape
     z = np.zeros(n)
+    nxt = np.empty(n)
     out = np.zeros((n_steps + 1, 3))
     for k in range(n_steps):
-        z = a[k] @ z + b[k] @ delta[k]
-        out[k + 1] = z[:3]
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += a[k, i, j] * z[j]
+            for j in range(m):
+                s += b[k, i, j] * delta[k, j]
+            nxt[i] = s
+        z, nxt = nxt, z
+        for i in range(3):
+            out[k + 1, i] = z[i]
     return out
 
 
