@@ -1056,14 +1056,14 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     period = (paper_plant(model) if plant is None else plant,
               float(model.max_rotor_thrust), dt, plant_substeps)
     kept = _kept_for(controller) if reuse else []
-    found = _still_valid(kept, bundle, trajectory, layout, period)
+    found = _still_valid(kept, bundle, trajectory, layout, period, _learned(controller, states))
     if found is not None:
         return found
     lin = _linearized(trajectory, layout, bundle, period)
     if reuse:
         # most recent first; the oldest dropped (each model is N·n² doubles: 1.4 GB at 200k)
-        kept.insert(0, _Kept(bundle, tuple(np.array(v) for v in trajectory), layout, period,
-                             lin))
+        copied = (np.array(trajectory[0]), np.array(trajectory[1]), np.array(trajectory[2]))
+        kept.insert(0, _Kept(bundle, copied, layout, period, lin))
         del kept[_KEPT:]
     return lin
 
@@ -1102,9 +1102,13 @@ def _linearized(trajectory, layout, bundle, period) -> LTVModel:  # type: ignore
 # about F''δδ = 2 r. The trust region trusts a model whose achieved reduction is at least
 # ``TrustRegion.good`` = 3/4 of the predicted one, i.e. a relative misprediction of 1/4:
 # so a kept model is used while 2‖r‖ ≤ ‖P δ‖ / 4 (summed over the trial), else the trajectory
-# is linearized afresh. A trajectory that did not move (a converged trial, a repeated
-# rehearsal) has r = 0 and Pδ = 0 and keeps the model; one moved by something the model
-# cannot predict (another disturbance, noise, an unmodelled vehicle) does not.
+# is linearized afresh. That argument holds for a smooth map; a clip or an active set that
+# changed along the step is not smooth, and the kept model's misprediction is then an error
+# no step from it can remove: so ‖r‖ must also be within the same fraction of the error the
+# next step learns (Σ‖e‖², e = reference − position: a floor of 1/64 of it, below the 1 % a
+# rehearsed step must gain to be flown). A trajectory that did not move (a converged trial,
+# a repeated rehearsal) has r = 0 and Pδ = 0 and keeps the model; one moved by something
+# the model cannot predict (another disturbance, noise, an unmodelled vehicle) does not.
 
 #: ‖r‖ / ‖P δ‖ up to which a kept linearization serves a new trajectory (see above).
 REUSE_TOLERANCE = 0.125
@@ -1146,12 +1150,24 @@ def _same(x: object, y: object) -> bool:
                 and x.shape == y.shape and bool(np.array_equal(x, y)))
     if isinstance(x, tuple) or isinstance(y, tuple):
         return (type(x) is type(y) and len(x) == len(y)  # type: ignore[arg-type]
-                and all(_same(p, q) for p, q in zip(x, y)))  # type: ignore[call-overload]
+                and all(_same(p, q) for p, q in zip(x, y, strict=True)))  # type: ignore[call-overload]
     return type(x) is type(y) and x == y
 
 
-def _still_valid(kept: list[_Kept], bundle, trajectory, layout, period) -> LTVModel | None:  # type: ignore[no-untyped-def]
-    """The first kept model that predicts ``trajectory`` from its own (see above)."""
+def _learned(controller: object, states: np.ndarray) -> float:
+    """Σ_k ‖reference − position‖² along ``states`` (N, 12), m²: the error the next step
+    learns (0 for a controller without reference tables: then nothing is reused)."""
+    tables = getattr(controller, "tables", None)
+    ref = getattr(tables, "position", None)
+    if ref is None or ref.shape[0] < states.shape[0]:
+        return 0.0
+    return float(np.sum((ref[:states.shape[0]] - states[:, :3]) ** 2))
+
+
+def _still_valid(kept: list[_Kept], bundle, trajectory, layout, period,  # type: ignore[no-untyped-def]
+                 learned: float) -> LTVModel | None:
+    """The first kept model that predicts ``trajectory`` from its own, to within
+    :data:`REUSE_TOLERANCE` of both the change it predicts and ``learned`` (Σ‖e‖², m²)."""
     states, cstates, ff = trajectory
     for i, old in enumerate(kept):
         o_states, o_cstates, o_ff = old.trajectory
@@ -1165,7 +1181,7 @@ def _still_valid(kept: list[_Kept], bundle, trajectory, layout, period) -> LTVMo
         z0[3:6] = _wrapped(z0[3:6])
         res, pred = _misprediction(old.model.a, old.model.b, z0, ff - o_ff,
                                    np.ascontiguousarray(states[:, :3] - o_states[:, :3]))
-        if math.isfinite(res) and res <= REUSE_TOLERANCE ** 2 * pred:
+        if math.isfinite(res) and res <= REUSE_TOLERANCE ** 2 * min(pred, learned):
             kept.insert(0, kept.pop(i))
             return old.model
     return None
