@@ -20,7 +20,8 @@ Then the update as a user meets it: a fresh ``mpc-ilc`` flies trial after trial 
 work (identification, the law's update and the rehearsal of its step,
 ``docs/learning.md``). It is printed for the learning trials (the feedforward moved) and for
 the converged ones (flown with the feedforward of the trial before, where every
-linearization is reused), with the linearizations taken afresh and the rehearsed flights.
+linearization is reused), with the linearizations taken afresh, the rehearsal's
+linearizations (fresh or kept) and the rehearsals it flew (not returned kept).
 
 The target is an update costing no more than two flights. ``python
 benchmarks/bench_learning.py [--lengths 2000 200000] [--repeats N] [--trials N] [--json
@@ -133,7 +134,7 @@ def one_length(n: int, repeats: int, trials: int) -> dict[str, object]:
               f"update, rehearsal)  -> / flight {over:.2f}x "
               f"({'meets' if over <= 2 else 'misses'} the target <= 2); fresh linearizations "
               f"{[f for _, f, _, _ in rows]}, rehearsal linearizations {[g for _, _, g, _ in rows]}"
-              f", rehearsed flights {[h for _, _, _, h in rows]}")
+              f", rehearsals flown {[h for _, _, _, h in rows]}")
         out[f"as_flown_{kind}_s"] = work.summary()
         out[f"as_flown_{kind}_over_flight"] = over
         out[f"as_flown_{kind}_counts"] = [list(r[1:]) for r in rows]
@@ -144,15 +145,15 @@ def as_flown(scenario: Scenario, ref: Lemniscate, params: QuadrotorParams, grid:
              trials: int, repeats: int, flight: float
              ) -> dict[str, list[tuple[float, int, int, int]]]:
     """A fresh ``mpc-ilc`` flown trial after trial: per trial after the first, (its time
-    less ``flight`` s, linearizations taken afresh, the rehearsal's linearizations and
-    flights), as learning trials (the feedforward moved) and converged ones (it did not);
-    stops after ``repeats`` converged trials or ``trials`` trials."""
+    less ``flight`` s, linearizations taken afresh, the rehearsal's linearizations, kept or
+    not, and its rehearsals flown, not kept), as learning trials (the feedforward moved)
+    and converged ones (it did not); stops after ``repeats`` converged trials or ``trials`` trials."""
     whole = make_controller("mpc-ilc", ref, params, grid.control_period, grid.duration)
     assert isinstance(whole, LearningController)
     run_trial(scenario, whole)
     searched: list[rehearsal.GaussNewton] = []
-    search, fresh = rehearsal.gauss_newton, lifted._linearized
-    taken = [0]
+    search, fresh, flier = rehearsal.gauss_newton, lifted._linearized, rehearsal._fly
+    taken = [0, 0]
 
     def counted(*args, **kwargs):  # type: ignore[no-untyped-def]
         searched.append(search(*args, **kwargs))
@@ -162,27 +163,33 @@ def as_flown(scenario: Scenario, ref: Lemniscate, params: QuadrotorParams, grid:
         taken[0] += 1
         return fresh(*args, **kwargs)
 
+    def flown(*args, **kwargs):  # type: ignore[no-untyped-def]
+        taken[1] += 1
+        return flier(*args, **kwargs)
+
     rows: dict[str, list[tuple[float, int, int, int]]] = {"learning": [], "converged": []}
     rehearsal.gauss_newton = counted  # type: ignore[assignment]
     lifted._linearized = linearized  # type: ignore[assignment]
+    rehearsal._fly = flown  # type: ignore[assignment]
     try:
         for j in range(1, trials):
             flown_ff = whole.feedforward.copy()
             previous = whole.last_record
             searched.clear()
-            taken[0] = 0
+            taken[0] = taken[1] = 0
             t0 = time.perf_counter()
             run_trial(scenario, whole, trial=j)
             work = time.perf_counter() - t0 - flight
             same = previous is not None and np.array_equal(previous.feedforward, flown_ff)
             g = searched[-1] if searched else None
             rows["converged" if same else "learning"].append(
-                (work, taken[0], g.linearizations if g else 0, g.flights if g else 0))
+                (work, taken[0], g.linearizations if g else 0, taken[1]))
             if len(rows["converged"]) >= repeats:
                 break
     finally:
         rehearsal.gauss_newton = search  # type: ignore[assignment]
         lifted._linearized = fresh  # type: ignore[assignment]
+        rehearsal._fly = flier
     return rows
 
 
