@@ -147,7 +147,8 @@ def as_flown(scenario: Scenario, ref: Lemniscate, params: QuadrotorParams, grid:
     """A fresh ``mpc-ilc`` flown trial after trial: per trial after the first, (its time
     less ``flight`` s, linearizations taken afresh, the rehearsal's linearizations, kept or
     not, and its rehearsals flown, not kept), as learning trials (the feedforward moved)
-    and converged ones (it did not); stops after ``repeats`` converged trials or ``trials`` trials."""
+    and converged ones (it did not); stops after ``repeats`` converged trials or ``trials``
+    trials."""
     whole = make_controller("mpc-ilc", ref, params, grid.control_period, grid.duration)
     assert isinstance(whole, LearningController)
     run_trial(scenario, whole)
