@@ -57,13 +57,29 @@ def test_a_converged_repeat_reuses_the_linearization_and_its_factorization():
     again = _fly(ctl, _scenario(), 1)
     model = ctl.linearize(again)
     assert model is first
-    assert lifted.NormOptimalSolver.factor(model, 1e-6, 5e-3) is solver
+    assert lifted.NormOptimalSolver.factor(model, 1e-6, 5e-3).gains is solver.gains
     # other weights: factored afresh on the same model
-    assert lifted.NormOptimalSolver.factor(model, 1e-5, 5e-3) is not solver
+    assert lifted.NormOptimalSolver.factor(model, 1e-5, 5e-3).gains is not solver.gains
     lifted.forget(ctl.feedback)
     fresh = ctl.linearize(again)
     assert fresh is not first
     np.testing.assert_array_equal(fresh.a, first.a)
+
+
+def test_a_dropped_model_is_freed_without_the_cyclic_collector():
+    """Its factorization must not tie it in a cycle (each model is 1.4 GB at 200k samples)."""
+    import gc
+    import weakref
+
+    model = lifted.LTVModel(np.zeros((50, 4, 4)), np.ones((50, 4, 1)))
+    lifted.NormOptimalSolver.factor(model, 1e-6, 5e-3)
+    gone = weakref.ref(model)
+    gc.disable()
+    try:
+        del model
+        assert gone() is None
+    finally:
+        gc.enable()
 
 
 def test_a_small_learning_step_keeps_the_model_that_predicts_it():

@@ -73,10 +73,12 @@ class LTVModel:
 
     a: np.ndarray
     b: np.ndarray
-    #: the model's factorizations by (regularization, smoothness): a cache, since the
-    #: Riccati gains depend on the model and the weights alone (:meth:`NormOptimalSolver.
-    #: factor`); a model is never written after it is built, so they stay valid
-    factored: dict[tuple[float, float], NormOptimalSolver] = field(
+    #: the model's Riccati gains (``K_k``, ``G_k⁻¹``) by (regularization, smoothness): a
+    #: cache, since they depend on the model and the weights alone (:meth:`NormOptimalSolver.
+    #: factor`); a model is never written after it is built, so they stay valid. Arrays, not
+    #: solvers: a solver refers to its model, and the cycle would keep a dropped model (1.4 GB
+    #: at 200k samples) until the cyclic collector happened to run
+    factored: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = field(
         default_factory=dict, compare=False, repr=False)
 
     @property
@@ -1435,14 +1437,13 @@ class NormOptimalSolver:
         smooth = positive("smoothness", smoothness)
         done = model.factored.get((reg, smooth))
         if done is not None:  # a model kept between trials brings its factorization
-            return done
+            return cls(model, reg, smooth, *done)
         n_steps, n, mi = model.b.shape
         gains = np.empty((n_steps, mi, n + mi))
         g_inv = np.empty((n_steps, mi, mi))
         _riccati_gains(model.a, model.b, 1.0, reg, smooth, gains, g_inv)
-        solver = cls(model, reg, smooth, gains, g_inv)
-        model.factored[(reg, smooth)] = solver
-        return solver
+        model.factored[(reg, smooth)] = (gains, g_inv)
+        return cls(model, reg, smooth, gains, g_inv)
 
     def step(self, error: np.ndarray) -> np.ndarray:
         """The change of the feedforward (N, F) for ``error`` (N + 1, 3) m, the trial's
