@@ -21,12 +21,12 @@ from quadilc.plant.rigid_body import (
     RigidBodyPlant,
     RigidBodyQuadrotor,
     body_rates,
-    body_rates_from_euler_rates,
-    euler_rates_from_body_rates,
     layout_geometry,
     paper_state_to_rigid,
     rigid_state_to_paper,
 )
+from quadilc.plant.rotations import body_rates as body_rates_of_euler
+from quadilc.plant.rotations import euler_rates
 
 PAPER = QuadrotorParams.paper()
 RB = RigidBodyParams.from_quadrotor(PAPER, motor_time_constant=0.03)
@@ -271,10 +271,10 @@ def test_euler_rates_are_the_attitude_kinematics():
         rm = r0 * Rotation.from_rotvec(-h * w)
         fd = (rp.as_euler("ZYX")[::-1] - rm.as_euler("ZYX")[::-1]) / (2 * h)
         out = np.empty(3)
-        euler_rates_from_body_rates(e[0], e[1], w[0], w[1], w[2], out)
+        euler_rates(e[0], e[1], w[0], w[1], w[2], out)
         assert np.allclose(out, fd, atol=1e-6)
         back = np.empty(3)
-        body_rates_from_euler_rates(e[0], e[1], out[0], out[1], out[2], back)
+        body_rates_of_euler(e[0], e[1], out, back)
         assert np.allclose(back, w, atol=1e-12)
 
 

@@ -36,8 +36,9 @@ bundle (a NamedTuple) built by :meth:`RigidBodyParams.bundle`:
 * :func:`rigid_body_derivative` — ``f(x, Ω_cmd, d, plant, out)``;
 * :func:`rigid_body_advance_period` — one control period, the contract of
   :func:`quadilc.plant.integrators.plant_period`;
-* :func:`rigid_to_paper`, :func:`paper_to_rigid`, :func:`euler_rates_from_body_rates`,
-  :func:`body_rates_from_euler_rates`, :func:`quat_to_euler_zyx`, :func:`euler_zyx_to_quat`.
+* :func:`rigid_to_paper`, :func:`paper_to_rigid`, :func:`quat_to_euler_zyx`,
+  :func:`euler_zyx_to_quat` (the Euler-angle rates of body rates and back are
+  :mod:`quadilc.plant.rotations`').
 
 :class:`RigidBodyQuadrotor` wraps them for Python callers and tests.
 
@@ -67,6 +68,8 @@ from quadilc.plant.integrators import (
     plant_reset,
 )
 from quadilc.plant.params import QuadrotorParams
+from quadilc.plant.rotations import body_rates as _body_rates_of_euler
+from quadilc.plant.rotations import euler_rates
 
 STATE_DIM = 17
 PAPER_STATE_DIM = 12
@@ -664,34 +667,6 @@ def euler_zyx_to_quat(phi, theta, psi, out):  # type: ignore[no-untyped-def]
     out[3] = sign * w
 
 
-@numba.njit(cache=True, inline="always")
-def euler_rates_from_body_rates(phi, theta, p, q, r, out):  # type: ignore[no-untyped-def]
-    """Z-Y-X Euler-angle rates [φ̇ θ̇ ψ̇] from body rates [p q r] (rad/s) into ``out`` (3,).
-
-    ``φ̇ = p + sinφ tanθ q + cosφ tanθ r``, ``θ̇ = cosφ q − sinφ r``,
-    ``ψ̇ = (sinφ q + cosφ r) / cosθ``; singular at θ = ±π/2 (gives inf).
-    """
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth = math.cos(theta)
-    tth = math.tan(theta)
-    out[0] = p + sphi * tth * q + cphi * tth * r
-    out[1] = cphi * q - sphi * r
-    out[2] = (sphi * q + cphi * r) / cth
-
-
-@numba.njit(cache=True, inline="always")
-def body_rates_from_euler_rates(phi, theta, phi_dot, theta_dot, psi_dot, out):  # type: ignore[no-untyped-def]
-    """Body rates [p q r] from Z-Y-X Euler-angle rates (rad/s) into ``out`` (3,).
-
-    ``p = φ̇ − sinθ ψ̇``, ``q = cosφ θ̇ + sinφ cosθ ψ̇``, ``r = −sinφ θ̇ + cosφ cosθ ψ̇``.
-    """
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    out[0] = phi_dot - sth * psi_dot
-    out[1] = cphi * theta_dot + sphi * cth * psi_dot
-    out[2] = -sphi * theta_dot + cphi * cth * psi_dot
-
-
 @numba.njit(cache=True)
 def rigid_to_paper(x, psi_near, out):  # type: ignore[no-untyped-def]
     """The paper's 12-state ``[x y z φ θ ψ ẋ ẏ ż φ̇ θ̇ ψ̇]`` of rigid-body state ``x`` (17,).
@@ -711,7 +686,7 @@ def rigid_to_paper(x, psi_near, out):  # type: ignore[no-untyped-def]
     out[7] = x[4]
     out[8] = x[5]
     rates = np.empty(3)
-    euler_rates_from_body_rates(e[0], e[1], x[10], x[11], x[12], rates)
+    euler_rates(e[0], e[1], x[10], x[11], x[12], rates)
     out[9] = rates[0]
     out[10] = rates[1]
     out[11] = rates[2]
@@ -725,7 +700,7 @@ def paper_to_rigid(x12, rotor_speeds, out):  # type: ignore[no-untyped-def]
         out[3 + i] = x12[6 + i]
     euler_zyx_to_quat(x12[3], x12[4], x12[5], out[6:10])
     rates = np.empty(3)
-    body_rates_from_euler_rates(x12[3], x12[4], x12[9], x12[10], x12[11], rates)
+    _body_rates_of_euler(x12[3], x12[4], x12[9:12], rates)
     for i in range(3):
         out[10 + i] = rates[i]
     for i in range(4):
