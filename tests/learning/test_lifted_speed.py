@@ -54,8 +54,9 @@ def test_block_jacobians_are_the_whole_period_differenced(monkeypatch, name, dra
     ctl, rec = _flown_record(name, drag)
     blocks = ctl.linearize(rec)
     monkeypatch.setattr(lifted, "CARRIED_STATE", np.array([-1]))  # not the cascade's layout
+    lifted.forget(ctl.feedback)  # with a drag model both are differenced whole: one layout
     whole_step = ctl.linearize(rec)
-    assert whole_step is not blocks  # another layout: not the kept model
+    assert whole_step is not blocks
     scale = np.abs(whole_step.a).max()
     np.testing.assert_allclose(blocks.a, whole_step.a, rtol=0, atol=1e-5 * scale)
     np.testing.assert_allclose(blocks.b, whole_step.b, rtol=0, atol=1e-5 * np.abs(blocks.b).max())
