@@ -15,6 +15,7 @@ import os
 import sys
 import textwrap
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -120,66 +121,56 @@ def _memories(resume: Path | None, cfg: ExperimentConfig) -> dict[str, Path]:
     return found
 
 
-def _fly(cfg: ExperimentConfig, out: Path | None, review: bool = False,
-         resume: Path | None = None) -> int:
-    from quadilc.experiments.runner import run_experiment
-    from quadilc.report.plots import plot_all
+def _fly(cfg: ExperimentConfig | Callable[[], ExperimentConfig], out: Path | None,
+         review: bool = False, resume: Path | None = None) -> int:
+    """Fly ``cfg`` (or the configuration ``cfg()`` loads, after ``out`` is checked), print
+    the tables and, with ``out``, write the results there."""
+    from quadilc.experiments import runner
     from quadilc.report.store import reserve
-    from quadilc.report.tables import convergence_table, peaks_table, rmse_table
 
-    memories = _memories(resume, cfg)
+    # a bad --continue is refused before --out is touched
+    memories = {} if callable(cfg) else _memories(resume, cfg)
     # everything about --out is checked (and its staging directory made) before flying
     reservation = reserve(out) if out is not None else None
-    progress = None
-    saved: dict[str, Any] = {}
+    progress = after = None
     try:
+        if callable(cfg):
+            cfg = cfg()
+            memories = _memories(resume, cfg)
         _compile_notice(cfg)
-        bar = progress = _Progress(cfg.trials * len(cfg.controllers), "trial")
+        trials = cfg.trials
+        bar = progress = _Progress(trials * len(cfg.controllers), "trial")
 
         def tick(name: str, t: TrialResult) -> None:
-            bar.step(name, _trial_line(name, t, cfg.trials))
+            bar.step(name, _trial_line(name, t, trials))
 
         def setup(name: str, ctl: Any) -> None:
             if name in memories:
                 ctl.load(memories[name])
 
         def finish(name: str, ctl: Any) -> None:
-            if hasattr(ctl, "save"):
-                saved[name] = ctl
+            # runs where the controller flew (maybe a worker process): straight to staging
+            if reservation is not None and hasattr(ctl, "save"):
+                (reservation.staging / "memory").mkdir(exist_ok=True)
+                ctl.save(reservation.staging / "memory" / f"{name}.npz")
+
+        def meanwhile() -> None:
+            if reservation is not None:
+                import quadilc.report.plots  # noqa: F401 - matplotlib, while the workers fly
 
         start = time.perf_counter()
-        result = run_experiment(cfg, tick, setup, finish)
-        progress.close()
-        print(f"{cfg.name}: {cfg.trials} trials x {len(cfg.controllers)} controllers")
-        print(rmse_table(result))
-        print()
-        print(convergence_table(result))
-        print()
-        print(peaks_table(result.runs))
-        figures = None
-        if review:
-            from quadilc.analysis.review import format_review, review_config
-            from quadilc.experiments.registry import make_controller
-
-            figures = review_config(cfg, make_controller)
-            print()
-            print(format_review(figures))
+        after = _AfterFlight(cfg, review, reservation, start, progress.close)
+        result = runner.run_experiment(cfg, tick, setup, finish, runner.default_workers(),
+                                       meanwhile, after.landed)
+        # every finish has returned: the learning memories are in the staging directory
         if reservation is not None:
-
-            def extra(tmp: Path) -> None:
-                plot_all(result, tmp)
-                for name, ctl in saved.items():
-                    ctl.save(tmp / "memory" / f"{name}.npz")
-                if figures is not None:
-                    from quadilc.analysis.review import write_review
-
-                    write_review(figures, tmp)
-
-            dest = reservation.write(result, time.perf_counter() - start, extra=extra)
+            dest = reservation.write(result, after.elapsed, extra=after.complete)
             print(f"\nresults in {dest} ({time.perf_counter() - start:.1f} s)")
     finally:
         if progress is not None:
             progress.close()
+        if after is not None:
+            after.close()
         if reservation is not None:
             reservation.release()
     failed = [f"{n} trial {t.trial + 1}: {t.status}" for n, r in result.runs.items()
@@ -189,18 +180,75 @@ def _fly(cfg: ExperimentConfig, out: Path | None, review: bool = False,
     return 0
 
 
+class _AfterFlight:
+    """What ``run``/``reproduce`` do once every trial has landed: print the tables, compute
+    the review and start rendering the figures into the staging directory (forked), while
+    the workers may still be saving learning memories; :meth:`complete` finishes the
+    staging directory before it is committed."""
+
+    def __init__(self, cfg: ExperimentConfig, review: bool, reservation: Any, start: float,
+                 close_progress: Callable[[], None]):
+        self.cfg, self.review, self.reservation, self.start = cfg, review, reservation, start
+        self.close_progress = close_progress
+        self.elapsed = 0.0  # s from the start of the flight to the figures' start
+        self.figures: Any = None  # the review's figures
+        self.pending: Any = None  # the PNG figures being rendered
+
+    def landed(self, result: Any) -> None:
+        from quadilc.report.tables import convergence_table, peaks_table, rmse_table
+
+        cfg = self.cfg
+        self.close_progress()
+        print(f"{cfg.name}: {cfg.trials} trials x {len(cfg.controllers)} controllers")
+        print(rmse_table(result))
+        print()
+        print(convergence_table(result))
+        print()
+        print(peaks_table(result.runs))
+        if self.review:
+            from quadilc.analysis.review import format_review, review_config
+            from quadilc.experiments.registry import make_controller
+
+            self.figures = review_config(cfg, make_controller)
+            print()
+            print(format_review(self.figures))
+        self.elapsed = time.perf_counter() - self.start
+        if self.reservation is not None:
+            from quadilc.report.plots import start_figures
+
+            # rendered in forked processes while the memories and the logs are written
+            self.pending = start_figures(result, self.reservation.staging)
+
+    def complete(self, tmp: Path) -> None:
+        if self.pending is not None:
+            self.pending.wait()
+        if self.figures is not None:
+            from quadilc.analysis.review import write_review
+
+            write_review(self.figures, tmp)
+
+    def close(self) -> None:
+        """Stop the figures' renderers if the results were not written."""
+        if self.pending is not None:
+            self.pending.close()
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    cfg = load_config(LITERAL_CONFIG if args.literal else args.config)
-    if args.iterations is not None:
-        if args.iterations < 1:
-            raise ConfigError(f"--iterations: must be >= 1, got {args.iterations}")
-        raw = copy.deepcopy(cfg.raw)
-        raw.setdefault("experiment", {})["trials"] = args.iterations
-        try:  # held to the same limits as the file
-            cfg = parse_config(raw, cfg.name)
-        except ConfigError as exc:
-            raise ConfigError(f"--iterations: {exc}") from None
-    return _fly(cfg, Path(args.out), args.review)
+    def config() -> ExperimentConfig:
+        cfg = load_config(LITERAL_CONFIG if args.literal else args.config)
+        if args.iterations is not None:
+            raw = copy.deepcopy(cfg.raw)
+            raw.setdefault("experiment", {})["trials"] = args.iterations
+            try:  # held to the same limits as the file
+                cfg = parse_config(raw, cfg.name)
+            except ConfigError as exc:
+                raise ConfigError(f"--iterations: {exc}") from None
+        return cfg
+
+    if args.iterations is not None and args.iterations < 1:
+        raise ConfigError(f"--iterations: must be >= 1, got {args.iterations}")
+    # the shipped configuration is loaded (and its controllers built) after --out is checked
+    return _fly(config, Path(args.out), args.review)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

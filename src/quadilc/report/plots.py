@@ -65,21 +65,62 @@ def plot_all(result: Result, out: Path, workers: int | None = None) -> list[Path
     CPU, at most one per figure; 1, or where fork is unavailable: in this process, one after
     the other). Every figure is the same, however it was rendered.
     """
+    return start_figures(result, out, workers).wait()
+
+
+class PendingFigures:
+    """Figures being rendered by forked processes (:func:`start_figures`); :meth:`wait`
+    for their paths. Use as a context manager so that an error stops the renderers."""
+
+    def __init__(self, out: Path, names: list[str], pool: Any, pending: Any,
+                 done: list[Path] | None = None):
+        self.out, self.names, self._pool, self._pending = out, names, pool, pending
+        self._done = done
+
+    def wait(self) -> list[Path]:
+        """The written figures' paths, in :data:`_BUILDERS` order, once all are written."""
+        if self._done is None:
+            try:
+                saved = set(self._pending.get())
+            finally:
+                self.close()
+            self._done = [self.out / name for name in self.names if name in saved]
+        return self._done
+
+    def close(self) -> None:
+        """Stop any renderer still running (its figure is not written)."""
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self) -> PendingFigures:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def start_figures(result: Result, out: Path, workers: int | None = None) -> PendingFigures:
+    """Start writing every figure that has data into ``out``, in forked processes (see
+    :func:`plot_all` for ``workers``), and return at once, so that the caller can write its
+    other files meanwhile. With one worker, or without fork, they are written before it
+    returns. ``result`` must not change until :meth:`PendingFigures.wait` returns."""
     names = list(_BUILDERS)
+    out = Path(out)
     if workers is None:
         workers = min(len(names), os.cpu_count() or 1)
-    if workers > 1 and _can_fork():
-        global _SHARED
-        _SHARED = (result, Path(out))
-        try:
-            ctx = multiprocessing.get_context("fork")
-            with ctx.Pool(min(workers, len(names))) as pool:
-                # the slowest figure (the 3-D paths) first
-                saved = set(pool.imap_unordered(_render_shared, names))
-        finally:
-            _SHARED = None
-        return [Path(out) / name for name in names if name in saved]
-    return [Path(out) / name for name in names if _render(result, Path(out), name)]
+    if workers <= 1 or not _can_fork():
+        return PendingFigures(out, names, None, None,
+                              [out / name for name in names if _render(result, out, name)])
+    global _SHARED
+    _SHARED = (result, out)  # read by the forked renderers, copied at the fork
+    try:
+        pool = multiprocessing.get_context("fork").Pool(min(workers, len(names)))
+    finally:
+        _SHARED = None
+    # the slowest figure (the 3-D paths) first; chunks of one, so none waits behind another
+    return PendingFigures(out, names, pool, pool.map_async(_render_shared, names, chunksize=1))
 
 
 def _can_fork() -> bool:
