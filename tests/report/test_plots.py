@@ -216,3 +216,30 @@ def test_figures_rendered_side_by_side_are_the_ones_rendered_in_turn(tmp_path):
     assert [p.name for p in forked] == [p.name for p in serial]
     for a, b in zip(serial, forked, strict=True):
         assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_figures_started_in_the_background_are_the_ones_rendered_in_turn(tmp_path):
+    from quadilc.report.plots import start_figures
+
+    result = experiment()
+    (tmp_path / "serial").mkdir()
+    (tmp_path / "started").mkdir()
+    serial = plot_all(result, tmp_path / "serial", workers=1)
+    with start_figures(result, tmp_path / "started", workers=2) as pending:
+        (tmp_path / "started" / "rmse.csv").write_text("written meanwhile")
+        started = pending.wait()
+    assert [p.name for p in started] == [p.name for p in serial]
+    for a, b in zip(serial, started, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_a_figure_that_fails_in_a_renderer_fails_the_wait(tmp_path, monkeypatch):
+    import quadilc.report.plots as plots
+
+    def broken(result):
+        raise ValueError("no data for this figure")
+
+    monkeypatch.setitem(plots._BUILDERS, "error.png", broken)
+    pending = plots.start_figures(experiment(trials=2), tmp_path, workers=2)
+    with pytest.raises(ValueError, match="no data for this figure"):
+        pending.wait()

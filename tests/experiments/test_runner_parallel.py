@@ -1,0 +1,67 @@
+"""Controllers flown side by side in forked workers give the serial result, bit for bit."""
+
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadilc.experiments.config import load_config
+from quadilc.experiments.runner import run_experiment
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+ARRAYS = ("times", "states", "reference", "inputs", "applied_inputs", "disturbances",
+          "measurements", "rotor_states", "plant_states")
+
+
+def short(controllers=("pid", "mpc-ilc", "mpc"), trials=2, duration=1.0):
+    cfg = load_config(CONFIGS / "paper.toml")
+    grid = dataclasses.replace(cfg.scenario.grid, duration=duration)
+    return dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, grid=grid),
+                               controllers=tuple(controllers), trials=trials)
+
+
+def test_side_by_side_is_the_serial_flight_in_configuration_order(tmp_path):
+    cfg = short()
+    seen, landed = [], []
+
+    def finish(name, ctl):  # runs in the worker: what it keeps goes to disk
+        (tmp_path / f"{name}.pid").write_text(str(os.getpid()))
+
+    serial = run_experiment(cfg)
+    side = run_experiment(cfg, lambda n, t: seen.append((n, t.trial)), finish=finish,
+                          workers=2, landed=lambda r: landed.append(sorted(r.runs)))
+    assert list(side.runs) == list(cfg.controllers) == list(serial.runs)
+    for name in cfg.controllers:
+        a, b = serial.runs[name].trials, side.runs[name].trials
+        assert [t.trial for t in b] == [0, 1]
+        for ta, tb in zip(a, b, strict=True):
+            for key in ARRAYS:
+                assert np.array_equal(getattr(ta, key), getattr(tb, key)), (name, key)
+            assert ta.status == tb.status and ta.diagnostics == tb.diagnostics
+    # every trial reported here as it landed, in each controller's own order
+    assert sorted(seen) == [(n, j) for n in sorted(cfg.controllers) for j in range(2)]
+    for name in cfg.controllers:
+        assert [j for n, j in seen if n == name] == [0, 1]
+    assert landed == [sorted(cfg.controllers)]
+    pids = {int((tmp_path / f"{n}.pid").read_text()) for n in cfg.controllers}
+    assert os.getpid() not in pids and len(pids) == 2  # two workers shared the three
+
+
+def test_a_worker_error_is_raised_here_with_its_message():
+    def setup(name, ctl):
+        if name == "mpc":
+            raise ValueError("no memory for mpc")
+
+    with pytest.raises(ValueError, match="no memory for mpc"):
+        run_experiment(short(("pid", "mpc"), trials=1), setup=setup, workers=2)
+
+
+def test_a_worker_that_dies_is_reported_not_waited_for():
+    def setup(name, ctl):
+        if name == "mpc":
+            os._exit(3)  # as if killed: no message, no exception
+
+    with pytest.raises(RuntimeError, match="exit code 3"):
+        run_experiment(short(("pid", "mpc"), trials=1), setup=setup, workers=2)
