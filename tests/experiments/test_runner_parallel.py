@@ -65,3 +65,15 @@ def test_a_worker_that_dies_is_reported_not_waited_for():
 
     with pytest.raises(RuntimeError, match="exit code 3"):
         run_experiment(short(("pid", "mpc"), trials=1), setup=setup, workers=2)
+
+
+def test_the_command_line_flies_side_by_side_only_on_idle_cpus(monkeypatch):
+    from quadilc.experiments import runner
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    for load, workers in ((0.1, 2), (0.8, 1), (1.4, 1), (5.0, 1)):
+        monkeypatch.setattr(os, "getloadavg", lambda load=load: (load, load, load))
+        assert runner.default_workers() == workers, load
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(8)), raising=False)
+    monkeypatch.setattr(os, "getloadavg", lambda: (2.6, 0.0, 0.0))
+    assert runner.default_workers() == 5

@@ -269,8 +269,19 @@ def _check_alive(procs: list[Any]) -> None:
 
 
 def default_workers() -> int:
-    """The CPUs this process may run on (at least 1)."""
+    """Workers for flying side by side: the CPUs this process may run on that other work
+    is not already using (the 1-minute load average, rounded), at least 1.
+
+    On a loaded machine extra processes only add their own start-up (forks, kernels loaded
+    once per worker, about half a second of CPU for the paper's experiment) to a CPU share
+    that does not grow, so a machine with no idle CPU flies serially.
+    """
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+        cpus = os.cpu_count() or 1
+    try:
+        busy = os.getloadavg()[0]
+    except OSError:  # not available: assume idle
+        busy = 0.0
+    return max(1, min(cpus, round(cpus - busy)))
