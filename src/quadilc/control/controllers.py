@@ -140,7 +140,7 @@ class CascadeSettings:
     rate_gain: float = 5.0
     max_rate: float = 3.0
     drag: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    invert_at_measured_yaw: bool = False
+    invert_at_measured_yaw: bool = True
     yaw_budget_time: float = 0.1
     attitude_lead: float = 0.15
     tilt_budget_time: float = 0.1

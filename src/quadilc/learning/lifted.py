@@ -636,11 +636,12 @@ def _prediction_blocks_impl(law, cs, base, pred_in, d_pred, work):  # type: igno
 
 
 @numba.njit(**_LEAF)  # type: ignore[call-overload]
-def _invert(c, k, a_cmd, out):  # type: ignore[no-untyped-def]
+def _invert(c, k, a_cmd, psi_meas, out):  # type: ignore[no-untyped-def]
     """The cascade's exact inversion with its tilt guard: ``out`` = [thrust, commanded roll,
-    commanded pitch, the vertical acceleration commanded after the guard]."""
+    commanded pitch, the vertical acceleration commanded after the guard], at the measured
+    yaw ``psi_meas`` (rad) or the reference's (``c.invert_at_measured_yaw``)."""
     mass, g = c.mass, c.gravity
-    psi_d = c.tables.attitude[k, 2]
+    psi_d = psi_meas if c.invert_at_measured_yaw else c.tables.attitude[k, 2]
     fx, fy, fz = mass * a_cmd[0], mass * a_cmd[1], mass * (a_cmd[2] + g)
     out[3] = a_cmd[2]
     fz_guarded = guarded_vertical_force(fz, math.sqrt(fx * fx + fy * fy), c.tilt_guard_cot,
@@ -734,7 +735,7 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
             g_acmd[ax, n + ax] += slope
     # ---- inversion
     inv = np.empty(4)
-    _invert(c, k, a_cmd, inv)
+    _invert(c, k, a_cmd, x0[5], inv)
     out = np.empty(4)
     pert = np.empty(3)
     d_inv = np.empty((4, 3))
@@ -743,11 +744,17 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
             pert[i] = a_cmd[i]
         h = _fd_step(pert[j])
         pert[j] += h
-        _invert(c, k, pert, out)
+        _invert(c, k, pert, x0[5], out)
         for i in range(4):
             d_inv[i, j] = (out[i] - inv[i]) / h
     g_inv = np.zeros((4, nz))
     _matmul_add(d_inv, g_acmd, g_inv)
+    if c.invert_at_measured_yaw:
+        # the commanded roll and pitch turn with the measured yaw (state column 5)
+        h = _fd_step(x0[5])
+        _invert(c, k, a_cmd, x0[5] + h, out)
+        for i in range(4):
+            g_inv[i, 5] += (out[i] - inv[i]) / h
     # the predictions see the vertical command after the tilt guard
     a_cmd[2] = inv[3]
     g_acmd[2, :] = g_inv[3]
@@ -1029,10 +1036,10 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     slot_of = np.full(cstates.shape[1], -1, dtype=np.int64)
     slot_of[carried] = 12 + np.arange(len(carried))
     bundle = controller.bundle
-    # the blocks cover the cascade's moment output without a drag model and with the
-    # inversion at the reference's yaw; any other option is differenced whole (exact)
+    # the blocks cover the cascade's moment output without a drag model (the inversion at
+    # either yaw); any other option is differenced whole (exact)
     structured = (isinstance(bundle, CascadeData) and bundle.output == OUTPUT_MOMENTS
-                  and not np.any(bundle.drag) and not bundle.invert_at_measured_yaw
+                  and not np.any(bundle.drag)
                   and cstates.shape[1] == CONTROLLER_STATE_SIZE
                   and np.array_equal(carried, CARRIED_STATE))
     trajectory = (np.ascontiguousarray(states), cstates, np.ascontiguousarray(feedforward))
