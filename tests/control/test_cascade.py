@@ -2,6 +2,7 @@
 equations turns the commanded acceleration into roll and pitch at the reference's heading."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -131,3 +132,30 @@ def test_the_step_is_continuous_in_the_feedforward_where_the_rotors_start_to_cut
     # across the onset the state moves by what a 1e-9 m/s² change explains, not by an
     # estimator correction (of order 0.01-0.1 at this measurement)
     assert np.abs(above - below).max() <= 1e-6, np.abs(above - below).max()
+
+
+@pytest.mark.parametrize("yaw_error", [0.6, -1.2])
+def test_a_yaw_error_turns_no_thrust_away_from_the_commanded_acceleration(yaw_error):
+    # the roll and pitch loops act about the heading the vehicle has, so the commanded
+    # angles must be inverted there: then the thrust points where the position loop asks
+    # whatever the yaw (a yaw the allocation could not hold, its authority being a small
+    # fraction of roll/pitch's), not turned by the yaw error into the other axis
+    from quadilc.control.controllers import FeedbackController
+    from quadilc.experiments.registry import FEEDBACK
+    from quadilc.plant.rotations import rotation_zyx
+    from quadilc.references import Hover
+
+    fb = FeedbackController(Hover(), P, replace(FEEDBACK["mpc"], output="attitude"),
+                            duration=1.0)
+    fb.begin_trial()
+    x = np.zeros(12)
+    x[0], x[2], x[5] = 0.5, 1.0, yaw_error  # 0.5 m east of the hover point, turned
+    u = fb.compute(0.0, x)
+    r = np.empty((3, 3))
+    rotation_zyx(u[1], u[2], yaw_error, r)
+    thrust_dir = r[:, 2]
+    # the position loop asks for a push back west (−x) only: the thrust's north part
+    # stays within 1 % of its west part (inverted at the reference's yaw it is tan(yaw
+    # error) of it: 68 % and 257 % here)
+    assert thrust_dir[0] < 0.0
+    assert abs(thrust_dir[1]) <= 0.01 * abs(thrust_dir[0]), thrust_dir
