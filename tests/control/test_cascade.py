@@ -1,5 +1,5 @@
 """The cascade tracks equally well at any reference yaw: the exact inversion of the force
-equations turns the commanded acceleration into roll and pitch at the reference's heading."""
+equations turns the commanded acceleration into roll and pitch at the vehicle's heading."""
 
 import math
 from dataclasses import replace

@@ -102,7 +102,10 @@ class CascadeSettings:
         rate_gain: proportional attitude gain making the body-rate setpoints, 1/s.
         max_rate: bound on the body-rate setpoints, rad/s.
         invert_at_measured_yaw: invert the thrust direction into roll and pitch at the
-            measured yaw rather than the reference's.
+            measured yaw rather than the reference's (the default: the roll and pitch
+            loops act about the heading the vehicle has, so a yaw error the allocation's
+            priority left would otherwise turn the thrust away from the command;
+            docs/paper-scenario.md).
         yaw_budget_time: with body-rate setpoints, keep the yaw-rate setpoint within the
             yaw acceleration the rotors can give (``yaw_authority``) times this time (s) of
             the measured yaw rate (0: no bound); see the cascade's ``_rate_budget``.
