@@ -2,8 +2,8 @@
 
 Position loop (x, y, z) → commanded thrust acceleration ``a`` (m/s², world frame) → thrust
 ``u1 = m ‖a + g e_z‖`` and desired roll/pitch from the exact inversion of the force equations
-at the measured yaw (or the reference's) → attitude loop (φ, θ, ψ) → angular accelerations → moments with the
-gyroscopic terms compensated → priority allocation into the rotor limits.
+at the measured yaw (or the reference's) → attitude loop (φ, θ, ψ) → angular accelerations →
+moments with the gyroscopic terms compensated → priority allocation into the rotor limits.
 
 Each loop runs a per-axis law (:mod:`quadilc.control.loop_laws`: MPC, PID, sliding mode, or
 any law registered there) at its own period, a multiple of the control period; everything is
