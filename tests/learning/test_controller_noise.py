@@ -2,11 +2,13 @@
 estimator on noisy sensors (``configs/vehicle.toml``, issue 15 item 2: "never worse than
 the previous trial"), and the step the learning controller takes there.
 
-A frozen converged feedforward, flown again on fresh noise, scatters by ±10 % (the
+A frozen converged feedforward, flown again on fresh noise, scatters by 6-10 % (the
 non-repeating error is low-frequency: few degrees of freedom over a 20 s flight), so at
-that floor no learning can be monotone within 2 %; what must hold is that learning does
-not make a trial worse while it is above the floor, and that an uptick at the floor stays
-within the floor's own scatter (docs/learning.md, "Learning less of what does not repeat").
+that floor no learning can be monotone within 2 % from one noise draw to the next. What
+learning decides is the feedforward; so on the shipped config every trial is checked against
+the previous trial's feedforward flown on the *same* draw (the step never makes a trial more
+than 2 % worse), and across draws an uptick at the floor stays within the floor's own scatter
+(docs/learning.md, "Learning less of what does not repeat"; docs/estimation.md).
 """
 
 from dataclasses import replace
@@ -42,19 +44,45 @@ class _Frozen:
         raise NotImplementedError
 
 
-def _floor(scenario, learned, flights):
-    """3-D RMSE (m) of ``learned``'s feedforward flown frozen on fresh noise."""
+def _frozen(learned):
     frozen = LearningController(learned.feedback, _Frozen(), learned.steps,
                                 safety=SafetySettings(enabled=False))
     frozen.feedforward[:] = learned.feedforward
+    return frozen
+
+
+def _floor(scenario, learned, flights):
+    """3-D RMSE (m) of ``learned``'s feedforward flown frozen on fresh noise."""
+    frozen = _frozen(learned)
     return [run_trial(scenario, frozen, trial=j).rmse_3d() for j in range(50, 50 + flights)]
 
 
-@pytest.mark.parametrize("initial", ["trim", "reference"])
-def test_mpc_ilc_under_latency_and_estimation_is_never_worse_above_its_floor(initial):
-    # "trim" is the shipped config; "reference" keeps a start transient no feedforward
-    # removes, a higher floor and the one on which a full step learned noise (7.3 -> 7.7 mm)
-    sc = replace(VEHICLE.scenario, initial=initial)
+def test_no_step_makes_a_trial_worse_than_the_last_feedforward_on_the_same_noise():
+    # the shipped config: trial j flown with the step learned from trial j - 1, against the
+    # feedforward of trial j - 1 flown on trial j's own noise draw (latency jitter and sensor
+    # noise alike), so the draw's scatter cancels and what is left is the step's doing.
+    # Measured 0.99-1.006 at the floor on three experiment seeds; a step taken on the last
+    # trial's noise shows here (the reference start: 1.014-1.055 at trials 7-10).
+    sc = VEHICLE.scenario
+    ctl = VEHICLE.controller("mpc-ilc")
+    previous = _frozen(ctl)
+    rmse, same_draw = [], []
+    for j in range(10):
+        flown = ctl.feedforward.copy()
+        rmse.append(run_trial(sc, ctl, trial=j).rmse_3d())
+        if j > 0:
+            same_draw.append(run_trial(sc, previous, trial=j).rmse_3d())
+        previous.feedforward[:] = flown
+    for j in range(1, 10):
+        assert rmse[j] <= TOLERANCE * same_draw[j - 1], (j, rmse, same_draw)
+    assert rmse[4] <= 0.010, rmse  # issue 15's figure for learning on a vehicle, trial 5
+
+
+def test_mpc_ilc_from_the_reference_start_is_never_worse_above_its_floor():
+    # the reference start keeps a start transient no feedforward removes, a higher floor and
+    # the one on which a full step learned noise (7.3 -> 7.7 mm); across draws: above the
+    # floor learning must not make a trial worse, at the floor within its scatter
+    sc = replace(VEHICLE.scenario, initial="reference")
     ctl = VEHICLE.controller("mpc-ilc")
     rmse = [run_trial(sc, ctl, trial=j).rmse_3d() for j in range(10)]
     top = max(_floor(sc, ctl, 6))
@@ -63,7 +91,7 @@ def test_mpc_ilc_under_latency_and_estimation_is_never_worse_above_its_floor(ini
             assert rmse[j] <= TOLERANCE * rmse[j - 1], (j, rmse, top)
         else:  # at the floor: within its scatter
             assert rmse[j] <= TOLERANCE * top, (j, rmse, top)
-    assert rmse[4] <= 0.010, rmse  # issue 15's figure for learning on a vehicle, trial 5
+    assert rmse[4] <= 0.010, rmse
 
 
 def test_the_step_is_the_full_one_where_everything_repeats_and_less_under_noise():
