@@ -16,6 +16,8 @@ By default a controller reads the true 12-state plus optional white noise
   gains of those models for the stated noise levels (``scipy.linalg.solve_discrete_are``), so
   nothing is tuned by hand. The controller receives the estimate as its 12-state: positions,
   Euler angles, velocities and the Euler-angle rates of the bias-uncorrected gyro rates.
+  What the configured noise implies for the errors (posterior covariance, the bias's
+  offset in the angles) and what those errors cost in the loop: docs/estimation.md.
 
 Both are realized per trial (their randomness seeded by ``[seed, trial]``) into kernel
 bundles that :mod:`quadilc.sim.loop` reads.
@@ -152,7 +154,8 @@ class StateEstimator:
         position_noise: σ of each position measurement, m.
         attitude_noise: σ of each Euler-angle measurement, rad.
         gyro_noise: σ of each body-rate sample, rad/s.
-        gyro_bias: constant body-rate bias (3,), rad/s (not estimated: it shows in the rates).
+        gyro_bias: constant body-rate bias (3,), rad/s (not estimated: it shows in the rates
+            and leaves each angle ``(1 − K) T b / K`` ahead, K the attitude gain).
         accel_noise: σ of the accelerometer, m/s² (on the period's mean acceleration).
         seed: of the sensors' generator (``default_rng([seed, trial])``).
     """
