@@ -342,11 +342,12 @@ class LearningController:
                 proposed = np.clip(update.feedforward, -lim, lim)
                 memory = update.memory
                 if flown == self.steps:
-                    measured = None
+                    fraction = 1.0
                     if expected is not None and expected.shape == record.error.shape:
-                        measured = self.repeatability = split(record.error, expected)
+                        self.repeatability = split(record.error, expected)
+                        fraction = self.repeatability.step_fraction
                     proposed, memory = self._rehearsed(record, proposed, memory, step,
-                                                       measured)
+                                                       fraction)
                 if shift or self._readout is not self.feedforward:
                     # learned on the trial's clock, kept on the common one: only the step
                     # is moved there (the memory read and written back through two
@@ -450,8 +451,7 @@ class LearningController:
                                      record.feedforward, plant=plant)
 
     def _rehearsed(self, record: TrialRecord, proposed: np.ndarray, memory: LawMemory,
-                   step: LearningStep, repeat: Repeatability | None = None
-                   ) -> tuple[np.ndarray, LawMemory]:
+                   step: LearningStep, fraction: float = 1.0) -> tuple[np.ndarray, LawMemory]:
         """The law's step, redone on the trial rehearsed on the identified vehicle.
 
         A norm-optimal law with a trust-region step proposes ``proposed`` (N, 3) from the
@@ -463,13 +463,10 @@ class LearningController:
         (its trust region and the safety monitor's scale) then takes that fraction of the
         way to the rehearsed optimum, and the trust region is told what the rehearsal
         predicts for it, so its ratio measures how well the rehearsal predicts the vehicle.
-        The step taken is at most the fraction 1 − ν / D of the way, with ν the
-        non-repeating level ``repeat`` measured from how the last prediction missed this
-        trial (:mod:`~quadilc.learning.repeatability`) and D the reduction of Σ‖e‖² the
-        rehearsed optimum predicts: the Wiener fraction of what a step can remove, not of
-        the whole error (a repeating error no feedforward removes is no reason to learn
-        more of the noise); the error predicted for the next trial is kept to measure ν
-        again.
+        The step taken is at most ``fraction`` of the way, the share of the error that
+        repeats (:attr:`~quadilc.learning.repeatability.Repeatability.step_fraction`, from
+        how the last prediction missed this trial); the error predicted for the next trial
+        is kept to measure that share again.
         Returns the law's own proposal unchanged where the rehearsal does not apply (another
         law, an autopilot's setpoints, a rehearsal that failed to stay finite).
         """
@@ -512,15 +509,9 @@ class LearningController:
         ff, cost, moved = found.feedforward, found.cost, found.moved
         err = found.attempt[0]
         gain = step.gain_scale * (1.0 if step.previous is None else memory.step.gain)
-        # what does not repeat is not worth learning: a step beyond the repeating share of
-        # what it removes makes the next trial worse in expectation (learning/
-        # repeatability.py); the removable part holds the repeating part a feedforward can
-        # reach and about ν of the last trial's noise (it is low-frequency, in the loop's
-        # band), so its repeating share is 1 − ν / D
-        if repeat is not None:
-            removable = float(np.sum(record.error ** 2)) - cost
-            gain = min(gain, max(0.0, 1.0 - repeat.nonrepeating / removable)
-                       if removable > 0.0 else 0.0)
+        # what does not repeat is not worth learning: a step beyond the repeating share
+        # makes the next trial worse in expectation (learning/repeatability.py)
+        gain = min(gain, fraction)
         if not moved or gain <= 0.0:
             # nothing worth a trial: the feedforward is kept (the same error is expected
             # again), and the next step starts from the trust region's initial size
