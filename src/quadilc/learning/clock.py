@@ -30,6 +30,9 @@ from quadilc._validate import positive
 from quadilc.learning.rehearsal import disturbance_estimate
 from quadilc.plant.params import QuadrotorParams
 
+#: the ways a learning controller keeps its feedforward across offsets (ClockSettings.memory)
+MEMORIES = ("shifted", "split")
+
 #: below this fraction of a control period a shift is not applied: the interpolated
 #: read-out would move the feedforward by less than its own sampling resolves
 RESOLUTION = 0.1
@@ -52,6 +55,12 @@ class ClockSettings:
         significance: standard errors by which a shift must differ from zero to count.
         explained: the share of the miss of the profile averaged over all shifts that the
             best shift must remove (0 < explained < 1).
+        memory: how the feedforward is kept across offsets. "shifted": one memory on the
+            common clock, read shifted by the trial's offset. "split": two parts on the
+            trial's clock, ``A(k) + σ C(k)`` with σ the trial's offset in units of
+            ``max_offset`` (:func:`split_step`): ``A`` what every trial needs, ``C`` how
+            what it needs changes with the offset, whether it repeats on the disturbance's
+            clock or is the trial-clock start transient the offset sets (docs/learning.md).
     """
 
     max_offset: float = 0.1
@@ -59,6 +68,7 @@ class ClockSettings:
     window: float = 1.0
     significance: float = 3.0
     explained: float = 0.5
+    memory: str = "shifted"
 
     def __post_init__(self) -> None:
         positive("max_offset", self.max_offset)
@@ -67,6 +77,9 @@ class ClockSettings:
         positive("significance", self.significance)
         if not 0.0 < self.explained < 1.0:
             raise ValueError(f"explained: must be in (0, 1), got {self.explained!r}")
+        if self.memory not in MEMORIES:
+            raise ValueError(f"memory: expected one of {', '.join(MEMORIES)}, got "
+                             f"{self.memory!r}")
 
 
 @dataclass(frozen=True)
@@ -212,3 +225,27 @@ def shown_disturbance(states: np.ndarray, commands: np.ndarray, params: Quadroto
     d[:, 3:] /= params.arm_length
     wrench[:, 3:] /= params.arm_length
     return d, wrench
+
+
+def split_step(offsets: np.ndarray, offset: float, prior: float = 1.0) -> tuple[float, float]:
+    """How a learning step taken at ``offset`` is shared between the two parts of a split
+    memory ``A + σ C`` (σ, the offsets, in units of the largest searched): the weights
+    ``(w_A, w_C)`` with ``w_A + σ w_C = 1``, so that the read-out at ``offset`` moves by the
+    whole step, the least-squares split given the offsets ``offsets`` (1-D) of the trials
+    learned before.
+
+    The step is the change the law wants for this trial's σ; with the information matrix
+    ``I = Σ φ_i φ_iᵀ + diag(0, prior)`` of the regressors ``φ = (1, σ)`` seen so far, the
+    minimum-norm split in the metric ``I`` (``w = I⁻¹ φ / φᵀ I⁻¹ φ``) puts a step taken at
+    the offsets' mean into ``A`` alone, and one taken a standard deviation away half into
+    ``A``, half into ``C``: only offsets that differ tell the two apart. ``prior`` (> 0)
+    keeps ``C`` at zero until some have.
+    """
+    sig = np.asarray(offsets, dtype=float).reshape(-1)
+    info = np.array([[float(sig.size), float(sig.sum())],
+                     [float(sig.sum()), float(sig @ sig) + prior]])
+    info[0, 0] += 1e-9  # no trial yet: the first step goes to A (its σ is 0 by definition)
+    phi = np.array([1.0, float(offset)])
+    w = np.linalg.solve(info, phi)
+    w /= float(phi @ w)
+    return float(w[0]), float(w[1])

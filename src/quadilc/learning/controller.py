@@ -34,6 +34,7 @@ from quadilc.learning.clock import (
     schedule,
     shifted,
     shown_disturbance,
+    split_step,
 )
 from quadilc.learning.drag import DragModelPlant, identify_with_drag
 from quadilc.learning.identification import IdentificationSettings, VehicleEstimate
@@ -159,8 +160,13 @@ class LearningController:
         self._fits: tuple[tuple[float, float], ...] = ()
         self._drift = 1.0
         self._feedforward_bound = self.safety.max_feedforward * _command_scale(feedback)
-        #: the learned feedforward (N, F) on the common clock (:mod:`quadilc.learning.clock`)
+        #: the learned feedforward (N, F) on the common clock (:mod:`quadilc.learning.clock`;
+        #: with the "split" clock memory, the part A every offset reads, on the trial's clock)
         self.feedforward = np.zeros((steps, self.feedforward_size))
+        #: the split memory's second part C (N, F): what the feedforward adds per unit σ of
+        #: offset (σ = offset / ``clock.max_offset``), on the trial's clock; zeros otherwise
+        self.slope = np.zeros((steps, self.feedforward_size))
+        self._best_slope = self.slope.copy()  # the slope kept with ``_best``
         self.clock = clock
         #: what the trial being flown reads: the feedforward shifted by the trial's offset
         self._readout = self.feedforward
@@ -208,8 +214,7 @@ class LearningController:
         # before the trial shows its offset, the mean of those estimated so far is the best
         # guess (the common clock is the first trial's, itself offset)
         self._shift = float(np.mean(self._offsets)) if self._offsets else 0.0
-        self._readout = (shifted(self.feedforward, self._shift) if self._shift
-                         else self.feedforward)
+        self._readout = self._read_at(self._shift)
         self._checkpoints = frozenset(self.checkpoints())
 
     def checkpoints(self) -> tuple[int, ...]:
@@ -236,8 +241,28 @@ class LearningController:
         if est.confident and est.shift != self._shift:
             self._shift = est.shift
             readout = self._readout.copy()  # the periods flown keep what they read
-            readout[k:] = shifted(self.feedforward, est.shift)[k:]
+            readout[k:] = self._read_at(est.shift)[k:]
             self._readout = readout
+
+    def _split(self) -> bool:
+        """The feedforward is kept in two parts, A + σ C (``ClockSettings.memory``)."""
+        return self.clock is not None and self.clock.memory == "split"
+
+    def _sigma(self, shift: float) -> float:
+        """An offset of ``shift`` periods in units of the largest searched (σ of the split
+        memory)."""
+        assert self.clock is not None
+        return shift * self.control_period / self.clock.max_offset
+
+    def _read_at(self, shift: float) -> np.ndarray:
+        """The feedforward (N, F) a trial offset by ``shift`` periods reads: the memory
+        shifted, or with the split memory A + σ C (bounded); the memory itself at 0."""
+        if not shift:
+            return self.feedforward
+        if not self._split():
+            return shifted(self.feedforward, shift)
+        lim = self._feedforward_bound
+        return np.clip(self.feedforward + self._sigma(shift) * self.slope, -lim, lim)
 
     def _offset_of(self, k: int) -> OffsetEstimate:
         """The offset shown by the first ``k`` periods against the learned profile."""
@@ -294,6 +319,7 @@ class LearningController:
         record = self._record()
         self.offset_estimate = None
         # the trial's offset from the whole trial, before anything is learned from it
+        seen = len(self._offsets)  # trials on the common clock before this one
         shift = self._learn_clock(record) if record is not None else 0.0
         self.last_record = record
         trial = self._trial
@@ -328,6 +354,7 @@ class LearningController:
             elif self._remodel(record):
                 # the loop changed: learning starts afresh on it from the next trial
                 self._best = (rmse, self.feedforward.copy())
+                self._best_slope = self.slope.copy()
                 self.memory = LawMemory()
                 self._previous = None
             else:
@@ -335,6 +362,7 @@ class LearningController:
                 if flown == self.steps and (best is None or rmse < best[0]
                                             or self.safety.compare == "previous"):
                     self._best = (rmse, self.feedforward.copy())
+                    self._best_slope = self.slope.copy()
                 step = LearningStep(trial, self._gain_scale, self._previous, self.memory,
                                     self.linearize)
                 update = self.law.update(self._readout[:flown], record, step)
@@ -348,7 +376,17 @@ class LearningController:
                         fraction = self.repeatability.step_fraction
                     proposed, memory = self._rehearsed(record, proposed, memory, step,
                                                        fraction)
-                if shift or self._readout is not self.feedforward:
+                if self._split():
+                    # the step the law wants at this trial's offset, shared between A and
+                    # C by what the offsets seen so far tell apart (clock.split_step); the
+                    # read-out at this offset then moves by the whole step
+                    change = proposed - self._readout[:flown]
+                    sigmas = np.array([self._sigma(v) for v in self._offsets[:seen]])
+                    w_a, w_c = split_step(sigmas, self._sigma(shift))
+                    self.feedforward[:flown] = np.clip(self.feedforward[:flown] + w_a * change,
+                                                       -lim, lim)
+                    self.slope[:flown] += w_c * change
+                elif shift or self._readout is not self.feedforward:
                     # learned on the trial's clock, kept on the common one: only the step
                     # is moved there (the memory read and written back through two
                     # interpolations every trial would be low-passed trial after trial)
@@ -601,6 +639,7 @@ class LearningController:
         if not self.safety.enabled or self._best is None:
             return False
         self.feedforward = self._best[1].copy()
+        self.slope = self._best_slope.copy()
         self._gain_scale *= self.safety.gain_reduction
         self.memory = replace(self.memory, model=None)
         return True

@@ -5,7 +5,7 @@ the trial the safety monitor compares with and its feedforward, the monitor's ga
 the trial count, the last record a law compares with, the law's own memory: its lifted
 model, a cross-trial filter's estimate and a trust-region step's state; the vehicle
 identified last and the drift the feedback follows; the disturbance profile that defines
-the common clock and the offsets of the trials learned on it; the error the last step predicted
+the common clock, the offsets of the trials learned on it and a split memory's second part; the error the last step predicted
 for the next trial, which splits it into what repeats and what does not, and the RMSE of a
 trial a rollback rejected) and its provenance: the quadilc
 version, the controller and law, the reference, control period and trial length, the
@@ -88,6 +88,9 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
     if profile is not None:  # the disturbance's common clock (learning/clock.py)
         arrays["clock_profile"] = profile
         arrays["clock_offsets"] = np.array([ctl._profiled, *ctl._offsets], dtype=float)
+    if np.any(ctl.slope) or np.any(ctl._best_slope):  # the split memory's part C
+        arrays["clock_slope"] = ctl.slope
+        arrays["best_clock_slope"] = ctl._best_slope
     if ctl._expected is not None:  # the error the last step predicted for the next trial
         arrays["expected_error"] = ctl._expected
     if ctl._best is not None:
@@ -160,6 +163,10 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
         ctl._profile = np.array(data["clock_profile"], dtype=float)
         ctl._profiled = int(data["clock_offsets"][0])
         ctl._offsets = [float(v) for v in data["clock_offsets"][1:]]
+    ctl.slope = (np.array(data["clock_slope"], dtype=float) if "clock_slope" in data
+                 else np.zeros_like(ctl.feedforward))
+    ctl._best_slope = (np.array(data["best_clock_slope"], dtype=float)
+                       if "best_clock_slope" in data else np.zeros_like(ctl.feedforward))
     ctl._gain_scale = float(data["scalars"][0])
     ctl._trial = int(data["scalars"][1])
     ctl._retried = bool(data["retried"]) if "retried" in data else False
