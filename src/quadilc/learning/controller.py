@@ -339,7 +339,7 @@ class LearningController:
                 # repeat did), so the gain it cost is given back
                 self._gain_scale = min(1.0, self._gain_scale / self.safety.gain_reduction)
             if (self.safety.enabled and best is not None and not retried
-                    and rmse > self.safety.growth_limit * best[0]):
+                    and rmse > self.safety.growth_limit * self._allowed(best[0])):
                 rolled_back = self._roll_back()
                 if rolled_back and self.safety.compare == "previous":
                     # the restored feedforward is flown once and that trial is learned from
@@ -563,6 +563,25 @@ class LearningController:
             err, cost = got[0], float(np.sum((got[0] + offset) ** 2))
         self._expected = err + offset
         return ff, replace(memory, step=replace(memory.step, predicted=cost))
+
+    def _allowed(self, compared: float) -> float:
+        """The RMSE (m) the safety monitor scales by its growth limit: the trial compared
+        with, plus (in quadrature) the part of the error that does not repeat as the last
+        split measured it (:mod:`quadilc.learning.repeatability`), when the monitor
+        compares with the previous trial.
+
+        Two trials that differ in what does not repeat (noise, gusts, a scattered start, a
+        disturbance on another clock) differ in RMSE by that part even when the step did
+        nothing: a frozen feedforward on ``trial-variation`` scatters 3-16 mm over offsets,
+        and judged by RMSE alone every trial at an unfavourable offset was rolled back, its
+        step lost. The allowance is measured before this trial (from the last prediction's
+        miss), so a step that hurts cannot widen its own bound; without a measurement, or
+        where the prediction is exact (``paper.toml``), it is 0.
+        """
+        rep = self.repeatability
+        if rep is None or self.safety.compare != "previous":
+            return compared
+        return math.hypot(compared, rep.nonrepeating_rms)
 
     def _follow_drift(self, trial: int) -> None:
         """Re-model the feedback by how the vehicle drifts (``identification.follow_drift``).
