@@ -64,3 +64,34 @@ def test_a_need_that_changes_with_the_offset_is_learned_for_every_offset(seed):
 def test_a_bad_memory_names_the_field():
     with pytest.raises(ValueError, match="memory"):
         ClockSettings(memory="both")
+
+
+def test_the_controller_learns_and_keeps_both_parts(tmp_path):
+    from test_clock import _Late
+
+    from quadilc.experiments.registry import make_controller
+    from quadilc.plant.params import QuadrotorParams
+    from quadilc.references import Circle
+    from quadilc.sim.grid import TimeGrid
+    from quadilc.sim.runner import Scenario, run_trial
+
+    offsets = (0.0, 0.04, -0.03)
+    sc = Scenario(params=QuadrotorParams.paper(), reference=Circle(),
+                  grid=TimeGrid(4.0, 0.01, 10), initial="trim", disturbance=_Late(offsets))
+    ctl = make_controller("mpc-ilc", Circle(), QuadrotorParams.paper(), duration=4.0)
+    ctl.clock = ClockSettings(memory="split")
+    for j in range(3):
+        run_trial(sc, ctl, trial=j)
+    # the offsets differed, so part of what was learned went to C; the trial flown at
+    # 0.04 s read A + 0.4 C from its first estimate on
+    assert np.any(ctl.slope != 0.0)
+    assert ctl._offsets[1] * 0.01 == pytest.approx(0.04, abs=0.002)
+    sigma = ctl._sigma(ctl._offsets[2])
+    np.testing.assert_allclose(ctl._read_at(ctl._offsets[2]),
+                               np.clip(ctl.feedforward + sigma * ctl.slope,
+                                       -ctl._feedforward_bound, ctl._feedforward_bound))
+    path = ctl.save(tmp_path / "memory.npz")
+    again = make_controller("mpc-ilc", Circle(), QuadrotorParams.paper(), duration=4.0)
+    again.load(path)
+    np.testing.assert_array_equal(again.slope, ctl.slope)
+    np.testing.assert_array_equal(again.feedforward, ctl.feedforward)
