@@ -5,8 +5,8 @@ the trial the safety monitor compares with and its feedforward, the monitor's ga
 the trial count, the last record a law compares with, the law's own memory: its lifted
 model, a cross-trial filter's estimate and a trust-region step's state; the vehicle
 identified last and the drift the feedback follows; the disturbance profile that defines
-the common clock, the offsets of the trials learned on it and a split memory's second part; the error the last step predicted
-for the next trial, which splits it into what repeats and what does not, and the RMSE of a
+the common clock, the offsets of the trials learned on it and a split memory's second
+part; the error the last step predicted for the next trial, which splits it into what repeats and what does not, and the RMSE of a
 trial a rollback rejected) and its provenance: the quadilc
 version, the controller and law, the reference, control period and trial length, the
 controller's model of the vehicle, and a fingerprint of the reference tables and model.
