@@ -6,9 +6,9 @@ the trial count, the last record a law compares with, the law's own memory: its 
 model, a cross-trial filter's estimate and a trust-region step's state; the vehicle
 identified last and the drift the feedback follows; the disturbance profile that defines
 the common clock, the offsets of the trials learned on it and a split memory's second
-part; the error the last step predicted for the next trial, which splits it into what repeats and what does not, and the RMSE of a
-trial a rollback rejected) and its provenance: the quadilc
-version, the controller and law, the reference, control period and trial length, the
+part; the error the last step predicted for the next trial, which splits it into what
+repeats and what does not, and the RMSE of a trial a rollback rejected) and its provenance:
+the quadilc version, the controller and law, the reference, control period and trial length, the
 controller's model of the vehicle, and a fingerprint of the reference tables and model.
 Loading into a controller whose fingerprint differs is refused with one line saying what
 differs, so learning is never continued on another flight. A file is written whole or not
