@@ -119,7 +119,9 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
     fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+            # uncompressed, as the logs: deflating the lifted model's float64 blocks halves
+            # the file for ~0.4 s of CPU per memory, on reproduce's critical path
+            np.savez(fh, **arrays)
         os.replace(tmp, dest)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
