@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 
 from quadilc.experiments.config import load_config
-from quadilc.experiments.registry import make_controller
 from quadilc.sim.runner import run_trial
 
 CONFIGS = Path(__file__).resolve().parents[2] / "src" / "quadilc" / "configs"
@@ -40,8 +39,7 @@ def fly(config: Path, trials: int | None = None) -> dict[str, list[dict[str, obj
     sc = cfg.scenario
     out: dict[str, list[dict[str, object]]] = {}
     for name in cfg.controllers:
-        ctl = make_controller(name, sc.reference, cfg.model, sc.grid.control_period,
-                              sc.grid.duration)
+        ctl = cfg.controller(name)  # as `quadilc run` builds it: output, drag and clock too
         rows = []
         for j in range(cfg.trials if trials is None else min(trials, cfg.trials)):
             r = run_trial(sc, ctl, trial=j)
