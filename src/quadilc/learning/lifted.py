@@ -90,22 +90,28 @@ class LTVModel:
         return _forward(self.a, self.b, np.ascontiguousarray(delta, dtype=float))
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _step(a, b, k, z, delta, nxt):  # type: ignore[no-untyped-def]
+    """``nxt = A_k z + B_k δ_k``, written out: two small BLAS products per sample cost their
+    call and a temporary each, five times the arithmetic at n = 30."""
+    n, m = b.shape[1], b.shape[2]
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += a[k, i, j] * z[j]
+        for j in range(m):
+            s += b[k, i, j] * delta[k, j]
+        nxt[i] = s
+
+
 @numba.njit(cache=True, nogil=True)
 def _forward(a, b, delta):  # type: ignore[no-untyped-def]
-    # written out: two small BLAS products per sample cost their call and a temporary each,
-    # five times the arithmetic at n = 30
-    n_steps, n, m = b.shape
+    n_steps, n = b.shape[0], b.shape[1]
     z = np.zeros(n)
     nxt = np.empty(n)
     out = np.zeros((n_steps + 1, 3))
     for k in range(n_steps):
-        for i in range(n):
-            s = 0.0
-            for j in range(n):
-                s += a[k, i, j] * z[j]
-            for j in range(m):
-                s += b[k, i, j] * delta[k, j]
-            nxt[i] = s
+        _step(a, b, k, z, delta, nxt)
         z, nxt = nxt, z
         for i in range(3):
             out[k + 1, i] = z[i]
@@ -1205,7 +1211,7 @@ def _misprediction(a, b, z0, delta, moved):  # type: ignore[no-untyped-def]
     """(Σ_k ‖r_k‖², Σ_k ‖p_k‖²), m²: ``p`` the positions' change (N, 3) the model predicts
     from the change ``z0`` of its initial state and ``delta`` (N, F) of its feedforward,
     ``r = moved − p`` with ``moved`` (N, 3) the change seen."""
-    n_steps, n, m = b.shape
+    n_steps, n = b.shape[0], b.shape[1]
     z = z0.copy()
     nxt = np.empty(n)
     res = 0.0
@@ -1215,13 +1221,7 @@ def _misprediction(a, b, z0, delta, moved):  # type: ignore[no-untyped-def]
             r = moved[k, i] - z[i]
             res += r * r
             pred += z[i] * z[i]
-        for i in range(n):
-            s = 0.0
-            for j in range(n):
-                s += a[k, i, j] * z[j]
-            for j in range(m):
-                s += b[k, i, j] * delta[k, j]
-            nxt[i] = s
+        _step(a, b, k, z, delta, nxt)
         z, nxt = nxt, z
     return res, pred
 
