@@ -53,7 +53,7 @@ def test_mpc_ilc_reaches_the_papers_row_on_the_papers_literal_scenario(controlle
     "mpc-ilc-moments",
     pytest.param("mpc-ilc-fixed", marks=pytest.mark.xfail(
         strict=True, reason="with the fixed attitude limits of the hover thrust the learning "
-        "stays near 178 mm (3-D) every trial: a learned acceleration cannot turn the vehicle "
+        "stays near 180 mm (3-D) every trial: a learned acceleration cannot turn the vehicle "
         "faster than its saturated attitude loop"))])
 def test_mpc_ilc_converges_at_the_full_feasible_torque_disturbance(controller):
     trials = _fly("paper-full-torque.toml", controller, 5)
