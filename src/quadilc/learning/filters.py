@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,15 +31,27 @@ class QFilter:
         """Filter ``signal`` (N, channels) sampled every ``sample_period`` s."""
         # scipy.signal (with scipy.stats) costs about a second to import: every CLI command
         # imports this module, few filter
-        from scipy.signal import butter, filtfilt
+        from scipy.signal import filtfilt
 
         nyquist = 0.5 / sample_period
         if self.cutoff >= nyquist:
             return signal.copy()
-        b, a = butter(self.order, self.cutoff / nyquist)
+        b, a = _butter(self.order, self.cutoff / nyquist)
         if signal.shape[0] <= 3 * max(len(a), len(b)):
             return signal.copy()
         return filtfilt(b, a, signal, axis=0)
+
+
+@functools.lru_cache(maxsize=32)
+def _butter(order: int, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+    """Butterworth coefficients (b, a) at ``cutoff`` (× Nyquist), read-only. Kept: the
+    identification filters its signals a dozen times between trials at one cutoff, and
+    scipy designs the filter anew each call (about 0.6 ms, a fifth of a converged update)."""
+    from scipy.signal import butter
+
+    b, a = butter(order, cutoff)
+    b.flags.writeable = a.flags.writeable = False
+    return b, a
 
 
 def lead(signal: np.ndarray, samples: int) -> np.ndarray:
