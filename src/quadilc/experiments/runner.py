@@ -13,6 +13,7 @@ import os
 import queue
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from quadilc.control.base import Controller
@@ -152,11 +153,13 @@ class _Flight:
         self.close()
 
 
+@dataclass(frozen=True)
 class _Hooks:
     """The caller's callbacks around one controller's trials (any may be None)."""
 
-    def __init__(self, progress: Progress | None, setup: Hook | None, finish: Hook | None):
-        self.progress, self.setup, self.finish = progress, setup, finish
+    progress: Progress | None
+    setup: Hook | None
+    finish: Hook | None
 
 
 def _fly_controller(config: ExperimentConfig, name: str, hooks: _Hooks,
