@@ -2,6 +2,7 @@
 
 import dataclasses
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -26,12 +27,21 @@ def test_side_by_side_is_the_serial_flight_in_configuration_order(tmp_path):
     cfg = short()
     seen, landed = [], []
 
+    def setup(name, ctl):  # runs in the worker
+        (tmp_path / f"{name}.started").write_text(str(os.getpid()))
+        if name == "mpc-ilc":  # handed out first: hold it until another worker has one,
+            deadline = time.monotonic() + 60  # so both must share the work however
+            while len(list(tmp_path.glob("*.started"))) < 2:  # slowly the second forks
+                assert time.monotonic() < deadline, "the second worker never took a task"
+                time.sleep(0.01)
+
     def finish(name, ctl):  # runs in the worker: what it keeps goes to disk
         (tmp_path / f"{name}.pid").write_text(str(os.getpid()))
 
     serial = run_experiment(cfg)
-    side = run_experiment(cfg, lambda n, t: seen.append((n, t.trial)), finish=finish,
-                          workers=2, landed=lambda r: landed.append(sorted(r.runs)))
+    side = run_experiment(cfg, lambda n, t: seen.append((n, t.trial)), setup=setup,
+                          finish=finish, workers=2,
+                          landed=lambda r: landed.append(sorted(r.runs)))
     assert list(side.runs) == list(cfg.controllers) == list(serial.runs)
     for name in cfg.controllers:
         a, b = serial.runs[name].trials, side.runs[name].trials
