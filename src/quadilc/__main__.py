@@ -1,3 +1,3 @@
-from quadilc.cli import main
+from quadilc.cli import console
 
-raise SystemExit(main())
+raise SystemExit(console())

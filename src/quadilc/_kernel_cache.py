@@ -4,8 +4,10 @@ numba's default cache sits beside each source file and is invalidated only when 
 changes; a kernel that inlines a function from another file keeps running the stale callee
 after the callee is edited. quadilc's kernels call across files (the closed-loop period
 calls the plant, the controllers and the QP solver), so the cache directory is named by a
-hash of every source file that defines a kernel: any change to any kernel compiles afresh,
-and nothing stale is ever loaded. Set before any kernel is defined (``quadilc/__init__``).
+hash of every source file that imports numba (the files that define kernels): any change to
+any kernel compiles afresh, and nothing stale is ever loaded. A file that only mentions numba
+(a comment in the runner) is not one of them, so editing it recompiles nothing. Set before
+any kernel is defined (``quadilc/__init__``).
 
 The directory is ``$NUMBA_CACHE_DIR/quadilc-<hash>`` when the user set ``NUMBA_CACHE_DIR``,
 else ``$XDG_CACHE_HOME/quadilc/numba/<hash>`` (``~/.cache/...``).
@@ -15,16 +17,18 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from pathlib import Path
 
 _PACKAGE = Path(__file__).resolve().parent
+_IMPORTS_NUMBA = re.compile(rb"^\s*(import|from) numba\b", re.MULTILINE)
 
 
 def _source_hash() -> str:
     h = hashlib.sha256()
     for path in sorted(_PACKAGE.rglob("*.py")):
         text = path.read_bytes()
-        if b"numba" in text:
+        if _IMPORTS_NUMBA.search(text):
             h.update(path.relative_to(_PACKAGE).as_posix().encode())
             h.update(text)
     return h.hexdigest()[:16]

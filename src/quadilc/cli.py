@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import gc
 import math
 import os
 import sys
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from quadilc import __version__
+from quadilc.experiments import runner  # at import: its idle-CPU reading starts
 from quadilc.experiments.config import (
     ConfigError,
     ExperimentConfig,
@@ -125,7 +127,6 @@ def _fly(cfg: ExperimentConfig | Callable[[], ExperimentConfig], out: Path | Non
          review: bool = False, resume: Path | None = None) -> int:
     """Fly ``cfg`` (or the configuration ``cfg()`` loads, after ``out`` is checked), print
     the tables and, with ``out``, write the results there."""
-    from quadilc.experiments import runner
     from quadilc.report.store import reserve
 
     # a bad --continue is refused before --out is touched
@@ -625,3 +626,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"quadilc: interrupted; {exc}" if str(exc) else "quadilc: interrupted",
               file=sys.stderr)
         return 130
+
+
+def console() -> int:
+    """The ``quadilc`` command: :func:`main`, then an exit that skips the cyclic collector.
+
+    The interpreter's shutdown runs full collections over every object still alive (the kernels'
+    dispatchers, the flown results): 0.6 s after ``reproduce``, measured with ``perf``. The
+    objects are freed by reference counting all the same; only the traversals are skipped.
+    Not done in :func:`main`, which tests and a user's script call in a process that goes on.
+    """
+    code = main()
+    gc.freeze()
+    return code
+

@@ -77,13 +77,32 @@ def test_a_worker_that_dies_is_reported_not_waited_for():
         run_experiment(short(("pid", "mpc"), trials=1), setup=setup, workers=2)
 
 
-def test_the_command_line_flies_side_by_side_only_on_idle_cpus(monkeypatch):
+def test_the_command_line_flies_side_by_side_only_on_cpus_other_work_leaves_idle(monkeypatch):
     from quadilc.experiments import runner
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
-    for load, workers in ((0.1, 2), (0.8, 1), (1.4, 1), (5.0, 1)):
-        monkeypatch.setattr(os, "getloadavg", lambda load=load: (load, load, load))
-        assert runner.default_workers() == workers, load
+    since = (100.0, 50.0, 3.0)  # wall s, machine busy CPU-s, own CPU-s
+    # one second later: (machine busy, own) -> workers
+    for busy, own, workers in ((50.1, 3.0, 2), (51.0, 3.0, 1), (51.0, 4.0, 2), (52.0, 4.0, 1),
+                               (51.9, 3.0, 1), (50.4, 3.0, 2)):
+        monkeypatch.setattr(runner, "_cpu_ticks", lambda b=busy, o=own: (101.0, b, o))
+        assert runner.default_workers(since) == workers, (busy, own)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(8)), raising=False)
+    monkeypatch.setattr(runner, "_cpu_ticks", lambda: (102.0, 55.2, 3.0))
+    assert runner.default_workers(since) == 5  # 2.6 CPUs of 8 busy
+    # off Linux: the 1-minute load average
+    monkeypatch.setattr(runner, "_cpu_ticks", lambda: None)
     monkeypatch.setattr(os, "getloadavg", lambda: (2.6, 0.0, 0.0))
-    assert runner.default_workers() == 5
+    assert runner.default_workers(None) == 5
+
+
+def test_the_idle_reading_counts_this_process_out():
+    from quadilc.experiments import runner
+
+    since = runner._cpu_ticks()
+    end = time.process_time() + 0.4
+    while time.process_time() < end:  # a CPU busy here, in this process
+        pass
+    now = runner._cpu_ticks()
+    own = now[2] - since[2]
+    assert own > 0.35 and now[1] - since[1] >= own - 0.05  # the machine saw it too

@@ -271,9 +271,30 @@ def _check_alive(procs: list[Any]) -> None:
                                f"{p.exitcode} before its controllers were done")
 
 
-def default_workers() -> int:
+def _cpu_ticks() -> tuple[float, float, float] | None:
+    """(wall s, machine-wide busy CPU-s, this process's CPU-s) now; None off Linux."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    # user nice system idle iowait irq softirq steal ...: idle and iowait are not busy
+    busy = (sum(fields[:8]) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
+    own = os.times()
+    return time.monotonic(), busy, own.user + own.system
+
+
+_SINCE_IMPORT = _cpu_ticks()
+
+
+def default_workers(since: tuple[float, float, float] | None = None) -> int:
     """Workers for flying side by side: the CPUs this process may run on that other work
-    is not already using (the 1-minute load average, rounded), at least 1.
+    is not using, at least 1.
+
+    Other work is the CPU the whole machine was busy with since ``since`` (a
+    :func:`_cpu_ticks` reading; by default the one taken when this module was imported,
+    sampled for at least 0.25 s) less this process's own, so a quadilc run that just ended
+    does not count as it would in the 1-minute load average (the fallback off Linux).
 
     On a loaded machine extra processes only add their own start-up (forks, kernels loaded
     once per worker, about half a second of CPU for the paper's experiment) to a CPU share
@@ -283,8 +304,17 @@ def default_workers() -> int:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cpus = os.cpu_count() or 1
-    try:
-        busy = os.getloadavg()[0]
-    except OSError:  # not available: assume idle
-        busy = 0.0
+    since = _SINCE_IMPORT if since is None else since
+    now = _cpu_ticks()
+    if since is not None and now is not None:
+        if now[0] - since[0] < 0.25:
+            time.sleep(0.25 - (now[0] - since[0]))
+            now = _cpu_ticks()
+        assert now is not None
+        busy = max(0.0, (now[1] - since[1]) - (now[2] - since[2])) / (now[0] - since[0])
+    else:
+        try:
+            busy = os.getloadavg()[0]
+        except OSError:  # not available: assume idle
+            busy = 0.0
     return max(1, min(cpus, round(cpus - busy)))
