@@ -41,7 +41,7 @@ import numpy as np
 from quadilc._dispatch import implements
 from quadilc.control.cascade import OUTPUT_ATTITUDE
 from quadilc.learning.drag import add_body_drag
-from quadilc.learning.lifted import LTVModel, _controller_jacobian
+from quadilc.learning.lifted import LTVModel, _controller_jacobian, read_only
 from quadilc.plant.dynamics import PaperPlant
 from quadilc.plant.integrators import STATE_SIZES, plant_observe, plant_period, plant_reset
 from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
@@ -594,12 +594,11 @@ def linearize_lagged(controller, states: np.ndarray, cstates: np.ndarray,  # typ
     n = 16 + nc
     a = np.zeros((n_steps, n, n))
     b = np.zeros((n_steps, n, feedforward.shape[1]))
-    cst = np.ascontiguousarray(cstates, dtype=float)
+    cst = read_only(cstates, float)
     slot_of = np.full(cst.shape[1], -1, dtype=np.int64)
     slot_of[carried] = 12 + np.arange(nc)
     rotors, _ = _track(model, states, commands, controller.control_period, plant_substeps)
-    trajectory = (np.ascontiguousarray(states, dtype=float), cst,
-                  np.ascontiguousarray(feedforward, dtype=float), rotors)
+    trajectory = (read_only(states, float), cst, read_only(feedforward, float), rotors)
     period = (float(model.plant.max_rotor_thrust),
               controller.control_period / plant_substeps, plant_substeps)
     _lagged_range(controller.bundle, trajectory, (np.asarray(carried, dtype=np.int64), slot_of),

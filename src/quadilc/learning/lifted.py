@@ -1034,6 +1034,19 @@ def _linearize_range(lo, hi, trajectory, layout, ctrl, period, a_out, b_out):  #
                     b_out[k, 12 + i, j - n] = jac[4 + i, j]
 
 
+def read_only(a: np.ndarray, dtype: Any = None) -> np.ndarray:
+    """``a`` as a C-contiguous, read-only array (a view when it already is contiguous).
+
+    numba compiles a kernel once per argument type, and a read-only array is another type
+    than a writable one: a trajectory a rehearsal froze and one a trial recorded would
+    each compile the whole linearization (about a minute). The kernels only read these
+    inputs, so every caller passes them read-only, and one specialization serves both.
+    """
+    view = np.ascontiguousarray(a, dtype=dtype).view()
+    view.flags.writeable = False
+    return view
+
+
 def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  # type: ignore[no-untyped-def]
                           feedforward: np.ndarray, plant_substeps: int = 10,
                           plant: object = None, reuse: bool = True) -> LTVModel:
@@ -1056,7 +1069,7 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
     model = replace(controller.model, motor_time_constant=0.0)
     carried = controller.carried_state
     dt = controller.control_period / plant_substeps
-    cstates = np.ascontiguousarray(cstates)
+    cstates = read_only(cstates)
     slot_of = np.full(cstates.shape[1], -1, dtype=np.int64)
     slot_of[carried] = 12 + np.arange(len(carried))
     bundle = controller.bundle
@@ -1066,7 +1079,7 @@ def linearize_closed_loop(controller, states: np.ndarray, cstates: np.ndarray,  
                   and not np.any(bundle.drag)
                   and cstates.shape[1] == CONTROLLER_STATE_SIZE
                   and np.array_equal(carried, CARRIED_STATE))
-    trajectory = (np.ascontiguousarray(states), cstates, np.ascontiguousarray(feedforward))
+    trajectory = (read_only(states), cstates, read_only(feedforward))
     layout = (carried, slot_of, structured)
     period = (paper_plant(model) if plant is None else plant,
               float(model.max_rotor_thrust), dt, plant_substeps)
