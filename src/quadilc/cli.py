@@ -330,7 +330,9 @@ def _cmd_compile(args: argparse.Namespace) -> int:
     cfg = replace(cfg, trials=2, scenario=replace(cfg.scenario, grid=short))
     _compile_notice(cfg)
     start = time.perf_counter()
-    run_experiment(cfg)
+    # side by side as reproduce flies: each worker compiles its controllers' kernels, and
+    # the schedule starts the workers on different feedback laws, so none is compiled twice
+    run_experiment(cfg, workers=runner.default_workers())
     print(f"kernels ready in {cache_dir()} ({time.perf_counter() - start:.1f} s)")
     return 0
 

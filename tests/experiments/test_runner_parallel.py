@@ -106,3 +106,19 @@ def test_the_idle_reading_counts_this_process_out():
     now = runner._cpu_ticks()
     own = now[2] - since[2]
     assert own > 0.35 and now[1] - since[1] >= own - 0.05  # the machine saw it too
+
+
+def test_workers_start_on_different_feedback_laws_learning_ones_first():
+    """On a cold kernel cache two workers flying the same feedback law compile its kernels
+    twice: the order hands out one controller of each law in turn, learning ones first."""
+    from quadilc.experiments.registry import LEARNING
+    from quadilc.experiments.runner import _kernel_family, _schedule
+
+    names = ["pid", "mpc", "mpc-ilc", "mpc-ilc-paper", "smc-ilc", "robust-ilc"]
+    order = _schedule(names)
+    assert sorted(order) == sorted(names)
+    assert set(order[:4]) == {n for n in names if n in LEARNING}
+    families = [_kernel_family(n) for n in order]
+    assert families[0] != families[1] and len(set(families[:3])) == 3
+    assert order.index("mpc-ilc") < order.index("mpc-ilc-paper")  # within a law: as given
+    assert _kernel_family("mpc-ilc") == _kernel_family("mpc") != _kernel_family("pid")

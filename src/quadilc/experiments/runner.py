@@ -190,11 +190,47 @@ def _can_fork() -> bool:
 
 
 def _schedule(names: list[str]) -> list[str]:
-    """The order controllers are handed to workers: learning ones first, else as configured
-    (the longest jobs first keeps the last worker from starting one late)."""
+    """The order controllers are handed to workers: learning ones first (the longest jobs
+    first keeps the last worker from starting one late), and within each group one
+    controller of each feedback law in turn (:func:`_kernel_family`), else as configured.
+
+    On a cold kernel cache each worker compiles the kernels its controller flies; two
+    workers that start on the same feedback law (mpc-ilc and mpc-ilc-paper) compile the
+    same kernels side by side, where a worker that starts on another law and comes to the
+    first one's later loads them from the cache (docs/architecture.md, "Compile time").
+    """
     from quadilc.experiments.registry import LEARNING
 
-    return [n for n in names if n in LEARNING] + [n for n in names if n not in LEARNING]
+    return (_by_family([n for n in names if n in LEARNING])
+            + _by_family([n for n in names if n not in LEARNING]))
+
+
+def _by_family(names: list[str]) -> list[str]:
+    """``names`` taking one of each kernel family in turn, families in order of first
+    appearance, each family's names in their own order."""
+    families: dict[str, list[str]] = {}
+    for name in names:
+        families.setdefault(_kernel_family(name), []).append(name)
+    queues = list(families.values())
+    order = []
+    while queues:
+        order.extend(q.pop(0) for q in queues)
+        queues = [q for q in queues if q]
+    return order
+
+
+def _kernel_family(name: str) -> str:
+    """What decides the compiled kernels controller ``name`` flies: the kinds of its
+    feedback law and of that law's loops (the bundle types numba compiles for); the name
+    itself for a controller the registry does not describe."""
+    from quadilc.experiments.registry import FEEDBACK, LEARNING
+
+    feedback = LEARNING[name].feedback if name in LEARNING else name
+    settings = FEEDBACK.get(feedback)
+    if settings is None:
+        return name
+    loops = (getattr(settings, "position", None), getattr(settings, "attitude", None))
+    return "/".join(type(x).__name__ for x in (settings, *loops))
 
 
 def _shared_imports(names: list[str]) -> None:
