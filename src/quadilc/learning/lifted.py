@@ -928,37 +928,6 @@ def _cascade_jacobian(c, k, x0, cs0, ff0, carried, slot_of, cs, u_base, jac):  #
                             v += d_pred[s, i] * prow[i, j]
                         jac[r, j] = v
 
-def _step_jacobian(ctrl, k, point, layout, work, jac):  # type: ignore[no-untyped-def]
-    """The controller step's Jacobian (as :func:`_controller_jacobian`; ``layout`` =
-    (carried, slot_of, structured)): block by block for the cascade when ``structured``
-    (:func:`_cascade_jacobian`), else by finite differences of the whole step (chosen by
-    numba from the bundle's type)."""
-    raise NotImplementedError("compiled only")
-
-
-@overload(_step_jacobian, jit_options=_CACHED, strict=False)  # type: ignore[arg-type]
-def _step_jacobian_impl(ctrl, k, point, layout, work, jac):  # type: ignore[no-untyped-def]
-    if (isinstance(ctrl, types.BaseNamedTuple)
-            and getattr(ctrl, "instance_class", None) is CascadeData):
-        def cascade(ctrl, k, point, layout, work, jac):  # type: ignore[no-untyped-def]
-            x0, cs0, ff0 = point
-            carried, slot_of, structured = layout
-            finite = True
-            for i in range(12):
-                if not math.isfinite(x0[i]):
-                    finite = False
-            if structured and finite:
-                _cascade_jacobian(ctrl, k, x0, cs0, ff0, carried, slot_of, work[1], work[4],
-                                  jac)
-            else:
-                _controller_jacobian(ctrl, k, point, carried, work, jac)
-        return cascade
-
-    def generic(ctrl, k, point, layout, work, jac):  # type: ignore[no-untyped-def]
-        _controller_jacobian(ctrl, k, point, layout[0], work, jac)
-    return generic
-
-
 def _plant_tangent(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # type: ignore[no-untyped-def]
     """The model plant's Jacobian (12, 16) over one period with respect to its 12-state and
     the command, into ``tangent``: exact for the paper model without motor lag, by finite
@@ -983,55 +952,127 @@ def _plant_tangent_impl(plant, x0, u0, ceiling, dt, n_sub, d_zero, tangent):  # 
 
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _blocks_apply(structured, x0):  # type: ignore[no-untyped-def]
+    """Whether the cascade's step Jacobian is taken block by block at measured state
+    ``x0`` (12): a ``structured`` layout and a finite state."""
+    if not structured:
+        return False
+    for i in range(12):
+        if not math.isfinite(x0[i]):
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _period_jacobian(k, x0, u_base, period, d_zero, tangent, jac, nc, a_out, b_out):  # type: ignore[no-untyped-def]
+    """Sample ``k``'s rows of ``a_out``, ``b_out``: the chain of the controller step's
+    Jacobian ``jac`` (4 + nc, n + m), whose unperturbed command ``u_base`` (4) is the
+    model plant's input, and the plant's over ``period`` (:func:`_plant_tangent` about the
+    measured state ``x0`` (12), into ``tangent``)."""
+    plant, ceiling, dt, n_sub = period
+    n = 12 + nc
+    m = jac.shape[1] - n
+    _plant_tangent(plant, x0, u_base, ceiling, dt, n_sub, d_zero, tangent)
+    for i in range(12):
+        for j in range(n + m):
+            s = 0.0
+            for q in range(4):
+                s += tangent[i, 12 + q] * jac[q, j]
+            if j < 12:
+                a_out[k, i, j] = tangent[i, j] + s
+            elif j < n:
+                a_out[k, i, j] = s
+            else:
+                b_out[k, i, j - n] = s
+    for i in range(nc):
+        for j in range(n + m):
+            if j < n:
+                a_out[k, 12 + i, j] = jac[4 + i, j]
+            else:
+                b_out[k, 12 + i, j - n] = jac[4 + i, j]
+
+
 @numba.njit(cache=True, nogil=True)
-def _linearize_range(lo, hi, trajectory, layout, ctrl, period, a_out, b_out):  # type: ignore[no-untyped-def]
-    """The Jacobians of samples ``lo .. hi − 1`` of ``trajectory`` = (measured states,
-    controller states, feedforward) into ``a_out``, ``b_out``, with ``layout`` = (carried,
-    slot_of, structured) and the model plant's ``period`` = (plant bundle, rotor ceiling N,
-    RK4 step s, steps per period) (without the GIL:
-    threads take disjoint ranges, each with its own ``ctrl``, whose work arrays every step
-    overwrites).
+def _linearize_blocks(lo, hi, trajectory, layout, ctrl, period, a_out, b_out):  # type: ignore[no-untyped-def]
+    """The Jacobians of samples ``lo`` on of ``trajectory`` = (measured states, controller
+    states, feedforward) into ``a_out``, ``b_out``, the cascade's step block by block
+    (:func:`_cascade_jacobian`), while its blocks apply (:func:`_blocks_apply`); returns
+    the first sample they do not apply at (``hi`` when they apply up to ``hi``). ``layout``
+    = (carried, slot_of, structured); the model plant's ``period`` = (plant bundle, rotor
+    ceiling N, RK4 step s, steps per period). Runs without the GIL: threads take disjoint
+    ranges, each with its own ``ctrl``, whose work arrays every step overwrites.
 
     The period is the controller's step then the model plant's period, so its Jacobian is
-    the chain of theirs: the controller's by finite differences (n + F + 1 steps), the
-    plant's exactly by the RK4 tangent for the paper model (else by 17 finite-difference
-    periods), instead of n + F + 1 finite-difference runs of the whole period.
+    the chain of theirs: the controller's block by block (or, by
+    :func:`_linearize_differenced`, by n + F + 1 finite-difference steps), the plant's
+    exactly by the RK4 tangent for the paper model (else by 17 finite-difference periods),
+    instead of n + F + 1 finite-difference runs of the whole period.
     """
     states, cstates, ffs = trajectory
-    carried = layout[0]
-    plant, ceiling, dt, n_sub = period
+    carried, slot_of, structured = layout
     nc = carried.shape[0]
-    n = 12 + nc
+    d_zero = np.zeros((2 * period[3] + 1, 6))
+    cs = np.empty(cstates.shape[1])
+    u_base = np.empty(4)
+    jac = np.empty((4 + nc, 12 + nc + ffs.shape[1]))
+    tangent = np.empty((12, 16))
+    for k in range(lo, hi):
+        if not _blocks_apply(structured, states[k]):
+            return k
+        _cascade_jacobian(ctrl, k, states[k], cstates[k], ffs[k], carried, slot_of, cs, u_base,
+                          jac)
+        _period_jacobian(k, states[k], u_base, period, d_zero, tangent, jac, nc, a_out, b_out)
+    return hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _linearize_differenced(lo, hi, trajectory, layout, ctrl, period, a_out, b_out,  # type: ignore[no-untyped-def]
+                           blocks):
+    """As :func:`_linearize_blocks`, the controller's step by finite differences
+    (:func:`_controller_jacobian`), from ``lo`` on while the blocks do not apply (or up to
+    ``hi`` unless ``blocks``, for a controller that has none); returns where it stopped."""
+    states, cstates, ffs = trajectory
+    carried, structured = layout[0], layout[2]
+    nc = carried.shape[0]
     m = ffs.shape[1]
-    d_zero = np.zeros((2 * n_sub + 1, 6))
+    d_zero = np.zeros((2 * period[3] + 1, 6))
     x = np.empty(12)
     cs = np.empty(cstates.shape[1])
     ff = np.empty(m)
     u = np.empty(4)
     u_base = np.empty(4)
-    jac = np.empty((4 + nc, n + m))
+    jac = np.empty((4 + nc, 12 + nc + m))
     tangent = np.empty((12, 16))
     work = (x, cs, ff, u, u_base)
     for k in range(lo, hi):
-        _step_jacobian(ctrl, k, (states[k], cstates[k], ffs[k]), layout, work, jac)
-        _plant_tangent(plant, states[k], u_base, ceiling, dt, n_sub, d_zero, tangent)
-        for i in range(12):
-            for j in range(n + m):
-                s = 0.0
-                for q in range(4):
-                    s += tangent[i, 12 + q] * jac[q, j]
-                if j < 12:
-                    a_out[k, i, j] = tangent[i, j] + s
-                elif j < n:
-                    a_out[k, i, j] = s
-                else:
-                    b_out[k, i, j - n] = s
-        for i in range(nc):
-            for j in range(n + m):
-                if j < n:
-                    a_out[k, 12 + i, j] = jac[4 + i, j]
-                else:
-                    b_out[k, 12 + i, j - n] = jac[4 + i, j]
+        if blocks and _blocks_apply(structured, states[k]):
+            return k
+        _controller_jacobian(ctrl, k, (states[k], cstates[k], ffs[k]), carried, work, jac)
+        _period_jacobian(k, states[k], u_base, period, d_zero, tangent, jac, nc, a_out, b_out)
+    return hi
+
+
+def _linearize_range(lo: int, hi: int, trajectory, layout, ctrl, period,  # type: ignore[no-untyped-def]
+                     a_out: np.ndarray, b_out: np.ndarray) -> None:
+    """The Jacobians of samples ``lo .. hi − 1`` (as :func:`_linearize_blocks`), in order.
+
+    The cascade's blocks and the finite differences of the whole step are two kernels,
+    each sample taken by the one that applies, in sample order (the MPC's warm starts carry
+    from sample to sample). Compiled together, every linearization of a cascade would
+    compile the whole controller step into its kernel for samples it almost never meets
+    (a non-finite state), and numba compiles a kernel's callees into each kernel above it
+    again (docs/architecture.md, "Compile time"); apart, the differenced one is compiled
+    the first time a sample needs it.
+    """
+    blocks = isinstance(ctrl, CascadeData)
+    k = lo
+    while k < hi:
+        if blocks:
+            k = _linearize_blocks(k, hi, trajectory, layout, ctrl, period, a_out, b_out)
+        if k < hi:
+            k = _linearize_differenced(k, hi, trajectory, layout, ctrl, period, a_out, b_out,
+                                       blocks)
 
 
 def read_only(a: np.ndarray, dtype: Any = None) -> np.ndarray:
