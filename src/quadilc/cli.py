@@ -36,10 +36,12 @@ from quadilc.sim.result import TrialResult
 LITERAL_CONFIG = Path(__file__).resolve().parent / "configs" / "paper-literal.toml"
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.toml"
 
-#: Seconds to compile the kernels on a cold cache (measured on an idle laptop core): the
-#: feedback kernels (first ``compute``), then the learning ones (first ``end_trial``).
-COMPILE_SECONDS_FEEDBACK = 17
-COMPILE_SECONDS_LEARNING = 13
+#: Wall seconds a cold cache adds to a run (measured on two idle cores of a 2.x GHz x86
+#: server, side-by-side workers, docs/architecture.md "Compile time"): the feedback
+#: kernels (a cold pid + mpc run), then what the learning ones add (a cold reproduce less
+#: that). The longest chain one worker compiles, not the CPU time of all of them.
+COMPILE_SECONDS_FEEDBACK = 50
+COMPILE_SECONDS_LEARNING = 95
 
 
 def _say(line: str) -> None:
@@ -64,9 +66,15 @@ def _compile_notice(cfg: ExperimentConfig | None, controllers: Any = ()) -> None
     _WARMING.append(key)
     if is_warm(key):
         return
-    seconds = COMPILE_SECONDS_FEEDBACK + (
-        COMPILE_SECONDS_LEARNING if any(c in LEARNING for c in controllers) else 0)
-    _say(f"quadilc: compiling kernels (first run, about {seconds} s); later runs reuse them")
+    _say(f"quadilc: compiling kernels (first run, about "
+         f"{compile_estimate(any(c in LEARNING for c in controllers))}); later runs reuse them")
+
+
+def compile_estimate(learning: bool) -> str:
+    """How long a cold cache makes a run wait, as the compile notice says it: feedback
+    kernels only, or ``learning`` ones too."""
+    seconds = COMPILE_SECONDS_FEEDBACK + (COMPILE_SECONDS_LEARNING if learning else 0)
+    return f"{seconds} s" if seconds < 90 else f"{seconds / 60:.1f} min"
 
 
 def _trial_line(name: str, trial: TrialResult, trials: int) -> str:

@@ -7,6 +7,7 @@ import shlex
 import pytest
 
 import quadilc
+from quadilc import cli
 from quadilc.cli import build_parser, main
 
 COMMANDS = {"reproduce", "run", "check", "plot", "report", "analyze", "sweep", "bench",
@@ -93,10 +94,14 @@ def test_compile_notice_only_on_a_cold_cache(small, capsys, monkeypatch):
     monkeypatch.setattr(kc, "is_warm", lambda key, path=None: False)
     assert main(["run", str(small)]) == 0
     first = capsys.readouterr().err.splitlines()[0]
-    assert first == "quadilc: compiling kernels (first run, about 17 s); later runs reuse them"
+    feedback = cli.compile_estimate(False)
+    assert first == (f"quadilc: compiling kernels (first run, about {feedback}); "
+                     "later runs reuse them")
     small.write_text(small.read_text().replace("'mpc'", "'mpc-ilc'"))
     assert main(["run", str(small)]) == 0
-    assert "about 30 s" in capsys.readouterr().err.splitlines()[0]
+    learning = cli.compile_estimate(True)
+    assert f"about {learning})" in capsys.readouterr().err.splitlines()[0]
+    assert learning != feedback  # a learning controller compiles more, and is told so
     monkeypatch.setattr(kc, "is_warm", lambda key, path=None: True)
     assert main(["run", str(small)]) == 0
     assert "compiling" not in capsys.readouterr().err

@@ -212,7 +212,7 @@ def _by_family(names: list[str]) -> list[str]:
     for name in names:
         families.setdefault(_kernel_family(name), []).append(name)
     queues = list(families.values())
-    order = []
+    order: list[str] = []
     while queues:
         order.extend(q.pop(0) for q in queues)
         queues = [q for q in queues if q]
