@@ -173,6 +173,25 @@ def test_exact_period_jacobian_equals_finite_differences(monkeypatch, limits, ve
     np.testing.assert_allclose(exact.b, whole.b, rtol=0, atol=1e-5 * np.abs(whole.b).max())
 
 
+def test_a_non_finite_sample_is_differenced_and_the_others_keep_their_blocks():
+    """The blocks' kernel stops at a sample whose state is not finite, the whole step's
+    finite differences take it, and the blocks go on after it: the samples before it are
+    the clean trajectory's bit for bit, those after it close to them."""
+    ctl, rec = _flown()
+    fb, j = ctl.feedback, rec.steps // 2
+    clean = lifted.linearize_closed_loop(fb, rec.states, rec.controller_states,
+                                         rec.feedforward, reuse=False)
+    states = rec.states.copy()
+    states[j, 9] = np.nan  # a body rate the sensor lost
+    mixed = lifted.linearize_closed_loop(fb, states, rec.controller_states, rec.feedforward,
+                                         reuse=False)
+    assert np.array_equal(mixed.a[:j], clean.a[:j]) and np.array_equal(mixed.b[:j], clean.b[:j])
+    assert np.isnan(mixed.a[j]).any()  # differenced about a NaN: the sample says so
+    assert np.isfinite(mixed.a[j + 1:]).all() and np.isfinite(mixed.b[j + 1:]).all()
+    scale = np.abs(clean.a).max()
+    np.testing.assert_allclose(mixed.a[j + 1:], clean.a[j + 1:], rtol=0, atol=1e-6 * scale)
+
+
 def _axis_inputs(rec, k, axis):
     """An axis command's inputs at sample ``k`` of ``rec`` (as lifted._cascade_jacobian
     builds them): measured pair, (commanded angle,) the three carried slots."""
