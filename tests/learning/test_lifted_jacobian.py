@@ -186,10 +186,27 @@ def test_a_non_finite_sample_is_differenced_and_the_others_keep_their_blocks():
     mixed = lifted.linearize_closed_loop(fb, states, rec.controller_states, rec.feedforward,
                                          reuse=False)
     assert np.array_equal(mixed.a[:j], clean.a[:j]) and np.array_equal(mixed.b[:j], clean.b[:j])
-    assert np.isnan(mixed.a[j]).any()  # differenced about a NaN: the sample says so
+    assert np.isnan(mixed.a[j, :12]).all()  # differenced about a NaN: the sample says so
     assert np.isfinite(mixed.a[j + 1:]).all() and np.isfinite(mixed.b[j + 1:]).all()
     scale = np.abs(clean.a).max()
     np.testing.assert_allclose(mixed.a[j + 1:], clean.a[j + 1:], rtol=0, atol=1e-6 * scale)
+
+
+def test_frozen_and_writable_trajectories_share_one_compiled_linearization():
+    """A rehearsal's trajectory is read-only, a trial's writable: numba would compile the
+    whole linearization once for each (a minute of a cold run), so both are passed read-only
+    and the second reuses the first's kernel, with the same result."""
+    ctl, rec = _flown()
+    fb = ctl.feedback
+    writable = lifted.linearize_closed_loop(fb, rec.states, rec.controller_states,
+                                            rec.feedforward, reuse=False)
+    compiled = len(lifted._linearize_blocks.signatures)
+    frozen = [np.array(a) for a in (rec.states, rec.controller_states, rec.feedforward)]
+    for a in frozen:
+        a.flags.writeable = False
+    again = lifted.linearize_closed_loop(fb, *frozen, reuse=False)
+    assert len(lifted._linearize_blocks.signatures) == compiled
+    assert np.array_equal(again.a, writable.a) and np.array_equal(again.b, writable.b)
 
 
 def _axis_inputs(rec, k, axis):
