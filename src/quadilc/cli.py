@@ -41,7 +41,7 @@ DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.toml"
 #: kernels (a cold pid + mpc run), then what the learning ones add (a cold reproduce less
 #: that). The longest chain one worker compiles, not the CPU time of all of them.
 COMPILE_SECONDS_FEEDBACK = 50
-COMPILE_SECONDS_LEARNING = 95
+COMPILE_SECONDS_LEARNING = 43
 
 
 def _say(line: str) -> None:
