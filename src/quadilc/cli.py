@@ -38,10 +38,11 @@ DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.toml"
 
 #: Wall seconds a cold cache adds to a run (measured on two idle cores of a 2.x GHz x86
 #: server, side-by-side workers, docs/architecture.md "Compile time"): the feedback
-#: kernels (a cold pid + mpc run), then what the learning ones add (a cold reproduce less
-#: that). The longest chain one worker compiles, not the CPU time of all of them.
+#: kernels (a cold pid + mpc run, 49 s), then what the learning ones add (a cold reproduce,
+#: 92.5 s and 129 s in two runs, less that). The longest chain one worker compiles, not the
+#: CPU time of all of them.
 COMPILE_SECONDS_FEEDBACK = 50
-COMPILE_SECONDS_LEARNING = 43
+COMPILE_SECONDS_LEARNING = 60
 
 
 def _say(line: str) -> None:
