@@ -308,16 +308,18 @@ def _check_alive(procs: list[Any]) -> None:
 
 
 def _cpu_ticks() -> tuple[float, float, float] | None:
-    """(wall s, machine-wide busy CPU-s, this process's CPU-s) now; None off Linux."""
+    """(wall s, busy CPU-s of the CPUs this process may run on, this process's CPU-s) now;
+    None off Linux. Only those CPUs count: in a container the file lists the host's."""
     try:
+        mine = {f"cpu{i}" for i in os.sched_getaffinity(0)}
         with open("/proc/stat") as f:
-            fields = [int(v) for v in f.readline().split()[1:]]
-    except (OSError, ValueError):
+            rows = [line.split() for line in f if line.startswith("cpu")]
+        # user nice system idle iowait irq softirq steal ...: idle and iowait are not busy
+        ticks = sum(sum(map(int, r[1:9])) - int(r[4]) - int(r[5]) for r in rows if r[0] in mine)
+    except (OSError, ValueError, AttributeError, IndexError):
         return None
-    # user nice system idle iowait irq softirq steal ...: idle and iowait are not busy
-    busy = (sum(fields[:8]) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
     own = os.times()
-    return time.monotonic(), busy, own.user + own.system
+    return time.monotonic(), ticks / os.sysconf("SC_CLK_TCK"), own.user + own.system
 
 
 _SINCE_IMPORT = _cpu_ticks()
