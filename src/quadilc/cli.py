@@ -329,7 +329,6 @@ def _cmd_compile(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from quadilc._kernel_cache import cache_dir
-    from quadilc.experiments.runner import run_experiment
     from quadilc.sim.grid import TimeGrid
 
     cfg = load_config(DEFAULT_CONFIG)
@@ -341,7 +340,7 @@ def _cmd_compile(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     # side by side as reproduce flies: each worker compiles its controllers' kernels, and
     # the schedule starts the workers on different feedback laws, so none is compiled twice
-    run_experiment(cfg, workers=runner.default_workers())
+    runner.run_experiment(cfg, workers=runner.default_workers())
     print(f"kernels ready in {cache_dir()} ({time.perf_counter() - start:.1f} s)")
     return 0
 

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from quadilc._processes import can_fork
 from quadilc.control.base import Controller
 from quadilc.experiments.config import ExperimentConfig
 from quadilc.learning.controller import LearningController
@@ -61,7 +62,7 @@ def run_experiment(config: ExperimentConfig, progress: Progress | None = None,
     names = list(config.controllers)
     hooks = _Hooks(progress, setup, finish)
     workers = min(workers, len(names))
-    if workers > 1 and _can_fork():
+    if workers > 1 and can_fork():
         flight = _start_forked(config, hooks, workers, meanwhile)
     else:
         if meanwhile is not None:
@@ -183,10 +184,6 @@ def _fly_controller(config: ExperimentConfig, name: str, hooks: _Hooks,
         hooks.finish(name, ctl)
     return run
 
-
-def _can_fork() -> bool:
-    return ("fork" in multiprocessing.get_all_start_methods()
-            and not multiprocessing.current_process().daemon)
 
 
 def _schedule(names: list[str]) -> list[str]:

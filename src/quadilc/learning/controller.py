@@ -353,16 +353,14 @@ class LearningController:
                     self._previous = None
             elif self._remodel(record):
                 # the loop changed: learning starts afresh on it from the next trial
-                self._best = (rmse, self.feedforward.copy())
-                self._best_slope = self.slope.copy()
+                self._keep_best(rmse)
                 self.memory = LawMemory()
                 self._previous = None
             else:
                 flown = record.steps
                 if flown == self.steps and (best is None or rmse < best[0]
                                             or self.safety.compare == "previous"):
-                    self._best = (rmse, self.feedforward.copy())
-                    self._best_slope = self.slope.copy()
+                    self._keep_best(rmse)
                 step = LearningStep(trial, self._gain_scale, self._previous, self.memory,
                                     self.linearize)
                 update = self.law.update(self._readout[:flown], record, step)
@@ -653,6 +651,12 @@ class LearningController:
     def _setpoints(self) -> bool:
         """The feedback commands an autopilot's setpoints (not the paper's inputs)."""
         return bool(getattr(self.feedback.bundle, "output", 0))
+
+    def _keep_best(self, rmse: float) -> None:
+        """Keep the memory just flown (feedforward and split slope) as the one a rollback
+        restores, with its trial's RMSE (m)."""
+        self._best = (rmse, self.feedforward.copy())
+        self._best_slope = self.slope.copy()
 
     def _roll_back(self) -> bool:
         if not self.safety.enabled or self._best is None:

@@ -30,6 +30,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import LogFormatterSciNotation, MaxNLocator  # noqa: E402
 
+from quadilc._processes import can_fork  # noqa: E402
 from quadilc.report.palette import DESIRED_COLOR, FIRST_TRIAL_COLOR, controller_colors  # noqa: E402
 
 if TYPE_CHECKING:
@@ -110,7 +111,7 @@ def start_figures(result: Result, out: Path, workers: int | None = None) -> Pend
     out = Path(out)
     if workers is None:
         workers = min(len(names), os.cpu_count() or 1)
-    if workers <= 1 or not _can_fork():
+    if workers <= 1 or not can_fork():
         return PendingFigures(out, names, None, None,
                               [out / name for name in names if _render(result, out, name)])
     global _SHARED
@@ -122,10 +123,6 @@ def start_figures(result: Result, out: Path, workers: int | None = None) -> Pend
     # the slowest figure (the 3-D paths) first; chunks of one, so none waits behind another
     return PendingFigures(out, names, pool, pool.map_async(_render_shared, names, chunksize=1))
 
-
-def _can_fork() -> bool:
-    return ("fork" in multiprocessing.get_all_start_methods()
-            and not multiprocessing.current_process().daemon)
 
 
 #: What forked renderers read (set for the duration of :func:`plot_all`).
