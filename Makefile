@@ -6,10 +6,13 @@ OUT ?= results
 
 .PHONY: reproduce test lint bench clean docs mutation
 
+# Installing also compiles the paper experiment's numba kernels into the kernel cache
+# (`quadilc compile`, says so and how long), so the first reproduce runs warm.
 $(BIN)/quadilc: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e ".[test]"
+	$(BIN)/quadilc compile
 	@touch $@
 
 reproduce: $(BIN)/quadilc

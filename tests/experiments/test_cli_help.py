@@ -139,3 +139,23 @@ def test_ctrl_c_is_one_line_and_leaves_nothing(small, tmp_path, capsys, monkeypa
     assert main(["run", str(small), "--out", str(tmp_path / "o" / "deep")]) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == "quadilc: interrupted"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["small.toml"]
+
+
+def test_compiling_ahead_leaves_reproduce_nothing_to_announce(capsys, monkeypatch, tmp_path):
+    """The install step's ``quadilc compile`` marks the kernel set the paper experiment flies,
+    so the Quickstart's first ``reproduce`` runs warm and silent (README, Quickstart)."""
+    import quadilc._kernel_cache as kc
+    import quadilc.experiments.runner as runner
+
+    monkeypatch.setattr(kc, "cache_dir", lambda: tmp_path / "kernels")
+    flown = []
+    monkeypatch.setattr(runner, "run_experiment", lambda cfg, **kw: flown.append(cfg))
+    paper = cli.load_config(cli.DEFAULT_CONFIG)
+    cli._compile_notice(paper)
+    assert "compiling kernels" in capsys.readouterr().err  # cold: reproduce would say so
+    assert main(["compile"]) == 0
+    (ahead,) = flown
+    assert ahead.controllers == paper.controllers and ahead.trials >= 2  # learning updates too
+    capsys.readouterr()
+    cli._compile_notice(paper)
+    assert capsys.readouterr().err == ""
