@@ -18,6 +18,17 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from quadilc.cli import DEFAULT_CONFIG
+from quadilc.disturbances import PaperDisturbance
+from quadilc.experiments.config import load_config
+
+
+def paper_disturbance() -> PaperDisturbance:
+    """The paper's disturbance scaled to this vehicle, as ``configs/paper.toml`` sets it."""
+    disturbance = load_config(DEFAULT_CONFIG).scenario.disturbance
+    assert isinstance(disturbance, PaperDisturbance)
+    return disturbance
+
 
 @dataclass(frozen=True)
 class Timing:

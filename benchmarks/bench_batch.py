@@ -23,9 +23,9 @@ import sys
 import time
 
 import numpy as np
-from _common import Timing, machine, parser, positive_repeats, write_json
+from _common import Timing, machine, paper_disturbance, parser, positive_repeats, write_json
 
-from quadilc.disturbances import DrydenGust, PaperDisturbance, Sum
+from quadilc.disturbances import DrydenGust, Sum
 from quadilc.experiments.registry import ControllerFactory, make_controller
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Lemniscate
@@ -33,7 +33,6 @@ from quadilc.sim.batch import BatchJob, simulate_batch
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import Scenario, prepare, run_trial
 
-PAPER_GAINS = (0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011)
 PER_JOB = 10
 
 
@@ -56,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"({machine()})")
     params, ref = QuadrotorParams.paper(), Lemniscate()
     grid = TimeGrid(duration=20.0, control_period=0.01, plant_substeps=10)
-    disturbance = Sum(parts=(PaperDisturbance(gains=PAPER_GAINS),
+    disturbance = Sum(parts=(paper_disturbance(),
                              DrydenGust(intensity=1.0, seed=1)))
     scenario = Scenario(params, ref, disturbance, grid)
     factory = ControllerFactory("mpc", ref, params, grid.control_period, grid.duration)

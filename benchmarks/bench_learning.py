@@ -35,9 +35,16 @@ import sys
 import time
 
 import numpy as np
-from _common import Timing, machine, parser, positive_repeats, ratio, write_json
+from _common import (
+    Timing,
+    machine,
+    paper_disturbance,
+    parser,
+    positive_repeats,
+    ratio,
+    write_json,
+)
 
-from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
 from quadilc.learning import lifted, rehearsal
 from quadilc.learning.controller import LearningController
@@ -46,8 +53,6 @@ from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Lemniscate
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import Scenario, run_trial
-
-PAPER_GAINS = (0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011)
 
 
 class Keep:
@@ -64,7 +69,7 @@ class Keep:
 def one_length(n: int, repeats: int, trials: int) -> dict[str, object]:
     params, ref = QuadrotorParams.paper(), Lemniscate()
     grid = TimeGrid(duration=n * 0.01, control_period=0.01, plant_substeps=10)
-    scenario = Scenario(params, ref, PaperDisturbance(gains=PAPER_GAINS), grid)
+    scenario = Scenario(params, ref, paper_disturbance(), grid)
     learner = make_controller("mpc-ilc", ref, params, grid.control_period, grid.duration)
     assert isinstance(learner, LearningController)
     keep = Keep()

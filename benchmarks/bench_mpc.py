@@ -33,6 +33,7 @@ from _common import (
     cycles,
     cycles_per_second,
     machine,
+    paper_disturbance,
     parser,
     positive_repeats,
     ratio,
@@ -43,15 +44,12 @@ from quadilc.control.cascade import CS_POS
 from quadilc.control.loop_laws import AXIS_SLOTS
 from quadilc.control.mpc import build_axis_mpc, solve_axis_mpc
 from quadilc.control.qp import QP_SOLVED, QPData, setup_qp, solve_qp_kernel
-from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import POSITION_MPC, make_controller
 from quadilc.learning.controller import LearningController
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Lemniscate
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import Scenario, run_trial
-
-PAPER_GAINS = (0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011)
 
 
 @numba.njit(cache=True)
@@ -81,7 +79,7 @@ def record_qps(bound: float | None) -> tuple[QPData, np.ndarray, np.ndarray, flo
     learner = make_controller("mpc-ilc", ref, params, grid.control_period, grid.duration)
     assert isinstance(learner, LearningController)
     # the first trial of a learning controller is its feedback alone, and it keeps a record
-    result = run_trial(Scenario(params, ref, PaperDisturbance(gains=PAPER_GAINS), grid),
+    result = run_trial(Scenario(params, ref, paper_disturbance(), grid),
                        learner)
     rec = learner.last_record
     if rec is None or not result.status.ok:

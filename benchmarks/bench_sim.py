@@ -37,6 +37,7 @@ from _common import (
     Timing,
     interleaved,
     machine,
+    paper_disturbance,
     parser,
     positive_repeats,
     ratio,
@@ -45,7 +46,6 @@ from _common import (
 from scipy.integrate import solve_ivp
 
 from quadilc.control.base import ControlDiagnostics, Controller
-from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
 from quadilc.plant.dynamics import Quadrotor
 from quadilc.plant.params import QuadrotorParams
@@ -53,8 +53,6 @@ from quadilc.references import Lemniscate
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import SafetyBounds, Scenario, run_trial
 
-#: The paper's disturbance scaled to this vehicle (configs/paper.toml's gains).
-PAPER_GAINS = (0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011)
 GRID = TimeGrid(duration=20.0, control_period=0.01, plant_substeps=10)
 
 
@@ -154,7 +152,7 @@ def simulator(repeats: int) -> dict[str, object]:
 
 def closed_loop(repeats: int) -> dict[str, object]:
     params = QuadrotorParams.paper()
-    scenario = Scenario(params, Lemniscate(), PaperDisturbance(gains=PAPER_GAINS), GRID)
+    scenario = Scenario(params, Lemniscate(), paper_disturbance(), GRID)
     compiled = make_controller("mpc", scenario.reference, params, GRID.control_period,
                                GRID.duration)
     python = PythonLoop(make_controller("mpc", scenario.reference, params,

@@ -26,6 +26,7 @@ from _common import (
     cycles,
     cycles_per_second,
     machine,
+    paper_disturbance,
     parser,
     positive_repeats,
     ratio,
@@ -33,15 +34,12 @@ from _common import (
 )
 
 from quadilc.control.base import controller_step
-from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
 from quadilc.learning.controller import LearningController
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Lemniscate
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import Scenario, run_trial
-
-PAPER_GAINS = (0.027, 0.027, 0.027, 0.0019, 0.0019, 0.00011)
 
 
 @numba.njit(cache=True)
@@ -64,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     params, ref, grid = QuadrotorParams.paper(), Lemniscate(), TimeGrid(20.0, 0.01, 10)
     learner = make_controller("mpc-ilc", ref, params, grid.control_period, grid.duration)
     assert isinstance(learner, LearningController)
-    run_trial(Scenario(params, ref, PaperDisturbance(gains=PAPER_GAINS), grid), learner)
+    run_trial(Scenario(params, ref, paper_disturbance(), grid), learner)
     rec = learner.last_record
     assert rec is not None
     ctrl = learner.feedback
