@@ -37,7 +37,12 @@ from quadilc.learning.clock import (
     split_step,
 )
 from quadilc.learning.drag import DragModelPlant, identify_with_drag
-from quadilc.learning.identification import IdentificationSettings, VehicleEstimate
+from quadilc.learning.identification import (
+    DRIFT_WINDOW,
+    IdentificationSettings,
+    VehicleEstimate,
+    drift_trend,
+)
 from quadilc.learning.laws import (
     LawMemory,
     LearningLaw,
@@ -98,12 +103,6 @@ class LearningEvent:
     rmse: float  # m, 3-D, as measured by the controller
     rolled_back: bool
     gain_scale: float
-
-
-#: fitted masses the drift's trend is read from, and the Student t (95 %, two-sided) of
-#: its slope with the DRIFT_FITS − 2 degrees of freedom left
-DRIFT_FITS = 4
-DRIFT_T = 4.30
 
 
 def _command_scale(feedback: FeedbackController) -> float:
@@ -189,6 +188,9 @@ class LearningController:
         self._best: tuple[float, np.ndarray] | None = None
         self._retried = False  # the trial being flown retries a rolled-back feedforward
         self._rejected = math.inf  # 3-D RMSE of the trial that rollback rejected, m
+        #: the feedback's model that trial flew with (the retry compares like with like
+        #: only on the same loop)
+        self._rejected_model: QuadrotorParams | None = None
         #: the error the last rehearsed step predicted for the trial being flown, (N + 1, 3)
         #: m (None: no prediction to compare with), and the split of the last trial's
         #: error it gave (:mod:`quadilc.learning.repeatability`)
@@ -262,7 +264,19 @@ class LearningController:
         if not self._split():
             return shifted(self.feedforward, shift)
         lim = self._feedforward_bound
-        return np.clip(self.feedforward + self._sigma(shift) * self.slope, -lim, lim)
+        return np.clip(self.feedforward + self._learned_sigma(shift) * self.slope, -lim, lim)
+
+    def _learned_sigma(self, shift: float) -> float:
+        """σ of an offset of ``shift`` periods, clipped to the range of the offsets the
+        split memory has learned from: C is the slope of a least-squares line through
+        them, and read beyond them it is extrapolated (``trial-variation``'s third trial,
+        57 ms off after 0 and −13 ms, read C about four times as far as any offset had
+        told it); at the nearest end of that range the memory holds what it learned."""
+        sigma = self._sigma(shift)
+        if not self._offsets:
+            return 0.0
+        lo, hi = min(self._offsets), max(self._offsets)
+        return min(max(sigma, self._sigma(lo)), self._sigma(hi))
 
     def _offset_of(self, k: int) -> OffsetEstimate:
         """The offset shown by the first ``k`` periods against the learned profile."""
@@ -333,10 +347,14 @@ class LearningController:
             best = self._best
             retried = self._retried
             self._retried = False
-            if retried and rmse >= self._rejected:
-                # the restored feedforward does no better than the rejected one: the step
-                # was not what made that trial worse (the vehicle changed, or what does not
-                # repeat did), so the gain it cost is given back
+            if retried and (self._rejected <= self.safety.growth_limit * self._allowed(rmse)
+                            or self.feedback.model != self._rejected_model):
+                # the restored feedforward does not do clearly better than the rejected one
+                # (judged against it by the monitor's own rule, the rejected trial would
+                # have passed), or it flew another loop (the feedback followed the drift
+                # since: the retry cannot tell the step's fault from the loop's change):
+                # the step is not shown to have made that trial worse (the vehicle
+                # changed, or what does not repeat did), so the gain it cost is given back
                 self._gain_scale = min(1.0, self._gain_scale / self.safety.gain_reduction)
             if (self.safety.enabled and best is not None and not retried
                     and rmse > self.safety.growth_limit * self._allowed(best[0])):
@@ -348,6 +366,8 @@ class LearningController:
                     # learning for good (as would one lucky trial under gusts or noise)
                     self._retried = True
                     self._rejected = rmse
+                    self._rejected_model = self.feedback.model
+                self._follow_drift(trial, record)  # the vehicle drifted while it flew
                 if self._remodel(record):  # what the vehicle is holds, rejected or not
                     self.memory = LawMemory()
                     self._previous = None
@@ -581,41 +601,46 @@ class LearningController:
             return compared
         return math.hypot(compared, rep.nonrepeating_rms)
 
-    def _follow_drift(self, trial: int) -> None:
+    def _follow_drift(self, trial: int, record: TrialRecord | None = None) -> None:
         """Re-model the feedback by how the vehicle drifts (``identification.follow_drift``).
 
         The loop the feedforward is learned in is kept while the vehicle drifts (a battery
         that sags): the feedback's mass is scaled by the fitted mass's trend, and a thrust
         scale and a mass scale cancel in its inversion, so the drifted vehicle with the
         re-modelled feedback is the loop the feedforward was learned in. The trend is the
-        least-squares line through the fitted masses of the last ``DRIFT_FITS`` trials
-        learned from; it counts when its slope is significant against the line's own
-        residuals (Student's t, 95 %): the fit's scatter from trial to trial under gusts
-        and noise (±2.5 % on ``realistic``) is ten times its standard error within a trial,
-        which alone read noise as drift. Each trial then adds the slope times the trials since
-        the last fit. The
-        vehicle's offset from the model is left to the learning: re-modelling it changes
-        the loop (the attitude authority follows the hover thrust, ``mpc-ilc-adaptive``).
+        least-squares line through the last fitted masses, counted when its slope is
+        significant against the line's own residuals
+        (:func:`~quadilc.learning.identification.drift_trend`: the fit's scatter from trial
+        to trial under gusts and noise, ±2.5 % on ``realistic``, is ten times its standard
+        error within a trial, which alone read noise as drift). The feedback's mass is set
+        for the next trial's vehicle: the first trend found also covers the trials its
+        window spans (the vehicle drifted while the trend was not yet significant), and
+        each later one moves it by the line's change since the trial it was last set for.
+        A trial rolled back (``record``) is fitted too: the vehicle drifted while it flew.
+        The vehicle's offset from the model is left to the learning: re-modelling it
+        changes the loop (the attitude authority follows the hover thrust,
+        ``mpc-ilc-adaptive``).
         """
         ident, est = self.identification, self.identified
-        if (ident is None or not ident.follow_drift or ident.feedback or self._setpoints()
-                or est is None or not np.isfinite(est.fitted_mass)):
+        if ident is None or not ident.follow_drift or ident.feedback or self._setpoints():
             return
-        self._fits = (*self._fits, (float(trial), est.fitted_mass))[-DRIFT_FITS:]
-        if len(self._fits) < DRIFT_FITS:
+        if record is not None:
+            found = identify_with_drag(record.states, record.commands, self.nominal_model,
+                                       self.control_period, ident)
+            est = None if found is None else found.vehicle
+        if est is None or not np.isfinite(est.fitted_mass):
             return
-        t, m = np.array(self._fits).T
-        slope, icpt = np.polyfit(t, m, 1)
-        res = m - (slope * t + icpt)
-        se = math.sqrt(float(res @ res) / (len(t) - 2) / float(np.sum((t - t.mean()) ** 2)))
-        if abs(slope) <= DRIFT_T * max(se, est.mass_std * float(m.mean())):
+        self._fits = (*self._fits, (float(trial), est.fitted_mass))[-DRIFT_WINDOW:]
+        trend = drift_trend(self._fits, est.mass_std * est.fitted_mass)
+        if trend is None:
             return
-        # the vehicle drifted in the trials not learned from (rolled back) too
-        self._drift *= 1.0 + slope * float(t[-1] - t[-2]) / float(m.mean())
-        current = self.feedback.model
-        mass = self.nominal_model.mass * self._drift
-        if abs(mass / current.mass - 1.0) > ident.hysteresis:
-            self.set_feedback_model(replace(current, mass=mass))
+        since = self._fits[0][0] if self._drift == 1.0 else self._fits[-2][0] + 1.0
+        self._drift *= trend.change(since, trial + 1.0)
+        # every trial the trend counts (it is the filter the hysteresis is elsewhere): a
+        # 1 %/trial sag against the 1 % hysteresis re-modelled every other trial, and the
+        # rehearsal's prediction then missed the trial in between
+        self.set_feedback_model(replace(self.feedback.model,
+                                        mass=self.nominal_model.mass * self._drift))
 
     def _remodel(self, record: TrialRecord) -> bool:
         """Give the feedback the mass identified from ``record`` (``identification.

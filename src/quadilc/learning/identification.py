@@ -232,3 +232,65 @@ def identify(states: np.ndarray, commands: np.ndarray, model: QuadrotorParams,
             inertia[i] = _accept(1.0 / th if th > 0 else math.nan, inertia[i], rel_i, s)
     return VehicleEstimate(mass, (inertia[0], inertia[1], inertia[2]), rel, res,
                            keep.stop - keep.start, 1.0 / theta if theta > 0 else math.nan)
+
+
+#: fitted masses a drift's trend is read from at most (the last ones), and at least (a line
+#: through three leaves one degree of freedom to test its slope against)
+DRIFT_WINDOW = 6
+DRIFT_MIN = 3
+
+
+@dataclass(frozen=True)
+class DriftTrend:
+    """A significant trend of the fitted mass across trials.
+
+    Attributes:
+        slope: the least-squares line's slope, kg per trial.
+        first: the first trial the line was read from (trial index).
+        level: the line's value at that trial, kg.
+    """
+
+    slope: float
+    first: float
+    level: float
+
+    def change(self, start: float, end: float) -> float:
+        """The relative change of the mass the line predicts from trial ``start`` to
+        ``end`` (a factor on the mass at ``start``, −)."""
+        at = self.level + self.slope * (start - self.first)
+        return (at + self.slope * (end - start)) / at
+
+
+def drift_trend(fits: tuple[tuple[float, float], ...], within: float = 0.0
+                ) -> DriftTrend | None:
+    """The trend of the last ``DRIFT_WINDOW`` fitted masses, or None when it is not
+    significant (fewer than ``DRIFT_MIN`` fits, or a slope within Student's t at 95 %
+    of its standard error).
+
+    Args:
+        fits: (trial index, fitted mass kg) in the order fitted.
+        within: the standard error of one fitted mass within its trial, kg (a floor on
+            the scatter the slope is tested against).
+
+    The slope is tested against the line's own residuals, not the fit's standard error
+    within a trial: under gusts and noise (``realistic``) the fitted mass scatters ±2.5 %
+    from trial to trial, about ten times that standard error, and a test on it read the
+    scatter as drift. The t quantile is taken for the degrees of freedom the window
+    leaves (12.7 with three fits, 2.78 with six), so a trend counts from the third fit on
+    and the test's false-alarm rate stays at 5 % whatever the window.
+    """
+    from scipy.stats import t as student
+
+    if len(fits) < DRIFT_MIN:
+        return None
+    t, m = np.array(fits[-DRIFT_WINDOW:], dtype=float).T
+    if not np.all(np.isfinite(m)):
+        return None
+    slope, icpt = np.polyfit(t, m, 1)
+    res = m - (slope * t + icpt)
+    dof = t.size - 2
+    spread = float(np.sum((t - t.mean()) ** 2))
+    se = math.sqrt(max(float(res @ res) / dof, within * within) / spread)
+    if abs(slope) <= float(student.ppf(0.975, dof)) * se:
+        return None
+    return DriftTrend(float(slope), float(t[0]), float(slope * t[0] + icpt))
