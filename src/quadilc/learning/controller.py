@@ -191,6 +191,9 @@ class LearningController:
         #: the feedback's model that trial flew with (the retry compares like with like
         #: only on the same loop)
         self._rejected_model: QuadrotorParams | None = None
+        #: the last trial was worse than the monitor's bound and not rolled back, the
+        #: rehearsal having predicted that the memory it would restore flies it no better
+        self._excused = False
         #: the error the last rehearsed step predicted for the trial being flown, (N + 1, 3)
         #: m (None: no prediction to compare with), and the split of the last trial's
         #: error it gave (:mod:`quadilc.learning.repeatability`)
@@ -261,10 +264,16 @@ class LearningController:
         shifted, or with the split memory A + σ C (bounded); the memory itself at 0."""
         if not shift:
             return self.feedforward
+        return self._read_memory(self.feedforward, self.slope, shift)
+
+    def _read_memory(self, feedforward: np.ndarray, slope: np.ndarray, shift: float
+                     ) -> np.ndarray:
+        """What the memory ``feedforward`` (N, F; with the split memory its ``slope``, N, F)
+        reads at an offset of ``shift`` periods (a new array)."""
         if not self._split():
-            return shifted(self.feedforward, shift)
+            return shifted(feedforward, shift)
         lim = self._feedforward_bound
-        return np.clip(self.feedforward + self._learned_sigma(shift) * self.slope, -lim, lim)
+        return np.clip(feedforward + self._learned_sigma(shift) * slope, -lim, lim)
 
     def _learned_sigma(self, shift: float) -> float:
         """σ of an offset of ``shift`` periods, clipped to the range of the offsets the
@@ -356,8 +365,14 @@ class LearningController:
                 # the step is not shown to have made that trial worse (the vehicle
                 # changed, or what does not repeat did), so the gain it cost is given back
                 self._gain_scale = min(1.0, self._gain_scale / self.safety.gain_reduction)
-            if (self.safety.enabled and best is not None and not retried
-                    and rmse > self.safety.growth_limit * self._allowed(best[0])):
+            worse = (self.safety.enabled and best is not None and not retried
+                     and rmse > self.safety.growth_limit * self._allowed(best[0]))
+            # the rehearsal may excuse one trial, not two in a row: where its model is what
+            # is wrong, the step it excused is caught on the next trial
+            excused, self._excused = self._excused, False
+            if worse and not excused and not self._restoring_helps(record, shift):
+                self._excused, worse = True, False
+            if worse:
                 rolled_back = self._roll_back()
                 if rolled_back and self.safety.compare == "previous":
                     # the restored feedforward is flown once and that trial is learned from
@@ -581,6 +596,39 @@ class LearningController:
             err, cost = got[0], float(np.sum((got[0] + offset) ** 2))
         self._expected = err + offset
         return ff, replace(memory, step=replace(memory.step, predicted=cost))
+
+    def _restoring_helps(self, record: TrialRecord, shift: float) -> bool:
+        """Whether the memory a rollback would restore is predicted to fly this trial
+        better than the one flown, on the trial rehearsed (the identified vehicle, the
+        disturbance the trial showed, read at its offset: :mod:`quadilc.learning.
+        rehearsal`); True where no rehearsal applies or it cannot be trusted.
+        """
+        ident = self.identification
+        if (ident is None or ident.rehearsal == 0 or self._setpoints() or self._best is None
+                or record.steps < self.steps):
+            return True
+        found = identify_with_drag(record.states, record.commands, self.nominal_model,
+                                   self.control_period, ident)
+        if found is None:
+            return True
+        params = replace(found.vehicle.params(self.feedback.model), motor_time_constant=0.0)
+        target = self.feedback.tables.position[:record.steps + 1]
+        disturbance = rehearsal.disturbance_estimate(record.states, record.commands, params,
+                                                     self.control_period)
+        start = (record.states[0], record.controller_states[0])
+
+        def rehearsed(ff: np.ndarray) -> np.ndarray | None:
+            r = rehearsal.fly(self.feedback, params, start, ff, disturbance)
+            return target - r.states[:, :3] if r.finite else None
+
+        flown = rehearsed(record.feedforward)
+        restored = rehearsed(self._read_memory(self._best[1], self._best_slope, shift))
+        if flown is None or restored is None:
+            return True
+        miss = record.error - flown  # what the replay misses, taken as the same for both
+        def rms(e: np.ndarray) -> float:
+            return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
+        return rms(restored + miss) < record.rmse
 
     def _allowed(self, compared: float) -> float:
         """The RMSE (m) the safety monitor scales by its growth limit: the trial compared
