@@ -357,7 +357,8 @@ class LearningController:
             retried = self._retried
             self._retried = False
             if retried and (self._rejected <= self.safety.growth_limit * self._allowed(rmse)
-                            or self.feedback.model != self._rejected_model):
+                            or (self._rejected_model is not None
+                                and self.feedback.model != self._rejected_model)):
                 # the restored feedforward does not do clearly better than the rejected one
                 # (judged against it by the monitor's own rule, the rejected trial would
                 # have passed), or it flew another loop (the feedback followed the drift
@@ -687,8 +688,14 @@ class LearningController:
         # every trial the trend counts (it is the filter the hysteresis is elsewhere): a
         # 1 %/trial sag against the 1 % hysteresis re-modelled every other trial, and the
         # rehearsal's prediction then missed the trial in between
-        self.set_feedback_model(replace(self.feedback.model,
-                                        mass=self.nominal_model.mass * self._drift))
+        # a rotor-force scale (what the fitted mass's trend reads) scales the moments, thrust
+        # differences, as the thrust: the effective roll and pitch inertias drift with the
+        # mass (followed by the mass alone, ``trial-variation``'s drift alone crept from
+        # 0.9 mm at trial 8 to 3.5 at trial 20; with them, to 1.0). Yaw is kept, as the
+        # identification keeps it (barely excited).
+        nominal, d = self.nominal_model, self._drift
+        self.set_feedback_model(replace(self.feedback.model, mass=nominal.mass * d,
+                                        Ix=nominal.Ix * d, Iy=nominal.Iy * d))
 
     def _remodel(self, record: TrialRecord) -> bool:
         """Give the feedback the mass identified from ``record`` (``identification.
