@@ -91,9 +91,13 @@ def test_the_feedback_follows_a_sagging_battery_not_the_model_offset(tmp_path):
     for j in range(5):
         run_trial(cfg.scenario, ctl, trial=j)
     # 20 % lighter than the model, losing 1 % a trial: the offset is not followed, the
-    # drift since trial 2 is (about 1 % a trial)
+    # drift since the first trial is, set for the next trial's vehicle (trial 5 delivers
+    # 0.99⁵ of the first one's thrust), to within 1 % of it; the roll and pitch inertias
+    # with it (the moments are thrust differences)
     assert ctl.nominal_model.mass == pytest.approx(0.8)
-    assert 1.015 <= ctl.feedback.model.mass / 0.8 <= 1.05, ctl.feedback.model.mass
+    follows = ctl.feedback.model.mass / 0.8
+    assert follows == pytest.approx(0.99 ** -5, rel=0.01), follows
+    assert ctl.feedback.model.Ix / ctl.nominal_model.Ix == pytest.approx(follows)
     ctl.save(tmp_path / "m.npz")
     later = cfg.controller("mpc-ilc")
     later.load(tmp_path / "m.npz")
