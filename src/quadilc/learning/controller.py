@@ -277,10 +277,11 @@ class LearningController:
 
     def _learned_sigma(self, shift: float) -> float:
         """σ of an offset of ``shift`` periods, clipped to the range of the offsets the
-        split memory has learned from: C is the slope of a least-squares line through
-        them, and read beyond them it is extrapolated (``trial-variation``'s third trial,
-        57 ms off after 0 and −13 ms, read C about four times as far as any offset had
-        told it); at the nearest end of that range the memory holds what it learned."""
+        split memory has seen (0 before any): C is the slope of a least-squares line
+        through them, and read beyond them it would be extrapolated (``trial-variation``'s
+        third trial, 57 ms off after 0 and −13 ms, would read C four times as far as any
+        offset had told it); at the nearest end of the range the memory holds what it
+        learned there."""
         sigma = self._sigma(shift)
         if not self._offsets:
             return 0.0
@@ -351,6 +352,7 @@ class LearningController:
         if record is None:
             rolled_back = self._roll_back()
             rmse = float("inf")
+            self._excused = False
         else:
             rmse = record.rmse
             best = self._best
@@ -599,10 +601,21 @@ class LearningController:
         return ff, replace(memory, step=replace(memory.step, predicted=cost))
 
     def _restoring_helps(self, record: TrialRecord, shift: float) -> bool:
-        """Whether the memory a rollback would restore is predicted to fly this trial
-        better than the one flown, on the trial rehearsed (the identified vehicle, the
-        disturbance the trial showed, read at its offset: :mod:`quadilc.learning.
-        rehearsal`); True where no rehearsal applies or it cannot be trusted.
+        """Whether the memory a rollback would restore (read at this trial's offset of
+        ``shift`` periods) is predicted to fly this trial better than the memory flown: both
+        rehearsed on the trial (the vehicle identified from ``record``, the disturbance it
+        showed; :mod:`quadilc.learning.rehearsal`), the replay's miss of the flown trial
+        added to each. True where no rehearsal applies (another law, an autopilot's
+        setpoints, no identification, a partial trial) or it failed to stay finite.
+
+        A trial can be worse than the last without any fault of the step: the vehicle
+        sagged since, the disturbance ran on a clock the memory has not learned, the start
+        scattered. The restored memory then flies it no better, and rolling back only loses
+        the step (``trial-variation``: trial 3, 23 mm after 9.5, rolled back; the restored
+        memory flew 26.7 mm on the next). The replay's own miss is no test of the model
+        here (the disturbance is what explains the flown trial, 0.05 mm on
+        ``trial-variation``), so the caller lets the rehearsal excuse one trial, not two
+        in a row.
         """
         ident = self.identification
         if (ident is None or ident.rehearsal == 0 or self._setpoints() or self._best is None
@@ -627,9 +640,8 @@ class LearningController:
         if flown is None or restored is None:
             return True
         miss = record.error - flown  # what the replay misses, taken as the same for both
-        def rms(e: np.ndarray) -> float:
-            return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
-        return rms(restored + miss) < record.rmse
+        predicted = float(np.sqrt(np.mean(np.sum((restored + miss) ** 2, axis=1))))
+        return predicted < record.rmse
 
     def _allowed(self, compared: float) -> float:
         """The RMSE (m) the safety monitor scales by its growth limit: the trial compared
@@ -683,16 +695,16 @@ class LearningController:
         trend = drift_trend(self._fits, est.mass_std * est.fitted_mass)
         if trend is None:
             return
+        # a drift of exactly 1 has never been followed: the first trend covers its window
         since = self._fits[0][0] if self._drift == 1.0 else self._fits[-2][0] + 1.0
         self._drift *= trend.change(since, trial + 1.0)
-        # every trial the trend counts (it is the filter the hysteresis is elsewhere): a
-        # 1 %/trial sag against the 1 % hysteresis re-modelled every other trial, and the
-        # rehearsal's prediction then missed the trial in between
-        # a rotor-force scale (what the fitted mass's trend reads) scales the moments, thrust
-        # differences, as the thrust: the effective roll and pitch inertias drift with the
-        # mass (followed by the mass alone, ``trial-variation``'s drift alone crept from
-        # 0.9 mm at trial 8 to 3.5 at trial 20; with them, to 1.0). Yaw is kept, as the
-        # identification keeps it (barely excited).
+        # re-modelled every trial the trend counts, without the identification's hysteresis
+        # (the trend test is this follower's filter): a 1 %/trial sag against the 1 %
+        # hysteresis re-modelled every other trial. A rotor-force scale (what the fitted
+        # mass's trend reads) scales the moments, thrust differences, as the thrust: the
+        # effective roll and pitch inertias drift with the mass (followed by the mass
+        # alone, ``trial-variation``'s drift alone crept from 0.9 mm at trial 8 to 3.5 at
+        # trial 20; with them, to 1.0). Yaw is kept, as the identification keeps it.
         nominal, d = self.nominal_model, self._drift
         self.set_feedback_model(replace(self.feedback.model, mass=nominal.mass * d,
                                         Ix=nominal.Ix * d, Iy=nominal.Iy * d))
