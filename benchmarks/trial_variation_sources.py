@@ -1,7 +1,7 @@
 """Where ``trial-variation``'s rises come from: ``mpc-ilc``'s 20 learning trials flown with
 each source of trial-to-trial variation switched off in turn (initial scatter, clock
 offsets, thrust drift), and the drift alone with and without the safety monitor (not a
-speed benchmark). Takes about two minutes: ``python benchmarks/trial_variation_sources.py``.
+speed benchmark). Takes about 75 s: ``python benchmarks/trial_variation_sources.py``.
 """
 
 from __future__ import annotations
