@@ -37,7 +37,12 @@ from quadilc.learning.clock import (
     split_step,
 )
 from quadilc.learning.drag import DragModelPlant, identify_with_drag
-from quadilc.learning.identification import IdentificationSettings, VehicleEstimate
+from quadilc.learning.identification import (
+    DRIFT_WINDOW,
+    IdentificationSettings,
+    VehicleEstimate,
+    drift_trend,
+)
 from quadilc.learning.laws import (
     LawMemory,
     LearningLaw,
@@ -98,12 +103,6 @@ class LearningEvent:
     rmse: float  # m, 3-D, as measured by the controller
     rolled_back: bool
     gain_scale: float
-
-
-#: fitted masses the drift's trend is read from, and the Student t (95 %, two-sided) of
-#: its slope with the DRIFT_FITS − 2 degrees of freedom left
-DRIFT_FITS = 4
-DRIFT_T = 4.30
 
 
 def _command_scale(feedback: FeedbackController) -> float:
@@ -189,6 +188,12 @@ class LearningController:
         self._best: tuple[float, np.ndarray] | None = None
         self._retried = False  # the trial being flown retries a rolled-back feedforward
         self._rejected = math.inf  # 3-D RMSE of the trial that rollback rejected, m
+        #: the feedback's model that trial flew with (the retry compares like with like
+        #: only on the same loop)
+        self._rejected_model: QuadrotorParams | None = None
+        #: the last trial was worse than the monitor's bound and not rolled back, the
+        #: rehearsal having predicted that the memory it would restore flies it no better
+        self._excused = False
         #: the error the last rehearsed step predicted for the trial being flown, (N + 1, 3)
         #: m (None: no prediction to compare with), and the split of the last trial's
         #: error it gave (:mod:`quadilc.learning.repeatability`)
@@ -259,10 +264,29 @@ class LearningController:
         shifted, or with the split memory A + σ C (bounded); the memory itself at 0."""
         if not shift:
             return self.feedforward
+        return self._read_memory(self.feedforward, self.slope, shift)
+
+    def _read_memory(self, feedforward: np.ndarray, slope: np.ndarray, shift: float
+                     ) -> np.ndarray:
+        """What the memory ``feedforward`` (N, F; with the split memory its ``slope``, N, F)
+        reads at an offset of ``shift`` periods (a new array)."""
         if not self._split():
-            return shifted(self.feedforward, shift)
+            return shifted(feedforward, shift)
         lim = self._feedforward_bound
-        return np.clip(self.feedforward + self._sigma(shift) * self.slope, -lim, lim)
+        return np.clip(feedforward + self._learned_sigma(shift) * slope, -lim, lim)
+
+    def _learned_sigma(self, shift: float) -> float:
+        """σ of an offset of ``shift`` periods, clipped to the range of the offsets the
+        split memory has seen (0 before any): C is the slope of a least-squares line
+        through them, and read beyond them it would be extrapolated (``trial-variation``'s
+        third trial, 57 ms off after 0 and −13 ms, would read C four times as far as any
+        offset had told it); at the nearest end of the range the memory holds what it
+        learned there."""
+        sigma = self._sigma(shift)
+        if not self._offsets:
+            return 0.0
+        lo, hi = min(self._offsets), max(self._offsets)
+        return min(max(sigma, self._sigma(lo)), self._sigma(hi))
 
     def _offset_of(self, k: int) -> OffsetEstimate:
         """The offset shown by the first ``k`` periods against the learned profile."""
@@ -328,18 +352,30 @@ class LearningController:
         if record is None:
             rolled_back = self._roll_back()
             rmse = float("inf")
+            self._excused = False
         else:
             rmse = record.rmse
             best = self._best
             retried = self._retried
             self._retried = False
-            if retried and rmse >= self._rejected:
-                # the restored feedforward does no better than the rejected one: the step
-                # was not what made that trial worse (the vehicle changed, or what does not
-                # repeat did), so the gain it cost is given back
+            if retried and (self._rejected <= self.safety.growth_limit * self._allowed(rmse)
+                            or (self._rejected_model is not None
+                                and self.feedback.model != self._rejected_model)):
+                # the restored feedforward does not do clearly better than the rejected one
+                # (judged against it by the monitor's own rule, the rejected trial would
+                # have passed), or it flew another loop (the feedback followed the drift
+                # since: the retry cannot tell the step's fault from the loop's change):
+                # the step is not shown to have made that trial worse (the vehicle
+                # changed, or what does not repeat did), so the gain it cost is given back
                 self._gain_scale = min(1.0, self._gain_scale / self.safety.gain_reduction)
-            if (self.safety.enabled and best is not None and not retried
-                    and rmse > self.safety.growth_limit * self._allowed(best[0])):
+            worse = (self.safety.enabled and best is not None and not retried
+                     and rmse > self.safety.growth_limit * self._allowed(best[0]))
+            # the rehearsal may excuse one trial, not two in a row: where its model is what
+            # is wrong, the step it excused is caught on the next trial
+            excused, self._excused = self._excused, False
+            if worse and not excused and not self._restoring_helps(record, shift):
+                self._excused, worse = True, False
+            if worse:
                 rolled_back = self._roll_back()
                 if rolled_back and self.safety.compare == "previous":
                     # the restored feedforward is flown once and that trial is learned from
@@ -348,6 +384,8 @@ class LearningController:
                     # learning for good (as would one lucky trial under gusts or noise)
                     self._retried = True
                     self._rejected = rmse
+                    self._rejected_model = self.feedback.model
+                self._follow_drift(trial, record)  # the vehicle drifted while it flew
                 if self._remodel(record):  # what the vehicle is holds, rejected or not
                     self.memory = LawMemory()
                     self._previous = None
@@ -562,6 +600,49 @@ class LearningController:
         self._expected = err + offset
         return ff, replace(memory, step=replace(memory.step, predicted=cost))
 
+    def _restoring_helps(self, record: TrialRecord, shift: float) -> bool:
+        """Whether the memory a rollback would restore (read at this trial's offset of
+        ``shift`` periods) is predicted to fly this trial better than the memory flown: both
+        rehearsed on the trial (the vehicle identified from ``record``, the disturbance it
+        showed; :mod:`quadilc.learning.rehearsal`), the replay's miss of the flown trial
+        added to each. True where no rehearsal applies (another law, an autopilot's
+        setpoints, no identification, a partial trial) or it failed to stay finite.
+
+        A trial can be worse than the last without any fault of the step: the vehicle
+        sagged since, the disturbance ran on a clock the memory has not learned, the start
+        scattered. The restored memory then flies it no better, and rolling back only loses
+        the step (``trial-variation``: trial 3, 23 mm after 9.5, rolled back; the restored
+        memory flew 26.7 mm on the next). The replay's own miss is no test of the model
+        here (the disturbance is what explains the flown trial, 0.05 mm on
+        ``trial-variation``), so the caller lets the rehearsal excuse one trial, not two
+        in a row.
+        """
+        ident = self.identification
+        if (ident is None or ident.rehearsal == 0 or self._setpoints() or self._best is None
+                or record.steps < self.steps):
+            return True
+        found = identify_with_drag(record.states, record.commands, self.nominal_model,
+                                   self.control_period, ident)
+        if found is None:
+            return True
+        params = replace(found.vehicle.params(self.feedback.model), motor_time_constant=0.0)
+        target = self.feedback.tables.position[:record.steps + 1]
+        disturbance = rehearsal.disturbance_estimate(record.states, record.commands, params,
+                                                     self.control_period)
+        start = (record.states[0], record.controller_states[0])
+
+        def rehearsed(ff: np.ndarray) -> np.ndarray | None:
+            r = rehearsal.fly(self.feedback, params, start, ff, disturbance)
+            return target - r.states[:, :3] if r.finite else None
+
+        flown = rehearsed(record.feedforward)
+        restored = rehearsed(self._read_memory(self._best[1], self._best_slope, shift))
+        if flown is None or restored is None:
+            return True
+        miss = record.error - flown  # what the replay misses, taken as the same for both
+        predicted = float(np.sqrt(np.mean(np.sum((restored + miss) ** 2, axis=1))))
+        return predicted < record.rmse
+
     def _allowed(self, compared: float) -> float:
         """The RMSE (m) the safety monitor scales by its growth limit: the trial compared
         with, plus (in quadrature) the part of the error that does not repeat as the last
@@ -581,41 +662,52 @@ class LearningController:
             return compared
         return math.hypot(compared, rep.nonrepeating_rms)
 
-    def _follow_drift(self, trial: int) -> None:
+    def _follow_drift(self, trial: int, record: TrialRecord | None = None) -> None:
         """Re-model the feedback by how the vehicle drifts (``identification.follow_drift``).
 
         The loop the feedforward is learned in is kept while the vehicle drifts (a battery
         that sags): the feedback's mass is scaled by the fitted mass's trend, and a thrust
         scale and a mass scale cancel in its inversion, so the drifted vehicle with the
         re-modelled feedback is the loop the feedforward was learned in. The trend is the
-        least-squares line through the fitted masses of the last ``DRIFT_FITS`` trials
-        learned from; it counts when its slope is significant against the line's own
-        residuals (Student's t, 95 %): the fit's scatter from trial to trial under gusts
-        and noise (±2.5 % on ``realistic``) is ten times its standard error within a trial,
-        which alone read noise as drift. Each trial then adds the slope times the trials since
-        the last fit. The
-        vehicle's offset from the model is left to the learning: re-modelling it changes
-        the loop (the attitude authority follows the hover thrust, ``mpc-ilc-adaptive``).
+        least-squares line through the last fitted masses, counted when its slope is
+        significant against the line's own residuals
+        (:func:`~quadilc.learning.identification.drift_trend`: the fit's scatter from trial
+        to trial under gusts and noise, ±2.5 % on ``realistic``, is ten times its standard
+        error within a trial, which alone read noise as drift). The feedback's mass is set
+        for the next trial's vehicle: the first trend found also covers the trials its
+        window spans (the vehicle drifted while the trend was not yet significant), and
+        each later one moves it by the line's change since the trial it was last set for.
+        A trial rolled back (``record``) is fitted too: the vehicle drifted while it flew.
+        The vehicle's offset from the model is left to the learning: re-modelling it
+        changes the loop (the attitude authority follows the hover thrust,
+        ``mpc-ilc-adaptive``).
         """
         ident, est = self.identification, self.identified
-        if (ident is None or not ident.follow_drift or ident.feedback or self._setpoints()
-                or est is None or not np.isfinite(est.fitted_mass)):
+        if ident is None or not ident.follow_drift or ident.feedback or self._setpoints():
             return
-        self._fits = (*self._fits, (float(trial), est.fitted_mass))[-DRIFT_FITS:]
-        if len(self._fits) < DRIFT_FITS:
+        if record is not None:
+            found = identify_with_drag(record.states, record.commands, self.nominal_model,
+                                       self.control_period, ident)
+            est = None if found is None else found.vehicle
+        if est is None or not np.isfinite(est.fitted_mass):
             return
-        t, m = np.array(self._fits).T
-        slope, icpt = np.polyfit(t, m, 1)
-        res = m - (slope * t + icpt)
-        se = math.sqrt(float(res @ res) / (len(t) - 2) / float(np.sum((t - t.mean()) ** 2)))
-        if abs(slope) <= DRIFT_T * max(se, est.mass_std * float(m.mean())):
+        self._fits = (*self._fits, (float(trial), est.fitted_mass))[-DRIFT_WINDOW:]
+        trend = drift_trend(self._fits, est.mass_std * est.fitted_mass)
+        if trend is None:
             return
-        # the vehicle drifted in the trials not learned from (rolled back) too
-        self._drift *= 1.0 + slope * float(t[-1] - t[-2]) / float(m.mean())
-        current = self.feedback.model
-        mass = self.nominal_model.mass * self._drift
-        if abs(mass / current.mass - 1.0) > ident.hysteresis:
-            self.set_feedback_model(replace(current, mass=mass))
+        # a drift of exactly 1 has never been followed: the first trend covers its window
+        since = self._fits[0][0] if self._drift == 1.0 else self._fits[-2][0] + 1.0
+        self._drift *= trend.change(since, trial + 1.0)
+        # re-modelled every trial the trend counts, without the identification's hysteresis
+        # (the trend test is this follower's filter): a 1 %/trial sag against the 1 %
+        # hysteresis re-modelled every other trial. A rotor-force scale (what the fitted
+        # mass's trend reads) scales the moments, thrust differences, as the thrust: the
+        # effective roll and pitch inertias drift with the mass (followed by the mass
+        # alone, ``trial-variation``'s drift alone crept from 0.9 mm at trial 8 to 3.5 at
+        # trial 20; with them, to 1.0). Yaw is kept, as the identification keeps it.
+        nominal, d = self.nominal_model, self._drift
+        self.set_feedback_model(replace(self.feedback.model, mass=nominal.mass * d,
+                                        Ix=nominal.Ix * d, Iy=nominal.Iy * d))
 
     def _remodel(self, record: TrialRecord) -> bool:
         """Give the feedback the mass identified from ``record`` (``identification.
