@@ -65,3 +65,22 @@ def test_a_users_file_is_never_overwritten(tmp_path):
     with pytest.raises(ValueError, match="not a quadilc"):
         learner().load(theirs)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_the_monitors_state_crosses_the_file(tmp_path):
+    """What the safety monitor decides the next trial by is saved: the loop a rejected trial
+    flew (a retry on another loop gives the gain back) and a trial it excused (the next
+    one over the bound rolls back whatever the rehearsal predicts)."""
+    ctl = learner()
+    run_trial(SC, ctl, 0)
+    ctl._excused = True
+    ctl._rejected_model = P.scaled(mass=1.05)
+    ctl.save(tmp_path / "m.npz")
+    later = learner()
+    later.load(tmp_path / "m.npz")
+    assert later._excused is True
+    assert later._rejected_model == ctl._rejected_model
+    ctl._excused, ctl._rejected_model = False, None
+    ctl.save(tmp_path / "n.npz")
+    later.load(tmp_path / "n.npz")
+    assert later._excused is False and later._rejected_model is None

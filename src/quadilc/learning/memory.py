@@ -7,7 +7,8 @@ model, a cross-trial filter's estimate and a trust-region step's state; the vehi
 identified last and the drift the feedback follows; the disturbance profile that defines
 the common clock, the offsets of the trials learned on it and a split memory's second
 part; the error the last step predicted for the next trial, which splits it into what
-repeats and what does not, and the RMSE of a trial a rollback rejected) and its provenance:
+repeats and what does not, the RMSE and the feedback model of a trial a rollback rejected,
+and whether the monitor excused the last trial over its bound) and its provenance:
 the quadilc version, the controller and law, the reference, control period and trial length, the
 controller's model of the vehicle, and a fingerprint of the reference tables and model.
 Loading into a controller whose fingerprint differs is refused with one line saying what
@@ -78,9 +79,15 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
                               "retried": np.array(ctl._retried),
                               # the rejected trial's RMSE (m) a retry is compared with
                               "rejected": np.array(ctl._rejected),
+                              # the last trial over the bound was kept, the rehearsal having
+                              # excused it (the next one over the bound rolls back)
+                              "excused": np.array(ctl._excused),
                               "feedback_model": np.array([ctl.feedback.model.mass,
                                                           ctl.feedback.model.Ix,
                                                           ctl.feedback.model.Iy])}
+    if ctl._rejected_model is not None:  # the loop the rejected trial flew (mass, Ix, Iy)
+        rm = ctl._rejected_model
+        arrays["rejected_model"] = np.array([rm.mass, rm.Ix, rm.Iy])
     # the drift the feedback follows (its factor on the mass, the last fitted masses)
     fits = np.array(getattr(ctl, "_fits", ()), dtype=float).reshape(-1)
     arrays["drift"] = np.array([getattr(ctl, "_drift", 1.0), *fits])
@@ -173,6 +180,11 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
     ctl._trial = int(data["scalars"][1])
     ctl._retried = bool(data["retried"]) if "retried" in data else False
     ctl._rejected = float(data["rejected"]) if "rejected" in data else math.inf
+    ctl._excused = bool(data["excused"]) if "excused" in data else False
+    ctl._rejected_model = None
+    if "rejected_model" in data:
+        mass, ix, iy = (float(v) for v in data["rejected_model"])
+        ctl._rejected_model = replace(ctl.feedback.model, mass=mass, Ix=ix, Iy=iy)
     ctl._expected = (np.array(data["expected_error"], dtype=float)
                      if "expected_error" in data else None)
     ctl._best = ((float(data["best_rmse"]), np.array(data["best_feedforward"]))
