@@ -5,6 +5,7 @@ rolled back when the rehearsal says the restored memory would fly it no better, 
 
 import numpy as np
 import pytest
+from _monitor import fly_offset, monitored
 
 from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
@@ -17,42 +18,10 @@ from quadilc.sim.runner import Scenario, run_trial
 P = QuadrotorParams.paper()
 
 
-class _Kept:
-    """A law that keeps the feedforward it flew (the monitor's verdicts alone)."""
-
-    name = "kept"
-
-    def update(self, ff, record, step):
-        from quadilc.learning.laws import LawUpdate
-
-        return LawUpdate(ff.copy(), step.memory)
-
-
-def _synthetic(duration=0.5):
-    ctl = make_controller("mpc-ilc", Circle(), P, duration=duration)
-    ctl.law, ctl.identification = _Kept(), None
-    return ctl
-
-
-def _fly(ctl, offset_m):
-    """One trial whose measured position is the reference's shifted by ``offset_m`` on x
-    (a 3-D RMSE of ``offset_m``); the monitor's verdict."""
-    ctl.begin_trial()
-    tables = ctl.feedback.tables
-    for k in range(ctl.steps):
-        x = np.zeros(12)
-        x[:3] = tables.position[k]
-        x[0] += offset_m
-        x[6:9] = tables.velocity[k]
-        ctl.compute(k * ctl.control_period, x)
-    ctl.end_trial()
-    return ctl.events[-1].rolled_back
-
-
 def test_the_split_memory_is_not_read_beyond_the_offsets_it_learned_from():
     """C is the slope of a line through the offsets learned from: inside their range the
     read-out is A + σ C, outside it is held at the nearest end (no extrapolation)."""
-    ctl = _synthetic()
+    ctl = monitored()
     ctl.clock = ClockSettings(memory="split")
     rng = np.random.default_rng(0)
     a = rng.normal(size=ctl.feedforward.shape)
@@ -70,12 +39,12 @@ def test_the_split_memory_is_not_read_beyond_the_offsets_it_learned_from():
     (1.0, False),   # 1.3 > 1.2 x 1.0: the restored memory did better, the step was at fault
 ])
 def test_a_retry_not_clearly_better_gives_the_rollbacks_gain_back(retry, given_back):
-    ctl = _synthetic()
+    ctl = monitored()
     base = 0.01
-    assert not _fly(ctl, base)
-    assert _fly(ctl, 1.3 * base)  # rolled back, the gain halved
+    assert not fly_offset(ctl, base)
+    assert fly_offset(ctl, 1.3 * base)  # rolled back, the gain halved
     assert ctl.events[-1].gain_scale == 0.5
-    assert not _fly(ctl, retry * base)  # the retry is learned from, never rolled back
+    assert not fly_offset(ctl, retry * base)  # the retry is learned from, never rolled back
     assert ctl.events[-1].gain_scale == (1.0 if given_back else 0.5)
 
 
@@ -113,10 +82,10 @@ def test_a_retry_on_another_loop_gives_the_gain_back():
     step."""
     from dataclasses import replace
 
-    ctl = _synthetic()
+    ctl = monitored()
     base = 0.01
-    assert not _fly(ctl, base)
-    assert _fly(ctl, 1.3 * base)
+    assert not fly_offset(ctl, base)
+    assert fly_offset(ctl, 1.3 * base)
     ctl.set_feedback_model(replace(ctl.feedback.model, mass=1.02 * ctl.feedback.model.mass))
-    assert not _fly(ctl, base)
+    assert not fly_offset(ctl, base)
     assert ctl.events[-1].gain_scale == 1.0
