@@ -185,7 +185,6 @@ def _fly_controller(config: ExperimentConfig, name: str, hooks: _Hooks,
     return run
 
 
-
 def _schedule(names: list[str]) -> list[str]:
     """The order controllers are handed to workers: learning ones first (the longest jobs
     first keeps the last worker from starting one late), and within each group one

@@ -36,7 +36,7 @@ from quadilc.learning.clock import (
     shown_disturbance,
     split_step,
 )
-from quadilc.learning.drag import DragModelPlant, identify_with_drag
+from quadilc.learning.drag import DragEstimate, DragModelPlant, identify_with_drag
 from quadilc.learning.identification import (
     DRIFT_WINDOW,
     IdentificationSettings,
@@ -194,6 +194,8 @@ class LearningController:
         #: the last trial was worse than the monitor's bound and not rolled back, the
         #: rehearsal having predicted that the memory it would restore flies it no better
         self._excused = False
+        #: the last record identified and what it gave (:meth:`_identify`)
+        self._identified_from: tuple[TrialRecord, DragEstimate | None] | None = None
         #: the error the last rehearsed step predicted for the trial being flown, (N + 1, 3)
         #: m (None: no prediction to compare with), and the split of the last trial's
         #: error it gave (:mod:`quadilc.learning.repeatability`)
@@ -503,8 +505,7 @@ class LearningController:
             model = self.feedback.model
             # mass and drag together: a mass fitted alone absorbs the drag (+19 % on the
             # lemniscate with the paper vehicle's rotor drag; learning/drag.py)
-            found = identify_with_drag(record.states, record.commands, self.nominal_model,
-                                       self.control_period, self.identification)
+            found = self._identify(record)
             if found is not None:
                 self.identified, self.identified_drag = found.vehicle, found.drag
                 paper = paper_plant(replace(found.vehicle.params(model),
@@ -600,6 +601,17 @@ class LearningController:
         self._expected = err + offset
         return ff, replace(memory, step=replace(memory.step, predicted=cost))
 
+    def _identify(self, record: TrialRecord) -> DragEstimate | None:
+        """The vehicle (mass, inertias, drag) identified from ``record``, once per record:
+        the rehearsal, the rollback's check, the drift follower and the re-modelling all
+        read the same trial."""
+        assert self.identification is not None
+        if self._identified_from is None or self._identified_from[0] is not record:
+            found = identify_with_drag(record.states, record.commands, self.nominal_model,
+                                       self.control_period, self.identification)
+            self._identified_from = (record, found)
+        return self._identified_from[1]
+
     def _restoring_helps(self, record: TrialRecord, shift: float) -> bool:
         """Whether the memory a rollback would restore (read at this trial's offset of
         ``shift`` periods) is predicted to fly this trial better than the memory flown: both
@@ -621,8 +633,7 @@ class LearningController:
         if (ident is None or ident.rehearsal == 0 or self._setpoints() or self._best is None
                 or record.steps < self.steps):
             return True
-        found = identify_with_drag(record.states, record.commands, self.nominal_model,
-                                   self.control_period, ident)
+        found = self._identify(record)
         if found is None:
             return True
         params = replace(found.vehicle.params(self.feedback.model), motor_time_constant=0.0)
@@ -686,8 +697,7 @@ class LearningController:
         if ident is None or not ident.follow_drift or ident.feedback or self._setpoints():
             return
         if record is not None:
-            found = identify_with_drag(record.states, record.commands, self.nominal_model,
-                                       self.control_period, ident)
+            found = self._identify(record)
             est = None if found is None else found.vehicle
         if est is None or not np.isfinite(est.fitted_mass):
             return
@@ -716,8 +726,7 @@ class LearningController:
         ident = self.identification
         if ident is None or not ident.feedback or self._setpoints():
             return False
-        found = identify_with_drag(record.states, record.commands, self.nominal_model,
-                                   self.control_period, ident)
+        found = self._identify(record)
         current = self.feedback.model
         if found is None:
             return False

@@ -124,7 +124,6 @@ def start_figures(result: Result, out: Path, workers: int | None = None) -> Pend
     return PendingFigures(out, names, pool, pool.map_async(_render_shared, names, chunksize=1))
 
 
-
 #: What forked renderers read (set for the duration of :func:`plot_all`).
 _SHARED: tuple[Result, Path] | None = None
 
