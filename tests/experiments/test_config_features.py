@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from quadilc.experiments.config import ConfigError, load_config, parse_config
+from quadilc.learning.start import StartSettings
 from quadilc.plant.rigid_body import RigidBodyParams
 from quadilc.sim.autopilot import AutopilotSettings
 from quadilc.sim.external import ExternalPlant
@@ -29,6 +30,7 @@ def test_the_shipped_feature_configs_parse_into_their_objects():
     cfg = load_config(CONFIGS / "trial-variation.toml")
     assert isinstance(cfg.scenario.variation, TrialVariation)
     assert cfg.scenario.variation.thrust_drift == -0.01
+    assert cfg.controller("mpc-ilc").start == StartSettings()  # corrects for its start
     cfg = load_config(CONFIGS / "autopilot.toml")
     assert isinstance(cfg.scenario.autopilot, AutopilotSettings) and cfg.output == "rates"
     assert cfg.controller("mpc-ilc").feedback.bundle.output == 1  # emits rate setpoints

@@ -1,12 +1,16 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
+from quadilc.learning.start import StartSettings
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Circle, Lemniscate
 from quadilc.sim.grid import TimeGrid
 from quadilc.sim.runner import Scenario, run_trial
+from quadilc.sim.sensing import TrialVariation
 
 P = QuadrotorParams.paper()
 SC = Scenario(P, Lemniscate(), PaperDisturbance(gains=(0.027,) * 3 + (0.0019,) * 3),
@@ -84,3 +88,29 @@ def test_the_monitors_state_crosses_the_file(tmp_path):
     ctl.save(tmp_path / "n.npz")
     later.load(tmp_path / "n.npz")
     assert later._excused is False and later._rejected_model is None
+
+
+def test_a_start_corrected_learner_continues_exactly(tmp_path):
+    """The mean start and the model a start is corrected by cross the file
+    (learning/start.py): without them the resumed trial would fly uncorrected."""
+    sc = replace(SC, initial="trim", variation=TrialVariation(initial_scatter=0.01, seed=3))
+
+    def corrected():
+        ctl = learner()
+        ctl.start = StartSettings()
+        return ctl
+
+    straight = corrected()
+    for j in range(4):
+        last = run_trial(sc, straight, j)
+    first = corrected()
+    for j in range(2):
+        run_trial(sc, first, j)
+    first.save(tmp_path / "m.npz")
+    later = corrected()
+    later.load(tmp_path / "m.npz")
+    assert later._starts == 2 and later._start_model is not None
+    for j in range(2, 4):
+        resumed = run_trial(sc, later, j)
+    assert np.any(later._correction)
+    assert np.array_equal(resumed.states, last.states)

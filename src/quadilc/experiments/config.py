@@ -37,6 +37,7 @@ from quadilc.disturbances.registry import DISTURBANCES
 from quadilc.experiments.registry import CONTROLLERS, LEARNING, make_controller
 from quadilc.learning.clock import ClockSettings
 from quadilc.learning.controller import LearningController
+from quadilc.learning.start import StartSettings
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Reference, make_reference
 from quadilc.sim.autopilot import AutopilotSettings
@@ -54,7 +55,7 @@ class ConfigError(ValueError):
 SCHEMA: dict[str, set[str]] = {
     "": {"name", "description", "vehicle", "model", "reference", "disturbance", "noise",
          "grid", "experiment", "bounds", "faults", "limits", "autopilot", "latency",
-         "estimator", "variation", "clock"},
+         "estimator", "variation", "clock", "start"},
     "vehicle": {"preset", "thrust_to_weight", "motor_time_constant", "mass", "arm_length", "Ix",
                 "Iy", "Iz", "gravity", "yaw_moment_coefficient", "plant", "layout",
                 "aerodynamics", "rotor_speed_max", "drag_scale"},
@@ -112,14 +113,19 @@ class ExperimentConfig:
     drag: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the model's linear drag, 1/s
     #: learning controllers align trials on the disturbance's clock (learning/clock.py)
     clock: ClockSettings | None = None
+    #: learning controllers correct each trial for its start (learning/start.py)
+    start: StartSettings | None = None
 
     def controller(self, name: str) -> FeedbackController | LearningController:
         """A fresh controller ``name`` for this experiment's flight."""
         grid = self.scenario.grid
         ctl = make_controller(name, self.scenario.reference, self.model, grid.control_period,
                               grid.duration, self.output, self.drag)
-        if isinstance(ctl, LearningController) and self.clock is not None:
-            ctl.clock = self.clock
+        if isinstance(ctl, LearningController):
+            if self.clock is not None:
+                ctl.clock = self.clock
+            if self.start is not None:
+                ctl.start = self.start
         return ctl
 
 
@@ -441,6 +447,7 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
     estimator = _settings(raw, "estimator", StateEstimator, _derive_seed(seed, 102))
     variation = _settings(raw, "variation", TrialVariation, _derive_seed(seed, 103))
     clock = _settings(raw, "clock", ClockSettings)
+    start = _settings(raw, "start", StartSettings)
     try:
         scenario = Scenario(
             params=plant, reference=reference, disturbance=disturbance, grid=grid,
@@ -461,7 +468,8 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
             raise ConfigError(f"{field_name}: controller {c!r} cannot fly this ({exc})") from None
     return ExperimentConfig(name=str(raw.get("name", name)), scenario=scenario, model=model,
                             controllers=tuple(controllers), trials=trials, seed=seed, raw=raw,
-                            limits=limits, output=output, drag=drag, clock=clock)
+                            limits=limits, output=output, drag=drag, clock=clock,
+                            start=start)
 
 
 def _grid(grid_t: dict[str, Any], limits: Limits, trials: int,

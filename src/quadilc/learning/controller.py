@@ -52,6 +52,7 @@ from quadilc.learning.laws import (
 )
 from quadilc.learning.lifted import LTVModel, NormOptimalSolver, linearize_closed_loop
 from quadilc.learning.repeatability import Repeatability, split
+from quadilc.learning.start import StartSettings, start_correction
 from quadilc.plant.dynamics import paper_plant
 from quadilc.plant.params import QuadrotorParams
 
@@ -133,7 +134,7 @@ class LearningController:
     def __init__(self, feedback: FeedbackController, law: LearningLaw, steps: int,
                  name: str = "ilc", safety: SafetySettings | None = None,
                  identification: IdentificationSettings | None = None,
-                 clock: ClockSettings | None = None):
+                 clock: ClockSettings | None = None, start: StartSettings | None = None):
         self.feedback = feedback
         #: the vehicle model the controller was built with (the feedback's own model may be
         #: re-identified between trials: ``identification.feedback``)
@@ -203,6 +204,14 @@ class LearningController:
         self.repeatability: Repeatability | None = None
         self._diag = ControlDiagnostics()
         self._clock = TrialClock(self.control_period, self.steps)
+        self.start = start
+        #: the sum and count of the first measured states of the trials flown (their mean
+        #: is the start the memory learns for), the lifted model of the last update, and
+        #: the trial's correction for its own start (N, F; :mod:`quadilc.learning.start`)
+        self._start_sum = np.zeros(12)
+        self._starts = 0
+        self._start_model: LTVModel | None = None
+        self._correction = np.zeros((steps, self.feedforward_size))
         self._allocate()
 
     def _allocate(self) -> None:
@@ -221,6 +230,7 @@ class LearningController:
         # before the trial shows its offset, the mean of those estimated so far is the best
         # guess (the common clock is the first trial's, itself offset)
         self._shift = float(np.mean(self._offsets)) if self._offsets else 0.0
+        self._correction = np.zeros_like(self._correction)
         self._readout = self._read_at(self._shift)
         self._checkpoints = frozenset(self.checkpoints())
 
@@ -228,10 +238,14 @@ class LearningController:
         """The periods at which the trial being flown re-estimates its clock offset and
         reads the feedforward shifted by it from then on (:meth:`checkpoint`); empty when
         nothing is aligned (alignment off, no profile learned yet, an autopilot's
-        setpoints)."""
-        if self.clock is None or self._profile is None or self._setpoints():
-            return ()
-        return schedule(self.clock, self.control_period, self.steps)
+        setpoints); and period 1, after the first measured state, when the trial corrects
+        for its start (:meth:`_correct_start`)."""
+        out: set[int] = set()
+        if self._correcting_start():
+            out.add(1)
+        if self.clock is not None and self._profile is not None and not self._setpoints():
+            out.update(schedule(self.clock, self.control_period, self.steps))
+        return tuple(sorted(out))
 
     def checkpoint(self, k: int, flight: CompiledFlight, feedforward: np.ndarray) -> None:
         """After the first ``k`` periods of a compiled trial (``flight``): estimate the
@@ -243,13 +257,45 @@ class LearningController:
         feedforward[k:] = self._readout[k:]
 
     def _realign(self, k: int) -> None:
-        """Re-estimate the offset from periods 0 .. k − 1 and read from period k on with it."""
+        """Re-estimate the offset from periods 0 .. k − 1 and read from period k on with it;
+        at period 1, correct for the trial's start."""
+        if k == 1 and self._correcting_start():
+            self._correct_start()
         est = self._offset_of(k)
         if est.confident and est.shift != self._shift:
             self._shift = est.shift
             readout = self._readout.copy()  # the periods flown keep what they read
-            readout[k:] = self._read_at(est.shift)[k:]
+            lim = self._feedforward_bound
+            readout[k:] = np.clip(self._read_at(est.shift)[k:] + self._correction[k:],
+                                  -lim, lim)
             self._readout = readout
+
+    def _correcting_start(self) -> bool:
+        """The trial corrects for its start (``start``): after ``start.after`` trials,
+        with a lifted model of the loop to predict the transient by."""
+        return (self.start is not None and self._start_model is not None
+                and self._starts >= self.start.after and not self._setpoints()
+                and self._start_model.steps == self.steps)
+
+    def _correct_start(self) -> None:
+        """The feedforward from period 1 on corrected for the transient the trial's first
+        measured state sets, against the mean start of the trials flown so far
+        (:mod:`quadilc.learning.start`); nothing when it started there exactly."""
+        assert self._start_model is not None
+        first = self._states[0]
+        deviation = np.zeros(self._start_model.a.shape[1])
+        deviation[:12] = first - self._start_sum / self._starts
+        if not np.all(np.isfinite(deviation)) or not np.any(deviation):
+            return
+        law = self.law
+        correction = start_correction(self._start_model, deviation,
+                                      getattr(law, "regularization", 1e-6),
+                                      getattr(law, "smoothness", 1e-2))
+        lim = self._feedforward_bound
+        readout = self._readout.copy()
+        readout[1:] = np.clip(readout[1:] + correction[1:], -lim, lim)
+        self._correction = readout - self._readout
+        self._readout = readout
 
     def _split(self) -> bool:
         """The feedforward is kept in two parts, A + σ C (``ClockSettings.memory``)."""
@@ -348,6 +394,9 @@ class LearningController:
         seen = len(self._offsets)  # trials on the common clock before this one
         shift = self._learn_clock(record) if record is not None else 0.0
         self.last_record = record
+        if record is not None and np.all(np.isfinite(record.states[0])):
+            self._start_sum += record.states[0]
+            self._starts += 1
         trial = self._trial
         rolled_back = False
         expected, self._expected = self._expected, None  # a prediction serves one trial
@@ -497,8 +546,15 @@ class LearningController:
         A feedback controller commanding an autopilot's setpoints is linearized with the
         inner loop identified from ``record`` (:mod:`quadilc.learning.inner_loop`); one
         commanding moments, with ``identification`` set, about the vehicle identified from
-        ``record`` (:mod:`quadilc.learning.identification`).
+        ``record`` (:mod:`quadilc.learning.identification`). Kept to correct the next
+        trial's start by, when ``start`` is set.
         """
+        model = self._linearized(record)
+        if self.start is not None:
+            self._start_model = model
+        return model
+
+    def _linearized(self, record: TrialRecord) -> LTVModel:
         plant: object = None
         mode = getattr(self.feedback.bundle, "output", 0)
         if not mode and self.identification is not None:
@@ -647,7 +703,9 @@ class LearningController:
             return target - r.states[:, :3] if r.finite else None
 
         flown = rehearsed(record.feedforward)
-        restored = rehearsed(self._read_memory(self._best[1], self._best_slope, shift))
+        # restored, the trial would have been corrected for its start alike
+        restored = rehearsed(self._read_memory(self._best[1], self._best_slope, shift)
+                             + self._correction[:record.steps])
         if flown is None or restored is None:
             return True
         miss = record.error - flown  # what the replay misses, taken as the same for both
