@@ -41,3 +41,19 @@ def test_a_scatter_without_trend_is_not_drift():
     found = sum(drift_trend(_sagging(6, scatter=0.0025, seed=s), within=0.0025 * 0.8)
                 is not None for s in range(50))
     assert found >= 45, found
+
+
+@pytest.mark.parametrize("per_trial", [-0.01, -0.03, 0.02])
+def test_a_sag_by_a_fraction_a_trial_is_followed_without_lag(per_trial):
+    """A battery that loses a fraction of its thrust every trial compounds: the effective
+    mass grows geometrically, and the trend is a line in its logarithm. A line in the mass
+    itself lags a geometric sag more every trial (``trial-variation``'s drift alone crept
+    from 0.3 mm at trial 8 to 1.0 mm at trial 20); read in the logarithm the next
+    vehicle is predicted to the fit's scatter."""
+    fits = _sagging(20, per_trial=per_trial, scatter=0.0)
+    for last in range(DRIFT_MIN, 20):
+        trend = drift_trend(fits[:last], within=0.001 * 0.8)
+        assert trend is not None
+        since = fits[max(0, last - 6)][0]
+        want = fits[last][1] / fits[int(since)][1]  # the next trial's vehicle
+        assert trend.change(since, float(last)) == pytest.approx(want, rel=1e-9), last

@@ -245,20 +245,17 @@ class DriftTrend:
     """A significant trend of the fitted mass across trials.
 
     Attributes:
-        slope: the least-squares line's slope, kg per trial.
-        first: the first trial the line was read from (trial index).
-        level: the line's value at that trial, kg.
+        slope: the least-squares line's slope in the logarithm of the mass, per trial (a
+            thrust that loses a fraction of itself every trial compounds: the effective
+            mass grows geometrically, a line in its logarithm).
     """
 
     slope: float
-    first: float
-    level: float
 
     def change(self, start: float, end: float) -> float:
         """The relative change of the mass the line predicts from trial ``start`` to
         ``end`` (a factor on the mass at ``start``, −)."""
-        at = self.level + self.slope * (start - self.first)
-        return (at + self.slope * (end - start)) / at
+        return math.exp(self.slope * (end - start))
 
 
 def drift_trend(fits: tuple[tuple[float, float], ...], within: float = 0.0
@@ -270,12 +267,14 @@ def drift_trend(fits: tuple[tuple[float, float], ...], within: float = 0.0
     Args:
         fits: (trial index, fitted mass kg) in the order fitted.
         within: the standard error of one fitted mass within its trial, kg (a floor on
-            the scatter the slope is tested against).
+            the scatter the slope is tested against, relative to the masses' mean).
 
-    The slope is tested against the line's own residuals, not the fit's standard error
-    within a trial: under gusts and noise (``realistic``) the fitted mass scatters ±2.5 %
-    from trial to trial, about ten times that standard error, and a test on it read the
-    scatter as drift. The t quantile is taken for the degrees of freedom the window
+    The line is fitted to the logarithm of the masses: a sag of a fixed fraction a trial
+    is then a line, where a line in the mass itself lagged it more every trial. The slope
+    is tested against the line's own residuals, not the fit's standard error within a
+    trial: under gusts and noise (``realistic``) the fitted mass scatters ±2.5 % from trial
+    to trial, about ten times that standard error, and a test on it read the scatter as
+    drift. The t quantile is taken for the degrees of freedom the window
     leaves (12.7 with three fits, 2.78 with six), so a trend counts from the third fit on
     and the test's false-alarm rate stays at 5 % whatever the window.
     """
@@ -284,13 +283,15 @@ def drift_trend(fits: tuple[tuple[float, float], ...], within: float = 0.0
     if len(fits) < DRIFT_MIN:
         return None
     t, m = np.array(fits[-DRIFT_WINDOW:], dtype=float).T
-    if not np.all(np.isfinite(m)):
+    if not np.all(np.isfinite(m) & (m > 0)):
         return None
-    slope, icpt = np.polyfit(t, m, 1)
-    res = m - (slope * t + icpt)
+    y = np.log(m)
+    slope, icpt = np.polyfit(t, y, 1)
+    res = y - (slope * t + icpt)
     dof = t.size - 2
     spread = float(np.sum((t - t.mean()) ** 2))
-    se = math.sqrt(max(float(res @ res) / dof, within * within) / spread)
+    rel = within / float(np.mean(m))
+    se = math.sqrt(max(float(res @ res) / dof, rel * rel) / spread)
     if abs(slope) <= float(student.ppf(0.975, dof)) * se:
         return None
-    return DriftTrend(float(slope), float(t[0]), float(slope * t[0] + icpt))
+    return DriftTrend(float(slope))
