@@ -129,6 +129,8 @@ class LearningController:
         clock: align trials whose repeating disturbance runs on a clock offset from the
             trial's (:mod:`quadilc.learning.clock`); None: the feedforward is read by the
             trial's period index only.
+        start: correct each trial's feedforward for the transient its first measured
+            state sets (:mod:`quadilc.learning.start`); None: no correction.
     """
 
     def __init__(self, feedback: FeedbackController, law: LearningLaw, steps: int,
