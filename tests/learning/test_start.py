@@ -122,3 +122,36 @@ def test_the_start_section_is_read_and_checked():
         parse_config({**base, "start": {"after": 0}})
     with pytest.raises(ConfigError, match=r"^start\.when: unknown key"):
         parse_config({**base, "start": {"when": 1}})
+
+
+class _ThroughCompute:
+    """The learner flown through ``compute`` period by period (the Python path)."""
+
+    def __init__(self, inner):
+        self.inner, self.name = inner, inner.name
+        self.control_period = inner.control_period
+
+    def begin_trial(self):
+        self.inner.begin_trial()
+
+    def compute(self, t, state):
+        return self.inner.compute(t, state)
+
+    def end_trial(self):
+        self.inner.end_trial()
+
+    @property
+    def diagnostics(self):
+        return self.inner.diagnostics
+
+
+def test_the_compiled_trial_corrects_its_start_as_the_python_loop_does():
+    # compiled, the trial pauses after period 0 for the correction; through compute() it is
+    # made when period 1 is asked for: the same feedforward from period 1 on, bit for bit
+    sc = scenario(Lemniscate())
+    compiled, python = learner(Lemniscate()), learner(Lemniscate())
+    for j in range(3):
+        a, b = run_trial(sc, compiled, j), run_trial(sc, _ThroughCompute(python), j)
+        assert np.array_equal(a.states, b.states), j
+    assert np.any(compiled._correction)
+    assert np.array_equal(compiled._correction, python._correction)
