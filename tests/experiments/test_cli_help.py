@@ -70,8 +70,12 @@ def test_one_progress_line_per_trial_through_a_pipe(small, capsys, monkeypatch):
     monkeypatch.setattr(kc, "is_warm", lambda key, path=None: True)
     assert main(["run", str(small)]) == 0
     err = capsys.readouterr().err.splitlines()
-    assert [e.split(":")[0] for e in err] == ["pid trial 1/2", "pid trial 2/2",
-                                               "mpc trial 1/2", "mpc trial 2/2"]
+    lines = [e.split(":")[0] for e in err]
+    # the controllers fly side by side: each one's trials in order, whichever lands first
+    for name in ("pid", "mpc"):
+        assert [e for e in lines if e.startswith(name)] == [f"{name} trial 1/2",
+                                                            f"{name} trial 2/2"], lines
+    assert len(lines) == 4, lines
     assert all(" mm (completed)" in e and "RMSE " in e for e in err)
 
 
