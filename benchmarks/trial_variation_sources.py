@@ -92,7 +92,8 @@ def main() -> None:
 
         def finish(name, ctl, rolled=rolled):  # type: ignore[no-untyped-def]
             rolled.extend(e.trial + 1 for e in ctl.events if e.rolled_back)
-            learned.append(ctl)
+            if not learned:  # the configured one: its model for the start's floor
+                learned.append(ctl)
 
         run = run_experiment(flown, setup=setup, finish=finish, workers=1).runs["mpc-ilc"]
         mm = np.array([1e3 * t.rmse_3d() for t in run.trials])
