@@ -5,6 +5,7 @@ model and cancelled by a feedforward computed from the first measured state, not
 import numpy as np
 import pytest
 
+from _contract import ThroughTheContract
 from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.config import ConfigError, parse_config
 from quadilc.experiments.registry import make_controller
@@ -124,34 +125,13 @@ def test_the_start_section_is_read_and_checked():
         parse_config({**base, "start": {"when": 1}})
 
 
-class _ThroughCompute:
-    """The learner flown through ``compute`` period by period (the Python path)."""
-
-    def __init__(self, inner):
-        self.inner, self.name = inner, inner.name
-        self.control_period = inner.control_period
-
-    def begin_trial(self):
-        self.inner.begin_trial()
-
-    def compute(self, t, state):
-        return self.inner.compute(t, state)
-
-    def end_trial(self):
-        self.inner.end_trial()
-
-    @property
-    def diagnostics(self):
-        return self.inner.diagnostics
-
-
 def test_the_compiled_trial_corrects_its_start_as_the_python_loop_does():
     # compiled, the trial pauses after period 0 for the correction; through compute() it is
     # made when period 1 is asked for: the same feedforward from period 1 on, bit for bit
     sc = scenario(Lemniscate())
     compiled, python = learner(Lemniscate()), learner(Lemniscate())
     for j in range(3):
-        a, b = run_trial(sc, compiled, j), run_trial(sc, _ThroughCompute(python), j)
+        a, b = run_trial(sc, compiled, j), run_trial(sc, ThroughTheContract(python), j)
         assert np.array_equal(a.states, b.states), j
     assert np.any(compiled._correction)
     assert np.array_equal(compiled._correction, python._correction)

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from _contract import ThroughTheContract
 from quadilc.control.base import ControlDiagnostics
 from quadilc.disturbances import DrydenGust, PaperDisturbance
 from quadilc.plant.params import QuadrotorParams
@@ -135,28 +136,6 @@ def test_bad_grids_name_the_field(kwargs, field):
         TimeGrid(**kwargs)
 
 
-class _ThroughTheContract:
-    """Hides a compiled controller's kernel: run_trial must fly it period by period."""
-
-    def __init__(self, inner):
-        self.inner = inner
-        self.name = inner.name
-        self.control_period = inner.control_period
-
-    def begin_trial(self):
-        self.inner.begin_trial()
-
-    def compute(self, t, state):
-        return self.inner.compute(t, state)
-
-    def end_trial(self):
-        self.inner.end_trial()
-
-    @property
-    def diagnostics(self):
-        return self.inner.diagnostics
-
-
 def test_compiled_and_python_paths_fly_bit_identically():
     from quadilc.control.base import CompiledController
     from quadilc.disturbances import DrydenGust, MeasurementNoise
@@ -170,7 +149,7 @@ def test_compiled_and_python_paths_fly_bit_identically():
                   faults=(RotorLoss(rotor=0, start=0.5, efficiency=0.8),
                           MeasurementDropout(start=1.0, end=1.1, mode="hold")))
     compiled = make_controller("mpc-ilc", sc.reference, p, duration=2.0)
-    python = _ThroughTheContract(make_controller("mpc-ilc", sc.reference, p, duration=2.0))
+    python = ThroughTheContract(make_controller("mpc-ilc", sc.reference, p, duration=2.0))
     assert isinstance(compiled, CompiledController)
     assert not isinstance(python, CompiledController)
     for j in range(3):  # learning in between: the learned feedforward must match too
@@ -204,7 +183,7 @@ def test_the_compiled_loop_flies_every_command_segment_as_the_python_loop(case):
                                                     + (0.00011,)),
                   TimeGrid(1.5, 0.01, 10), **extra)
     compiled = make_controller("mpc", sc.reference, p, duration=1.5, output=output)
-    python = _ThroughTheContract(make_controller("mpc", sc.reference, p, duration=1.5,
+    python = ThroughTheContract(make_controller("mpc", sc.reference, p, duration=1.5,
                                                  output=output))
     assert isinstance(compiled, CompiledController)
     a, b = run_trial(sc, compiled, 1), run_trial(sc, python, 1)
