@@ -11,7 +11,7 @@ from quadilc.experiments.config import ConfigError, parse_config
 from quadilc.experiments.registry import make_controller
 from quadilc.learning.controller import LearningController, SafetySettings
 from quadilc.learning.laws import LawUpdate
-from quadilc.learning.start import StartSettings, free_response, start_correction
+from quadilc.learning.start import StartSettings, free_response, start_correction, start_deviation
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Circle, Lemniscate
 from quadilc.sim.grid import TimeGrid
@@ -135,3 +135,15 @@ def test_the_compiled_trial_corrects_its_start_as_the_python_loop_does():
         assert np.array_equal(a.states, b.states), j
     assert np.any(compiled._correction)
     assert np.array_equal(compiled._correction, python._correction)
+
+
+def test_a_yaw_that_scatters_across_the_cut_deviates_by_its_scatter():
+    # a vehicle that starts at yaw ±π: its starts differ by 0.02 rad, not by 2π − 0.02
+    # (the correction would answer a deviation of a whole turn)
+    a, b = np.zeros(12), np.zeros(12)
+    a[5], b[5] = np.pi - 0.01, -np.pi + 0.01
+    mean = start_deviation(a, np.zeros(12))  # the running mean, as the controller keeps it
+    mean += start_deviation(b, mean) / 2
+    assert start_deviation(b, mean)[5] == pytest.approx(0.01)
+    assert start_deviation(a, mean)[5] == pytest.approx(-0.01)
+    assert np.array_equal(start_deviation(a, mean)[:5], np.zeros(5))

@@ -52,7 +52,7 @@ from quadilc.learning.laws import (
 )
 from quadilc.learning.lifted import LTVModel, NormOptimalSolver, linearize_closed_loop
 from quadilc.learning.repeatability import Repeatability, split
-from quadilc.learning.start import StartSettings, start_correction
+from quadilc.learning.start import StartSettings, start_correction, start_deviation
 from quadilc.plant.dynamics import paper_plant
 from quadilc.plant.params import QuadrotorParams
 
@@ -207,10 +207,10 @@ class LearningController:
         self._diag = ControlDiagnostics()
         self._clock = TrialClock(self.control_period, self.steps)
         self.start = start
-        #: the sum and count of the first measured states of the trials flown (their mean
-        #: is the start the memory learns for), the lifted model of the last update, and
-        #: the trial's correction for its own start (N, F; :mod:`quadilc.learning.start`)
-        self._start_sum = np.zeros(12)
+        #: the mean and count of the first measured states of the trials flown (the start
+        #: the memory learns for), the lifted model of the last update, and the trial's
+        #: correction for its own start (N, F; :mod:`quadilc.learning.start`)
+        self._start_mean = np.zeros(12)
         self._starts = 0
         self._start_model: LTVModel | None = None
         self._correction = np.zeros((steps, self.feedforward_size))
@@ -286,7 +286,7 @@ class LearningController:
         assert self._start_model is not None
         first = self._states[0]
         deviation = np.zeros(self._start_model.a.shape[1])
-        deviation[:12] = first - self._start_sum / self._starts
+        deviation[:12] = start_deviation(first, self._start_mean)
         if not np.all(np.isfinite(deviation)) or not np.any(deviation):
             return
         law = self.law
@@ -397,8 +397,8 @@ class LearningController:
         shift = self._learn_clock(record) if record is not None else 0.0
         self.last_record = record
         if record is not None and np.all(np.isfinite(record.states[0])):
-            self._start_sum += record.states[0]
             self._starts += 1
+            self._start_mean += start_deviation(record.states[0], self._start_mean) / self._starts
         trial = self._trial
         rolled_back = False
         expected, self._expected = self._expected, None  # a prediction serves one trial

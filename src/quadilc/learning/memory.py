@@ -91,9 +91,9 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
     # the drift the feedback follows (its factor on the mass, the last fitted masses)
     fits = np.array(getattr(ctl, "_fits", ()), dtype=float).reshape(-1)
     arrays["drift"] = np.array([getattr(ctl, "_drift", 1.0), *fits])
-    # the starts flown (their count and sum: the mean the memory learns for) and the model
+    # the starts flown (their count and mean: the start the memory learns for) and the model
     # the next trial's start is corrected by (learning/start.py)
-    arrays["start"] = np.array([ctl._starts, *ctl._start_sum])
+    arrays["start"] = np.array([ctl._starts, *ctl._start_mean])
     if ctl._start_model is not None:
         arrays["start_model_a"] = ctl._start_model.a
         arrays["start_model_b"] = ctl._start_model.b
@@ -173,10 +173,10 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
         ctl._drift = float(data["drift"][0])
         fits = [float(v) for v in data["drift"][1:]]
         ctl._fits = tuple(zip(fits[::2], fits[1::2], strict=True))
-    ctl._starts, ctl._start_sum = 0, np.zeros(12)
+    ctl._starts, ctl._start_mean = 0, np.zeros(12)
     if "start" in data:
         ctl._starts = int(data["start"][0])
-        ctl._start_sum = np.array(data["start"][1:], dtype=float)
+        ctl._start_mean = np.array(data["start"][1:], dtype=float)
     ctl._start_model = (LTVModel(data["start_model_a"], data["start_model_b"])
                         if "start_model_a" in data else None)
     ctl._profile, ctl._profiled, ctl._offsets = None, 0, []

@@ -41,6 +41,14 @@ class StartSettings:
         positive_int("after", self.after)
 
 
+def start_deviation(state: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """``state − mean`` of two 12-states, the Euler angles' difference wrapped to [−π, π)
+    (a yaw near ±π scatters across the cut, not by 2π)."""
+    d = np.asarray(state, dtype=float) - mean
+    d[3:6] = (d[3:6] + np.pi) % (2.0 * np.pi) - np.pi
+    return d
+
+
 def free_response(model: LTVModel, deviation: np.ndarray) -> np.ndarray:
     """The positions' deviation (N + 1, 3) m that an initial deviation of the lifted state
     ``deviation`` (n,) sets with no change of the feedforward: ``Δy_k = [Φ_k δz_0]_{:3}``."""
