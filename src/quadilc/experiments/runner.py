@@ -229,20 +229,6 @@ def _kernel_family(name: str) -> str:
     return "/".join(type(x).__name__ for x in (settings, *loops))
 
 
-def _shared_imports(names: list[str]) -> None:
-    """Import here, once, what several workers would each import on their own.
-
-    The learning laws' filters import scipy.signal on first use (about 0.6 s of CPU, most
-    of it scipy decorating its docstrings); the first learning controller pays it on its
-    first trial anyway, so importing it before the fork costs the longest worker nothing
-    and spares every other one.
-    """
-    from quadilc.experiments.registry import LEARNING
-
-    if any(n in LEARNING for n in names):
-        import scipy.signal  # noqa: F401
-
-
 def _worker(config: ExperimentConfig, hooks: _Hooks, tasks: Any, out: Any) -> None:
     """A forked worker: fly the controllers named on ``tasks`` until it yields None,
     reporting on ``out`` as :class:`_Flight` reads it."""
@@ -274,7 +260,6 @@ def _picklable(exc: BaseException) -> BaseException:
 def _start_forked(config: ExperimentConfig, hooks: _Hooks, workers: int,
                   meanwhile: Callable[[], object] | None) -> _Flight:
     names = list(config.controllers)
-    _shared_imports(names)
     ctx = multiprocessing.get_context("fork")
     tasks, out = ctx.SimpleQueue(), ctx.Queue()
     for name in _schedule(names):

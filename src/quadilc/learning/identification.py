@@ -278,7 +278,7 @@ def drift_trend(fits: tuple[tuple[float, float], ...], within: float = 0.0
     leaves (12.7 with three fits, 2.78 with six), so a trend counts from the third fit on
     and the test's false-alarm rate stays at 5 % whatever the window.
     """
-    from scipy.stats import t as student
+    from scipy.special import stdtrit  # Student's t quantile; scipy.stats costs 0.5 s
 
     if len(fits) < DRIFT_MIN:
         return None
@@ -292,6 +292,6 @@ def drift_trend(fits: tuple[tuple[float, float], ...], within: float = 0.0
     spread = float(np.sum((t - t.mean()) ** 2))
     rel = within / float(np.mean(m))
     se = math.sqrt(max(float(res @ res) / dof, rel * rel) / spread)
-    if abs(slope) <= float(student.ppf(0.975, dof)) * se:
+    if abs(slope) <= float(stdtrit(dof, 0.975)) * se:
         return None
     return DriftTrend(float(slope))
