@@ -136,3 +136,44 @@ def test_gauss_newton_stops_when_no_rehearsed_step_is_worth_it():
     assert found.cost < 0.5 * start[2]
     np.testing.assert_allclose(found.feedforward,
                                NormOptimalSolver.factor(model, 1e-6, 1e-6).step(e0))
+
+
+def _short(name):
+    raw = read_toml(f"configs/{name}.toml")
+    raw["grid"] = {**raw.get("grid", {}), "duration": 6.0}
+    return parse_config(raw, "short")
+
+
+def test_a_rehearsed_update_does_not_compute_the_step_it_replaces(monkeypatch):
+    """The rehearsal finds the step: the law's own step on the lifted model (and the flown
+    loop's linearization for it, half the update's cost) is never computed. Where the
+    rehearsal fails to stay finite, the law's step is what is taken."""
+    from quadilc.learning.laws import NormOptimalLaw
+
+    cfg = _short("mismatch-lighter")
+    law_update = NormOptimalLaw.update
+
+    def not_here(*args, **kwargs):
+        raise AssertionError("the law's own step was computed beside the rehearsal")
+
+    monkeypatch.setattr(NormOptimalLaw, "update", not_here)
+    ctl = cfg.controller("mpc-ilc")
+    first = run_trial(cfg.scenario, ctl, trial=0).rmse_3d()
+    assert ctl.memory.step is not None and ctl.memory.model is None
+    assert run_trial(cfg.scenario, ctl, trial=1).rmse_3d() < 0.2 * first  # it learned
+
+    calls = []
+
+    def counted(self, ff, record, step):
+        calls.append(step.trial)
+        return law_update(self, ff, record, step)
+
+    def diverged(*args, **kwargs):
+        return rehearsal.Rehearsed(np.zeros((1, 12)), np.zeros((1, 1)), False)
+
+    monkeypatch.setattr(NormOptimalLaw, "update", counted)
+    monkeypatch.setattr(rehearsal, "fly", diverged)
+    ctl = cfg.controller("mpc-ilc")
+    run_trial(cfg.scenario, ctl, trial=0)
+    assert calls == [0] and ctl.memory.model is not None
+    assert np.any(ctl.feedforward != 0.0)

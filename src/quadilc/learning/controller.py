@@ -454,17 +454,21 @@ class LearningController:
                     self._keep_best(rmse)
                 step = LearningStep(trial, self._gain_scale, self._previous, self.memory,
                                     self.linearize)
-                update = self.law.update(self._readout[:flown], record, step)
                 lim = self._feedforward_bound
-                proposed = np.clip(update.feedforward, -lim, lim)
-                memory = update.memory
+                rehearsed = None
                 if flown == self.steps:
                     fraction = 1.0
                     if expected is not None and expected.shape == record.error.shape:
                         self.repeatability = split(record.error, expected)
                         fraction = self.repeatability.step_fraction
-                    proposed, memory = self._rehearsed(record, proposed, memory, step,
-                                                       fraction)
+                    rehearsed = self._rehearsed(record, step, fraction)
+                if rehearsed is not None:
+                    proposed, memory = rehearsed
+                    activity = None
+                else:
+                    update = self.law.update(self._readout[:flown], record, step)
+                    proposed = np.clip(update.feedforward, -lim, lim)
+                    memory, activity = update.memory, update.constraint_activity
                 if self._split():
                     # the step the law wants at this trial's offset, shared between A and
                     # C by what the offsets seen so far tell apart (clock.split_step); the
@@ -487,8 +491,8 @@ class LearningController:
                     self.feedforward[:flown] = proposed
                 self.memory = memory
                 self._follow_drift(trial)
-                if update.constraint_activity is not None:
-                    self._constraint_activity = update.constraint_activity
+                if activity is not None:
+                    self._constraint_activity = activity
                 self._previous = record
         self._trial = trial + 1
         self.events.append(LearningEvent(trial, rmse, rolled_back, self._gain_scale))
@@ -561,11 +565,8 @@ class LearningController:
         mode = getattr(self.feedback.bundle, "output", 0)
         if not mode and self.identification is not None:
             model = self.feedback.model
-            # mass and drag together: a mass fitted alone absorbs the drag (+19 % on the
-            # lemniscate with the paper vehicle's rotor drag; learning/drag.py)
-            found = self._identify(record)
+            found = self._refresh_identified(record)
             if found is not None:
-                self.identified, self.identified_drag = found.vehicle, found.drag
                 paper = paper_plant(replace(found.vehicle.params(model),
                                             motor_time_constant=0.0))
                 plant = DragModelPlant(paper, found.drag) if np.any(found.drag) else paper
@@ -583,12 +584,15 @@ class LearningController:
         return linearize_closed_loop(self.feedback, record.states, record.controller_states,
                                      record.feedforward, plant=plant)
 
-    def _rehearsed(self, record: TrialRecord, proposed: np.ndarray, memory: LawMemory,
-                   step: LearningStep, fraction: float = 1.0) -> tuple[np.ndarray, LawMemory]:
-        """The law's step, redone on the trial rehearsed on the identified vehicle.
+    def _rehearsed(self, record: TrialRecord, step: LearningStep, fraction: float = 1.0
+                   ) -> tuple[np.ndarray, LawMemory] | None:
+        """The law's step, found on the trial rehearsed on the identified vehicle, with the
+        law's memory after it; None where the rehearsal does not apply (another law or one
+        without a trust region, an autopilot's setpoints, a Q-filter, no identification)
+        or failed to stay finite: the law's own step on the lifted model is then taken.
 
-        A norm-optimal law with a trust-region step proposes ``proposed`` (N, 3) from the
-        lifted model, which is linear about the flown trial. Its step is instead iterated
+        A norm-optimal law with a trust-region step proposes its step from the lifted model,
+        which is linear about the flown trial. Its step is instead iterated
         to the optimum on the rehearsed nonlinear loop (:mod:`quadilc.learning.rehearsal`:
         the feedback flown offline against the identified vehicle with the disturbance the
         trial showed): Gauss-Newton, each iteration the law's norm-optimal step on the
@@ -599,15 +603,25 @@ class LearningController:
         The step taken is at most ``fraction`` of the way, the share of the error that
         repeats (:attr:`~quadilc.learning.repeatability.Repeatability.step_fraction`, from
         how the last prediction missed this trial); the error predicted for the next trial
-        is kept to measure that share again.
-        Returns the law's own proposal unchanged where the rehearsal does not apply (another
-        law, an autopilot's setpoints, a rehearsal that failed to stay finite).
+        is kept to measure that share again. The law's own step is not computed, nor the
+        flown loop linearized for it, unless a start correction or a law keeping its model
+        needs that model: half of the update's cost on the paper's preset went to a
+        proposal the rehearsal replaced.
         """
         ident, law = self.identification, self.law
-        if (ident is None or ident.rehearsal == 0 or self._setpoints() or memory.step is None
-                or getattr(law, "qfilter", None) is not None
-                or not isinstance(law, NormOptimalLaw)):
-            return proposed, memory
+        if (ident is None or ident.rehearsal == 0 or self._setpoints()
+                or not isinstance(law, NormOptimalLaw) or law.qfilter is not None):
+            return None
+        state = law.step_state(record, step)
+        if state is None:
+            return None
+        kept_model = None
+        if self.start is not None or not law.relinearize:
+            # the model the law keeps, or the flown loop's, which corrects the next start
+            kept_model = step.memory.model if not law.relinearize else None
+            kept_model = self.linearize(record) if kept_model is None else kept_model
+        memory = LawMemory(kept_model, step.memory.estimate, state)
+        self._refresh_identified(record)
         model = self.feedback.model
         params = replace(self.identified.params(model) if self.identified is not None
                          else model, motor_time_constant=0.0)
@@ -624,7 +638,7 @@ class LearningController:
 
         base = rehearse(flown_ff)
         if base is None:
-            return proposed, memory
+            return None
         # what the replay misses (lag, inertia, the force's hold over a period), taken as
         # independent of the feedforward
         offset = record.error - base[0]
@@ -641,7 +655,7 @@ class LearningController:
             offset, lim, ident.rehearsal, ident.worthwhile)
         ff, cost, moved = found.feedforward, found.cost, found.moved
         err = found.attempt[0]
-        gain = step.gain_scale * (1.0 if step.previous is None else memory.step.gain)
+        gain = step.gain_scale * (1.0 if step.previous is None else state.gain)
         # what does not repeat is not worth learning: a step beyond the repeating share
         # makes the next trial worse in expectation (learning/repeatability.py)
         gain = min(gain, fraction)
@@ -654,10 +668,20 @@ class LearningController:
             ff = np.clip(flown_ff + gain * (ff - flown_ff), -lim, lim)
             got = rehearse(ff)
             if got is None:
-                return proposed, memory
+                return None
             err, cost = got[0], float(np.sum((got[0] + offset) ** 2))
         self._expected = err + offset
-        return ff, replace(memory, step=replace(memory.step, predicted=cost))
+        return ff, replace(memory, step=replace(state, predicted=cost))
+
+    def _refresh_identified(self, record: TrialRecord) -> DragEstimate | None:
+        """The vehicle identified from ``record``, kept as what the learning models now
+        (``identified``, ``identified_drag``); None, keeping the last, where it failed."""
+        # mass and drag together: a mass fitted alone absorbs the drag (+19 % on the
+        # lemniscate with the paper vehicle's rotor drag; learning/drag.py)
+        found = self._identify(record)
+        if found is not None:
+            self.identified, self.identified_drag = found.vehicle, found.drag
+        return found
 
     def _identify(self, record: TrialRecord) -> DragEstimate | None:
         """The vehicle (mass, inertias, drag) identified from ``record``, once per record:

@@ -459,14 +459,8 @@ class NormOptimalLaw:
             estimate = self.kalman.correct(estimate, record.error)
             target, gain = estimate.error, 1.0
         trusted = self.trust is not None and self.kalman is None
-        achieved = float(np.sum(record.error ** 2))
-        if trusted and step.previous is not None:
-            assert self.trust is not None
-            prev = step.memory.step
-            if prev is not None and prev.before > 0 and step.previous.steps == record.steps:
-                gain = self.trust.next_gain(prev, achieved)
-            else:
-                gain = self.trust.initial if prev is None else prev.gain
+        if trusted:
+            gain = self._trusted_gain(record, step)
         delta = step.gain_scale * gain * norm_optimal_step(
             model, target, self.regularization, self.smoothness)
         state = step.memory.step
@@ -475,12 +469,37 @@ class NormOptimalLaw:
             if estimate is not None:
                 estimate = replace(estimate, predicted_change=change)
             if trusted:
-                assert self.trust is not None
-                # the first update's full step is not where later ones start: ``initial``
-                ref = gain if step.previous is not None else self.trust.initial
-                state = StepState(ref, achieved, float(np.sum((record.error - change) ** 2)))
+                state = self._state(record, step, gain,
+                                    float(np.sum((record.error - change) ** 2)))
         return LawUpdate(_filtered(self.qfilter, ff + delta, record.control_period),
                          LawMemory(model, estimate, state))
+
+    def step_state(self, record: TrialRecord, step: LearningStep) -> StepState | None:
+        """The trust region's state after learning from ``record`` (None without a trust
+        region, or with the Kalman filter), for a caller that computes the step itself:
+        the controller's rehearsal iterates it on the nonlinear loop and sets
+        ``predicted`` from its own prediction; the step's size is the ``gain`` here.
+        Neither linearizes nor steps: ``predicted`` is left at ``before``."""
+        if self.trust is None or self.kalman is not None:
+            return None
+        achieved = float(np.sum(record.error ** 2))
+        return self._state(record, step, self._trusted_gain(record, step), achieved)
+
+    def _trusted_gain(self, record: TrialRecord, step: LearningStep) -> float:
+        assert self.trust is not None
+        if step.previous is None:
+            return 1.0
+        prev = step.memory.step
+        if prev is not None and prev.before > 0 and step.previous.steps == record.steps:
+            return self.trust.next_gain(prev, float(np.sum(record.error ** 2)))
+        return self.trust.initial if prev is None else prev.gain
+
+    def _state(self, record: TrialRecord, step: LearningStep, gain: float,
+               predicted: float) -> StepState:
+        assert self.trust is not None
+        # the first update's full step is not where later ones start: ``initial``
+        ref = gain if step.previous is not None else self.trust.initial
+        return StepState(ref, float(np.sum(record.error ** 2)), predicted)
 
     def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
                later: bool = False) -> maps.LiftedLaw:
