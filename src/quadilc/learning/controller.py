@@ -615,13 +615,13 @@ class LearningController:
         state = law.step_state(record, step)
         if state is None:
             return None
+        self._refresh_identified(record)
         kept_model = None
         if self.start is not None or not law.relinearize:
             # the model the law keeps, or the flown loop's, which corrects the next start
             kept_model = step.memory.model if not law.relinearize else None
             kept_model = self.linearize(record) if kept_model is None else kept_model
         memory = LawMemory(kept_model, step.memory.estimate, state)
-        self._refresh_identified(record)
         model = self.feedback.model
         params = replace(self.identified.params(model) if self.identified is not None
                          else model, motor_time_constant=0.0)
