@@ -21,10 +21,10 @@ def test_the_design_is_scipy_s_butterworth(order, cutoff):
 
 @pytest.mark.parametrize("order", [1, 2, 3])
 @pytest.mark.parametrize("cutoff_hz", [0.5, 3.0, 20.0])
-@pytest.mark.parametrize("shape", [(2000, 3), (400,), (25, 2)])
+@pytest.mark.parametrize("shape", [(2000, 3), (400,), (25, 2), (300, 2, 3)])
 def test_the_forward_backward_pass_is_scipy_s_filtfilt(order, cutoff_hz, shape):
-    """Random walks (a drift the odd extension must carry through the ends), vector and
-    several channels, down to a signal just longer than the padding."""
+    """Random walks (a drift the odd extension must carry through the ends), a vector,
+    channels and a block of them, down to a signal just longer than the padding."""
     dt = 0.01
     x = np.random.default_rng(order).standard_normal(shape).cumsum(axis=0)
     b, a = butter(order, cutoff_hz / (0.5 / dt))

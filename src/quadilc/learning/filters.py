@@ -29,7 +29,7 @@ class QFilter:
         positive_int("order", self.order)
 
     def apply(self, signal: np.ndarray, sample_period: float) -> np.ndarray:
-        """Filter ``signal`` (N,) or (N, channels) sampled every ``sample_period`` s."""
+        """Filter ``signal`` (N, ...) along its first axis, sampled every ``sample_period`` s."""
         nyquist = 0.5 / sample_period
         if self.cutoff >= nyquist:
             return signal.copy()
@@ -63,15 +63,13 @@ def _filtfilt(b: np.ndarray, a: np.ndarray, signal: np.ndarray) -> np.ndarray:
     its first sample). Written here because importing ``scipy.signal`` costs every
     learning process 0.6–0.9 s, more than a converged update (docs/architecture.md
     "Nothing heavy imported on the way"); a test holds it to scipy's to 1e-12."""
-    flat = signal.ndim == 1
     x = np.asarray(signal, dtype=float).reshape(signal.shape[0], -1)
     pad = 3 * len(a)
     ext = np.concatenate((2.0 * x[:1] - x[pad:0:-1], x, 2.0 * x[-1:] - x[-2:-pad - 2:-1]))
     zi = _steady_state(b, a)
     y = _lfilter(b, a, ext, zi[:, None] * ext[:1])
     y = _lfilter(b, a, y[::-1], zi[:, None] * y[-1:])[::-1]
-    out = y[pad:-pad]
-    return out.ravel() if flat else out
+    return y[pad:-pad].reshape(signal.shape)
 
 
 def _steady_state(b: np.ndarray, a: np.ndarray) -> np.ndarray:
