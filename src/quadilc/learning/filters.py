@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 
 from quadilc._validate import positive, positive_int
 
@@ -86,9 +87,8 @@ def _lfilter(b: np.ndarray, a: np.ndarray, x: np.ndarray, state: np.ndarray) -> 
     """IIR filter along axis 0 of ``x`` (N, channels) from transposed-direct-form
     ``state`` (order, channels): the difference equation Σ a_j y[n−j] = Σ b_j x[n−j] +
     state[n] is a banded lower-triangular system, solved by LAPACK's forward
-    substitution (the same recursion :func:`scipy.signal.lfilter` runs)."""
-    from scipy.linalg import lapack
-
+    substitution (the recursion :func:`scipy.signal.lfilter` runs, its sums taken in
+    another order)."""
     rhs = b[0] * x
     for j in range(1, len(b)):
         rhs[j:] += b[j] * x[:-j]
