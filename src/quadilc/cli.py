@@ -109,8 +109,9 @@ class _Progress:
             self.bar = None
 
 
-def _memories(resume: Path | None, cfg: ExperimentConfig) -> dict[str, Path]:
-    """The saved learning memories of a previous results directory, checked before flying."""
+def _memories(resume: Path | None, cfg: ExperimentConfig) -> dict[str, tuple[Path, int]]:
+    """The saved learning memories of a previous results directory, checked before flying,
+    with the trials each had learned from."""
     if resume is None:
         return {}
     from quadilc.experiments.registry import LEARNING
@@ -126,7 +127,7 @@ def _memories(resume: Path | None, cfg: ExperimentConfig) -> dict[str, Path]:
             learner = cfg.controller(name)
             assert isinstance(learner, LearningController)
             learner.load(path)  # learned on this flight? (refused before flying)
-            found[name] = path
+            found[name] = (path, learner.trials_done)
     if not found:
         raise ConfigError(f"--continue: {cfg.name} flies no learning controller")
     return found
@@ -152,11 +153,12 @@ def _fly(cfg: ExperimentConfig | Callable[[], ExperimentConfig], out: Path | Non
         bar = progress = _Progress(trials * len(cfg.controllers), "trial")
 
         def tick(name: str, t: TrialResult) -> None:
-            bar.step(name, _trial_line(name, t, trials))
+            # a continued learner numbers its trials on from the memory's: "trial 3/4"
+            bar.step(name, _trial_line(name, t, trials + memories.get(name, (None, 0))[1]))
 
         def setup(name: str, ctl: Any) -> None:
             if name in memories:
-                ctl.load(memories[name])
+                ctl.load(memories[name][0])
 
         def finish(name: str, ctl: Any) -> None:
             # runs where the controller flew (maybe a worker process): straight to staging

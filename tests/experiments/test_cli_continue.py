@@ -33,8 +33,13 @@ def test_a_later_run_continues_where_the_saved_memory_stopped(tmp_path, capsys):
     cfg.write_text(SCENARIO)
     assert main(["run", str(cfg), "--out", str(tmp_path / "a")]) == 0
     assert (tmp_path / "a" / "memory" / "mpc-ilc.npz").is_file()
+    capsys.readouterr()
     assert main(["run", str(cfg), "--out", str(tmp_path / "b"), "--continue",
                  str(tmp_path / "a")]) == 0
+    # the progress lines number a continued learner's trials on from its memory's
+    err = capsys.readouterr().err
+    assert "mpc-ilc trial 3/4:" in err and "mpc-ilc trial 4/4:" in err
+    assert "mpc trial 1/2:" in err and "trial 3/2" not in err
     # the same four trials flown at once
     four = SCENARIO.replace("trials = 2", "trials = 4")
     cfg4 = tmp_path / "s4.toml"
