@@ -482,8 +482,7 @@ class NormOptimalLaw:
         Neither linearizes nor steps: ``predicted`` is left at ``before``."""
         if self.trust is None or self.kalman is not None:
             return None
-        achieved = float(np.sum(record.error ** 2))
-        return self._state(record, step, self._trusted_gain(record, step), achieved)
+        return self._state(record, step, self._trusted_gain(record, step))
 
     def _trusted_gain(self, record: TrialRecord, step: LearningStep) -> float:
         assert self.trust is not None
@@ -495,11 +494,14 @@ class NormOptimalLaw:
         return self.trust.initial if prev is None else prev.gain
 
     def _state(self, record: TrialRecord, step: LearningStep, gain: float,
-               predicted: float) -> StepState:
+               predicted: float | None = None) -> StepState:
+        """The trust region's state after a step of ``gain``; ``predicted`` Σ‖e − PΔ‖²
+        (default: the trial's own Σ‖e‖², for a caller that predicts it elsewhere)."""
         assert self.trust is not None
         # the first update's full step is not where later ones start: ``initial``
         ref = gain if step.previous is not None else self.trust.initial
-        return StepState(ref, float(np.sum(record.error ** 2)), predicted)
+        achieved = float(np.sum(record.error ** 2))
+        return StepState(ref, achieved, achieved if predicted is None else predicted)
 
     def lifted(self, pos: np.ndarray, vel: np.ndarray, record: TrialRecord,
                later: bool = False) -> maps.LiftedLaw:

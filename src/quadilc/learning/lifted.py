@@ -1247,7 +1247,7 @@ def _still_valid(kept: list[_Kept], bundle, trajectory, layout, period,  # type:
             continue
         carried = layout[0]
         z0 = np.concatenate([states[0] - o_states[0], cstates[0, carried] - o_cstates[0, carried]])
-        z0[3:6] = _wrapped(z0[3:6])
+        z0[3:6] = wrapped_angles(z0[3:6])
         res, pred = _misprediction(old.model.a, old.model.b, z0, ff - o_ff,
                                    np.ascontiguousarray(states[:, :3] - o_states[:, :3]))
         if math.isfinite(res) and res <= REUSE_TOLERANCE ** 2 * min(pred, learned):
@@ -1256,7 +1256,9 @@ def _still_valid(kept: list[_Kept], bundle, trajectory, layout, period,  # type:
     return None
 
 
-def _wrapped(angle: np.ndarray) -> np.ndarray:
+def wrapped_angles(angle: np.ndarray) -> np.ndarray:
+    """Angles (rad, any shape) wrapped to [−π, π): a difference of two Euler angles across
+    the ±π cut is its small difference, not a turn."""
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 

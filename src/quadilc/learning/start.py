@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadilc._validate import positive_int
-from quadilc.learning.lifted import LTVModel, NormOptimalSolver
+from quadilc.learning.lifted import LTVModel, NormOptimalSolver, wrapped_angles
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ def start_deviation(state: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """``state − mean`` of two 12-states, the Euler angles' difference wrapped to [−π, π)
     (a yaw near ±π scatters across the cut, not by 2π)."""
     d = np.asarray(state, dtype=float) - mean
-    d[3:6] = (d[3:6] + np.pi) % (2.0 * np.pi) - np.pi
+    d[3:6] = wrapped_angles(d[3:6])
     return d
 
 
