@@ -177,3 +177,47 @@ def test_a_rehearsed_update_does_not_compute_the_step_it_replaces(monkeypatch):
     run_trial(cfg.scenario, ctl, trial=0)
     assert calls == [0] and ctl.memory.model is not None
     assert np.any(ctl.feedforward != 0.0)
+
+
+class _Delegating:
+    """A law of another type: the norm-optimal law's step and, optionally, its terms."""
+
+    name = "delegating"
+
+    def __init__(self, inner, hands_terms):
+        self.inner, self.hands_terms, self.updates = inner, hands_terms, 0
+
+    def update(self, ff, record, step):
+        self.updates += 1
+        return self.inner.update(ff, record, step)
+
+    def lifted(self, pos, vel, record, later=False):
+        return self.inner.lifted(pos, vel, record, later)
+
+    def rehearsal_terms(self, record, step):
+        return self.inner.rehearsal_terms(record, step) if self.hands_terms else None
+
+
+@pytest.mark.parametrize("inner,hands_terms,rehearsed", [
+    ("trust", True, True),
+    ("trust", False, False),  # the law says no
+    ("qfilter", True, False),  # its filtered step is not the optimum found elsewhere
+    ("kalman", True, False),  # it learns from an estimate, not the record
+])
+def test_whether_the_rehearsal_finds_the_step_is_the_laws_to_say(inner, hands_terms, rehearsed):
+    """The controller asks the law (``rehearsal_terms``), whatever its type: a law of another
+    class handing its terms is rehearsed and its own step never computed; a law returning
+    None takes its own step."""
+    from quadilc.learning.filters import QFilter
+    from quadilc.learning.laws import NormOptimalLaw, TrialKalman, TrustRegion
+
+    laws = {"trust": NormOptimalLaw(trust=TrustRegion()),
+            "qfilter": NormOptimalLaw(trust=TrustRegion(), qfilter=QFilter(5.0)),
+            "kalman": NormOptimalLaw(trust=TrustRegion(), kalman=TrialKalman())}
+    cfg = _short("mismatch-lighter")
+    ctl = cfg.controller("mpc-ilc")
+    ctl.law = law = _Delegating(laws[inner], hands_terms)
+    run_trial(cfg.scenario, ctl, trial=0)
+    assert law.updates == (0 if rehearsed else 1)
+    assert np.any(ctl.feedforward != 0.0)
+    assert (ctl.memory.step is not None) == (inner != "kalman")

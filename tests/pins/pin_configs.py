@@ -1,10 +1,13 @@
 """Pin the figures of every shipped scenario, so a redesign can prove it changed no result.
 
 ``python tests/pins/pin_configs.py`` flies every config in ``configs/`` (not sweeps) and
-writes ``tests/pins/pins.json``: per config, controller and trial (the first ``TRIALS``), a
-SHA-256 of the logged states and inputs and the RMSE per axis. ``tests/test_pins.py`` flies
-the same trials again and compares bit for bit. A deliberate behaviour change re-pins in its
-own commit.
+writes ``tests/pins/pins.json``: per machine kind (:func:`machine`), per config, controller
+and trial (the first ``TRIALS``), a SHA-256 of the logged states and inputs and the RMSE per
+axis. ``tests/test_pins.py`` flies the same trials again and compares bit for bit on a
+machine kind pinned. A deliberate behaviour change re-pins in its own commit, and the
+pins of every other machine kind are then dropped (they no longer hold, and only that
+machine can take them again); ``--add`` adds this machine kind's pins to the others, for a
+commit that changed no behaviour (the test on a pinned machine kind proves it).
 """
 
 from __future__ import annotations
@@ -67,13 +70,26 @@ def shipped() -> list[Path]:
                   if "base" not in p.read_text() and '"rotorpy"' not in p.read_text())
 
 
-def main() -> int:
-    pins: dict[str, object] = {"machine": machine()}
-    pins.update({p.stem: fly(p, TRIALS) for p in shipped()})
-    PINS.write_text(json.dumps(pins, indent=1) + "\n")
-    print(f"pinned {len(pins)} configs in {PINS}")
+def load() -> dict[str, dict[str, object]]:
+    """The pins: machine kind → config → controller → per-trial rows."""
+    return dict(json.loads(PINS.read_text())) if PINS.exists() else {}
+
+
+def main(argv: list[str]) -> int:
+    add = argv == ["--add"]
+    if argv and not add:
+        print("usage: python tests/pins/pin_configs.py [--add]", file=sys.stderr)
+        return 2
+    pins = load() if add else {}
+    here = machine()
+    pins[here] = {p.stem: fly(p, TRIALS) for p in shipped()}
+    tmp = PINS.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(pins, indent=1) + "\n")
+    tmp.replace(PINS)
+    print(f"pinned {len(pins[here])} configs for {here} in {PINS} "
+          f"({len(pins)} machine kinds)")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

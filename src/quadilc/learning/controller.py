@@ -47,7 +47,7 @@ from quadilc.learning.laws import (
     LawMemory,
     LearningLaw,
     LearningStep,
-    NormOptimalLaw,
+    RehearsableLaw,
     TrialRecord,
 )
 from quadilc.learning.lifted import LTVModel, NormOptimalSolver, linearize_closed_loop
@@ -587,9 +587,10 @@ class LearningController:
     def _rehearsed(self, record: TrialRecord, step: LearningStep, fraction: float = 1.0
                    ) -> tuple[np.ndarray, LawMemory] | None:
         """The law's step, found on the trial rehearsed on the identified vehicle, with the
-        law's memory after it; None where the rehearsal does not apply (another law or one
-        without a trust region, an autopilot's setpoints, a Q-filter, no identification)
-        or failed to stay finite: the law's own step on the lifted model is then taken.
+        law's memory after it; None where the rehearsal does not apply (a law that hands no
+        terms for its step, :class:`~quadilc.learning.laws.RehearsableLaw`; an autopilot's
+        setpoints; no identification) or failed to stay finite: the law's own step on the
+        lifted model is then taken.
 
         A norm-optimal law with a trust-region step proposes its step from the lifted model,
         which is linear about the flown trial. Its step is instead iterated
@@ -610,18 +611,18 @@ class LearningController:
         """
         ident, law = self.identification, self.law
         if (ident is None or ident.rehearsal == 0 or self._setpoints()
-                or not isinstance(law, NormOptimalLaw) or law.qfilter is not None):
+                or not isinstance(law, RehearsableLaw)):
             return None
-        state = law.step_state(record, step)
-        if state is None:
+        terms = law.rehearsal_terms(record, step)
+        if terms is None:
             return None
         self._refresh_identified(record)
         kept_model = None
-        if self.start is not None or not law.relinearize:
+        if self.start is not None or terms.keeps_model:
             # the model the law keeps, or the flown loop's, which corrects the next start
-            kept_model = step.memory.model if not law.relinearize else None
+            kept_model = step.memory.model if terms.keeps_model else None
             kept_model = self.linearize(record) if kept_model is None else kept_model
-        memory = LawMemory(kept_model, step.memory.estimate, state)
+        memory = LawMemory(kept_model, step.memory.estimate, terms.state)
         model = self.feedback.model
         params = replace(self.identified.params(model) if self.identified is not None
                          else model, motor_time_constant=0.0)
@@ -648,14 +649,14 @@ class LearningController:
         def factor(flight: rehearsal.Rehearsed, ff: np.ndarray) -> NormOptimalSolver:
             lifted = linearize_closed_loop(self.feedback, flight.states[:n],
                                            flight.controller_states, ff, plant=plant)
-            return NormOptimalSolver.factor(lifted, law.regularization, law.smoothness)
+            return NormOptimalSolver.factor(lifted, terms.regularization, terms.smoothness)
 
         found = rehearsal.gauss_newton(
             rehearse, factor, (flown_ff.copy(), base, float(np.sum(record.error ** 2))),
             offset, lim, ident.rehearsal, ident.worthwhile)
         ff, cost, moved = found.feedforward, found.cost, found.moved
         err = found.attempt[0]
-        gain = step.gain_scale * (1.0 if step.previous is None else state.gain)
+        gain = step.gain_scale * (1.0 if step.previous is None else terms.state.gain)
         # what does not repeat is not worth learning: a step beyond the repeating share
         # makes the next trial worse in expectation (learning/repeatability.py)
         gain = min(gain, fraction)
@@ -671,7 +672,7 @@ class LearningController:
                 return None
             err, cost = got[0], float(np.sum((got[0] + offset) ** 2))
         self._expected = err + offset
-        return ff, replace(memory, step=replace(state, predicted=cost))
+        return ff, replace(memory, step=replace(terms.state, predicted=cost))
 
     def _refresh_identified(self, record: TrialRecord) -> DragEstimate | None:
         """The vehicle identified from ``record``, kept as what the learning models now

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Literal, Protocol
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -252,6 +252,38 @@ class LearningLaw(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class RehearsalTerms:
+    """What a law hands a caller that finds its norm-optimal step on another model than the
+    flown loop's (the controller's rehearsal on the identified vehicle,
+    :mod:`quadilc.learning.rehearsal`), instead of computing the step itself.
+
+    Attributes:
+        state: the trust region's state after learning from the record; its ``gain`` is the
+            fraction of the step to take, its ``predicted`` left at ``before`` for the caller
+            to set from its own prediction.
+        regularization, smoothness: the weights of the norm-optimal step (as the law's).
+        keeps_model: whether the law keeps the lifted model of its first trial (the caller
+            then carries it in the memory it returns) rather than relinearizing every trial.
+    """
+
+    state: StepState
+    regularization: float
+    smoothness: float
+    keeps_model: bool
+
+
+@runtime_checkable
+class RehearsableLaw(Protocol):
+    """A law whose step a caller may compute on another model (:class:`RehearsalTerms`)."""
+
+    def rehearsal_terms(self, record: TrialRecord, step: LearningStep
+                        ) -> RehearsalTerms | None:
+        """The terms of this update's step, or None where the law's step is not a trusted
+        norm-optimal step a caller could find elsewhere."""
+        ...
+
+
 def _filtered(q: QFilter | None, signal: np.ndarray, dt: float) -> np.ndarray:
     return signal if q is None else q.apply(signal, dt)
 
@@ -474,15 +506,18 @@ class NormOptimalLaw:
         return LawUpdate(_filtered(self.qfilter, ff + delta, record.control_period),
                          LawMemory(model, estimate, state))
 
-    def step_state(self, record: TrialRecord, step: LearningStep) -> StepState | None:
-        """The trust region's state after learning from ``record`` (None without a trust
-        region, or with the Kalman filter), for a caller that computes the step itself:
-        the controller's rehearsal iterates it on the nonlinear loop and sets
-        ``predicted`` from its own prediction; the step's size is the ``gain`` here.
-        Neither linearizes nor steps: ``predicted`` is left at ``before``."""
-        if self.trust is None or self.kalman is not None:
+    def rehearsal_terms(self, record: TrialRecord, step: LearningStep
+                        ) -> RehearsalTerms | None:
+        """The terms of this update's step for a caller that computes it (the controller's
+        rehearsal iterates it on the nonlinear loop); None without a trust region, with the
+        Kalman filter (its step learns from an estimate, not the record) or with a Q-filter
+        (the filtered step is not the norm-optimal optimum a caller would find). Neither
+        linearizes nor steps."""
+        if self.trust is None or self.kalman is not None or self.qfilter is not None:
             return None
-        return self._state(record, step, self._trusted_gain(record, step))
+        state = self._state(record, step, self._trusted_gain(record, step))
+        return RehearsalTerms(state, self.regularization, self.smoothness,
+                              keeps_model=not self.relinearize)
 
     def _trusted_gain(self, record: TrialRecord, step: LearningStep) -> float:
         assert self.trust is not None
