@@ -64,6 +64,8 @@ def test_a_state_of_the_wrong_shape_or_type_is_refused(name, state):
     ctl.begin_trial()
     with pytest.raises(ValueError, match="^state: "):
         ctl.compute(0.0, state)
+    # a refused call does not use up its period: the caller retries it
+    assert np.all(np.isfinite(ctl.compute(0.0, hover_state())))
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

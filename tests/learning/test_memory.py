@@ -114,3 +114,17 @@ def test_a_start_corrected_learner_continues_exactly(tmp_path):
         resumed = run_trial(sc, later, j)
     assert np.any(later._correction)
     assert np.array_equal(resumed.states, last.states)
+
+
+def test_a_saved_memory_has_the_mode_the_umask_gives(tmp_path):
+    import os
+    import stat
+
+    ctl = learner()
+    run_trial(SC, ctl, 0)
+    old = os.umask(0o027)
+    try:
+        path = ctl.save(tmp_path / "m.npz")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o640

@@ -301,7 +301,7 @@ class FeedbackController:
     def compute_with_feedforward(self, t: float, state: np.ndarray,
                                  feedforward: np.ndarray | None) -> np.ndarray:
         """:meth:`compute` with a feedforward input (F,) (m/s² for the cascade)."""
-        k = self._clock.period(t)
+        # the arguments first: a call refused for its state does not use up its period
         meas = np.ascontiguousarray(measured_state(state))
         if feedforward is None:
             ff = self._zero_ff
@@ -310,6 +310,7 @@ class FeedbackController:
             if ff.shape != (self.feedforward_size,):
                 raise ValueError(f"feedforward: expected shape ({self.feedforward_size},), "
                                  f"got {ff.shape}")
+        k = self._clock.period(t)
         u = np.empty(4)
         flags = self._step(meas, ff)(self.bundle, k, meas, self._state, ff, u)
         self._diag.count(int(flags))

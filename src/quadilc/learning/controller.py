@@ -376,8 +376,8 @@ class LearningController:
         return est.shift
 
     def compute(self, t: float, state: np.ndarray) -> np.ndarray:
+        meas = measured_state(state)  # first: a call refused for it keeps its period
         k = self._clock.period(t)
-        meas = measured_state(state)
         self._states[k] = meas
         self._cstates[k] = self.feedback.state
         self._seen[k] = True

@@ -21,14 +21,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from quadilc._files import write_atomic_with
 from quadilc.learning.identification import VehicleEstimate
 from quadilc.learning.laws import LawMemory, StepState, TrialEstimate, TrialRecord
 from quadilc.learning.lifted import LTVModel
@@ -129,16 +128,9 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
         arrays["identified"] = np.array([ident.mass, *ident.inertia, ident.mass_std,
                                          ident.residual, ident.samples])
     dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            # uncompressed, as the logs: deflating the lifted model's float64 blocks halves
-            # the file for ~0.4 s of CPU per memory, on reproduce's critical path
-            np.savez(fh, **arrays)
-        os.replace(tmp, dest)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    # uncompressed, as the logs: deflating the lifted model's float64 blocks halves the file
+    # for ~0.4 s of CPU per memory, on reproduce's critical path
+    write_atomic_with(dest, lambda fh: np.savez(fh, **arrays))
     return dest
 
 
