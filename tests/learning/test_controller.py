@@ -112,3 +112,29 @@ def test_a_learning_length_other_than_the_feedback_s_is_refused(delta):
     fb = make_controller("mpc", REF, P, duration=3.0)
     with pytest.raises(ValueError, match="steps"):
         LearningController(fb, PaperTanhLaw(), fb.steps + delta)
+
+
+@pytest.mark.parametrize("gap", ["skipped period", "dropouts"])
+def test_a_trial_with_gaps_is_neither_learned_from_nor_rolled_back(gap):
+    """conventions.md: a trial with a skipped period in the middle is not learned from; it
+    says nothing about the memory either, so the memory and the step size stay as they
+    were (a rollback would throw the last step away and halve every later one)."""
+    from quadilc.sim.runner import initial_state
+
+    ctl = make_controller("mpc-ilc", REF, P, duration=3.0)
+    for j in range(2):
+        run_trial(SCENARIO, ctl, trial=j)
+    ff, events = ctl.feedforward.copy(), len(ctl.events)
+    x = initial_state(P, REF, "reference")
+    ctl.begin_trial()
+    for k in range(ctl.steps):
+        if gap == "skipped period" and k == 150:
+            continue
+        bad = gap == "dropouts" and 100 <= k < 145  # 15 % of the samples
+        ctl.compute(k * 0.01, np.full(12, np.nan) if bad else x)
+    ctl.end_trial()
+    event = ctl.events[events]
+    assert not event.rolled_back and event.gain_scale == 1.0
+    assert np.array_equal(ctl.feedforward, ff)
+    # and the next trial flies the memory it had, learning on from it
+    assert run_trial(SCENARIO, ctl, trial=3).rmse_3d() < 1.02 * ctl.events[events - 1].rmse

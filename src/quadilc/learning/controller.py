@@ -390,7 +390,7 @@ class LearningController:
     def end_trial(self) -> None:
         self._clock.end()
         self.feedback.end_trial()
-        record = self._record()
+        record, gap = self._record()
         self.offset_estimate = None
         # the trial's offset from the whole trial, before anything is learned from it
         seen = len(self._offsets)  # trials on the common clock before this one
@@ -403,7 +403,10 @@ class LearningController:
         rolled_back = False
         expected, self._expected = self._expected, None  # a prediction serves one trial
         if record is None:
-            rolled_back = self._roll_back()
+            # a trial with gaps in what was measured says nothing about the memory: it is
+            # neither learned from nor rolled back; one stopped before it could be learned
+            # from (a safety stop) is the memory's failure
+            rolled_back = False if gap else self._roll_back()
             rmse = float("inf")
             self._excused = False
         else:
@@ -853,20 +856,24 @@ class LearningController:
         self.memory = replace(self.memory, model=None)
         return True
 
-    def _record(self) -> TrialRecord | None:
+    def _record(self) -> tuple[TrialRecord | None, bool]:
         """The trial as the controller saw it: every period, or the first n of them when
-        the trial was stopped early and ``learn_partial`` is set; else None.
+        the trial was stopped early and ``learn_partial`` is set; else None. And whether
+        it is None for a gap in what was measured (a skipped period in the middle, more
+        than a tenth of the samples not finite) rather than for stopping early.
 
         Samples whose measurement was not finite (a sensor dropout) are interpolated from
         their neighbours; a trial missing more than a tenth of them is not learned from.
         """
         n = int(np.argmin(self._seen)) if not np.all(self._seen) else self.steps
-        if np.any(self._seen[n:]) or n < 10 or (n < self.steps and not self.safety.learn_partial):
-            return None
+        if np.any(self._seen[n:]):
+            return None, True
+        if n < 10 or (n < self.steps and not self.safety.learn_partial):
+            return None, False
         states = self._states[:n]
         bad = ~np.all(np.isfinite(states), axis=1)
         if bad.mean() > 0.1:
-            return None
+            return None, True
         if bad.any():
             good = np.flatnonzero(~bad)
             for j in range(12):
@@ -880,4 +887,4 @@ class LearningController:
         return TrialRecord(states=states.copy(), controller_states=self._cstates[:n].copy(),
                            feedforward=self._readout[:n].copy(), error=err, error_rate=rate,
                            control_period=self.control_period,
-                           commands=self._commands[:n].copy())
+                           commands=self._commands[:n].copy()), False
