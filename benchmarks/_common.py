@@ -100,8 +100,20 @@ def parser(description: str, repeats: int) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--repeats", type=int, default=repeats,
                    help=f"interleaved repeats per figure (default {repeats})")
-    p.add_argument("--json", metavar="PATH", default=None, help="also write the figures here")
+    p.add_argument("--json", metavar="PATH", default=None, type=json_path,
+                   help="also write the figures here (a new file)")
     return p
+
+
+def json_path(value: str) -> str:
+    """``--json``'s path, checked before any figure is measured: a new file in an existing
+    directory."""
+    dest = Path(value)
+    if dest.exists() or dest.is_symlink():
+        raise argparse.ArgumentTypeError(f"{dest} exists; not overwriting it")
+    if not dest.parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{dest.parent} is not a directory")
+    return value
 
 
 def positive_repeats(n: int) -> int:
@@ -115,9 +127,12 @@ def write_json(path: str | None, payload: dict[str, Any]) -> None:
     if path is None:
         return
     dest = Path(path)
-    if dest.exists():
-        raise SystemExit(f"--json: {dest} exists; not overwriting it")
-    dest.write_text(json.dumps(payload, indent=2, default=_plain), encoding="utf-8")
+    text = json.dumps(payload, indent=2, default=_plain)
+    try:
+        with open(dest, "x", encoding="utf-8") as fh:  # made since the check: still not ours
+            fh.write(text)
+    except OSError as exc:
+        raise SystemExit(f"--json: {dest}: {exc.strerror}") from None
     print(f"wrote {dest}")
 
 

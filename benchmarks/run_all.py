@@ -44,7 +44,16 @@ def main(argv: list[str] | None = None) -> int:
     out = None
     if args.json is not None:
         out = Path(args.json)
-        out.mkdir(parents=True, exist_ok=True)
+        # every figure's file checked before the first benchmark runs
+        if out.exists() and not out.is_dir():
+            p.error(f"--json: {out} is a file, expected a directory")
+        taken = [out / f"{name}.json" for name in BENCHMARKS if (out / f"{name}.json").exists()]
+        if taken:
+            p.error(f"--json: {taken[0]} exists; not overwriting it")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            p.error(f"--json: cannot make {out}: {exc.strerror}")
     code = 0
     for name in BENCHMARKS:
         extra = [] if out is None else ["--json", str(out / f"{name}.json")]

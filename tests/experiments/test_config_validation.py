@@ -105,3 +105,11 @@ def test_a_config_without_grid_flies_the_library_s_default_grid():
 def test_a_short_positive_duration_is_flown_as_given(duration):
     grid = parse_config(_with("grid", "duration", duration)).scenario.grid
     assert grid.duration == duration
+
+
+def test_a_directory_given_as_a_config_is_named_as_one(tmp_path):
+    from quadilc.experiments.config import load_config
+
+    (tmp_path / "dir.toml").mkdir()
+    with pytest.raises(ConfigError, match="dir.toml: is a directory, expected a TOML file"):
+        load_config(tmp_path / "dir.toml")

@@ -94,6 +94,7 @@ def test_unreachable_scheduler_fails_fast(tiny, tmp_path, capsys):
                  "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert time.perf_counter() - start < 20
     assert "cannot reach" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # nothing made for a sweep that could not run
 
 
 def test_killed_dask_sweep_resumes_to_the_uninterrupted_rows(tiny, tmp_path):

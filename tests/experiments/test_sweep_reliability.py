@@ -117,6 +117,11 @@ def test_tables_edited_by_a_user_are_not_overwritten(tmp_path):
         run_sweep(spec, out, executor="sequential")
     assert (out / "summary.csv").read_text() == "my annotated copy"
     assert not [p for p in os.listdir(out) if p.endswith(".tmp") or ".tmp." in p]
+    # with a task left to fly, the edited table is refused before it flies
+    (out / "tasks" / "00001.json").unlink()
+    with pytest.raises(SweepError, match="summary.csv: not as quadilc wrote it"):
+        run_sweep(spec, out, executor="sequential")
+    assert not (out / "tasks" / "00001.json").exists()
 
 
 def test_store_files_follow_the_umask(tmp_path):

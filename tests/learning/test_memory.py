@@ -128,3 +128,24 @@ def test_a_saved_memory_has_the_mode_the_umask_gives(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE(path.stat().st_mode) == 0o640
+
+
+@pytest.mark.parametrize("damage", ["truncated", "no feedforward", "wrong shape"])
+def test_a_damaged_memory_is_refused_in_one_line_and_loads_nothing(tmp_path, damage):
+    ctl = learner()
+    run_trial(SC, ctl, 0)
+    path = ctl.save(tmp_path / "m.npz")
+    if damage == "truncated":
+        path.write_bytes(path.read_bytes()[:1000])
+    else:
+        data = dict(np.load(path))
+        if damage == "no feedforward":
+            del data["feedforward"]
+        else:
+            data["feedforward"] = data["feedforward"][:-1]
+        np.savez(path, **data)
+    fresh = learner()
+    with pytest.raises(ValueError, match="^memory: ") as exc:
+        fresh.load(path)
+    assert "\n" not in str(exc.value)
+    assert np.all(fresh.feedforward == 0.0) and fresh.memory.model is None

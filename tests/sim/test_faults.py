@@ -73,7 +73,9 @@ def test_the_shipped_fault_scenario_is_flown_by_every_controller():
                                         "efficiency": 2.0}, "efficiency"),
                                       ({"type": "meteor"}, "type"),
                                       ({"type": "gust_burst", "start": 0, "end": 1,
-                                        "forse": [1, 0, 0]}, "forse")])
+                                        "forse": [1, 0, 0]}, "forse"),
+                                      ({"type": "gust_burst", "end": 1.0,
+                                        "force": [1, 0, 0]}, r"start: missing")])
 def test_bad_faults_name_the_key(spec, key):
     with pytest.raises(ValueError, match=key):
         make_fault(spec)

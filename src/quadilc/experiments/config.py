@@ -535,6 +535,8 @@ def read_toml(path: str | Path, what: str = "") -> dict[str, Any]:
     """A TOML document; a missing, binary or broken file is a one-line ConfigError."""
     p = Path(path)
     where = f"{what}: {p}" if what else str(p)
+    if p.is_dir():
+        raise ConfigError(f"{where}: is a directory, expected a TOML file")
     if not p.is_file():
         raise ConfigError(f"{where}: no such file")
     try:

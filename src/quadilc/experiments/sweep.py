@@ -340,15 +340,29 @@ class SweepStore:
         """Move the freshly written ``tmp`` to ``DIR/name``, never over a file quadilc did not
         write (or that changed since it did)."""
         path = self.dir / name
-        if (path.exists() or path.is_symlink()) and (
-                path.is_symlink() or not path.is_file()
-                or FileRecord.of(path) != self.files.get(name)):
+        try:
+            self._check(name)
+        except SweepError:
             tmp.unlink(missing_ok=True)
-            raise SweepError(f"{path}: not as quadilc wrote it; refusing to overwrite it "
-                             "(move it away and run again)")
+            raise
         self.files[name] = FileRecord.of(tmp)
         os.replace(tmp, path)
         return path
+
+    def _check(self, name: str) -> None:
+        """SweepError unless ``DIR/name`` is absent or as quadilc last wrote it."""
+        path = self.dir / name
+        if (path.exists() or path.is_symlink()) and (
+                path.is_symlink() or not path.is_file()
+                or FileRecord.of(path) != self.files.get(name)):
+            raise SweepError(f"{path}: not as quadilc wrote it; refusing to overwrite it "
+                             "(move it away and run again)")
+
+    def check_outputs(self) -> None:
+        """The tables and every file written before, checked before a task is flown: a
+        table the user edited is refused now, not after the tasks."""
+        for name in sorted({"results.csv", "summary.csv", *self.files}):
+            self._check(name)
 
     def _write(self, name: str, text: str) -> Path:
         tmp = self.dir / f".{name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
@@ -675,7 +689,14 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
     """
     connect_timeout = _positive_seconds("--connect-timeout", connect_timeout)
     worker_timeout = _positive_seconds("--worker-timeout", worker_timeout)
+    if executor == "dask" and scheduler is not None:
+        # before the store: nothing is made on disk for a sweep that cannot run
+        try:
+            _probe(scheduler, connect_timeout)
+        except ImportError:
+            raise SweepError("sweep: needs Dask; pip install 'quadilc[sweep]'") from None
     store = SweepStore(out, spec)
+    store.check_outputs()
     pending = [t for t in spec.tasks if t.task_id not in store.done()]
     try:
         if pending and executor == "sequential":

@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import zipfile
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -145,8 +146,10 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
     try:
         data = dict(np.load(src, allow_pickle=False))
         prov = json.loads(str(data["provenance"]))
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"memory: {src} is not a quadilc learning memory ({exc})") from None
+    if not isinstance(prov, dict):
+        raise ValueError(f"memory: {src} is not a quadilc learning memory (no provenance)")
     if prov.get("format") != FORMAT:
         raise ValueError(f"memory: {src} has format {prov.get('format')!r}, expected {FORMAT}")
     here = provenance(ctl)
@@ -155,6 +158,13 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
         if prov.get(key) != here[key]:
             raise ValueError(f"memory: {src} was learned with {key} = {prov.get(key)!r}; this "
                              f"controller has {here[key]!r}")
+    # checked whole before anything is loaded: a damaged file leaves the controller as it was
+    missing = [key for key in ("feedforward", "scalars") if key not in data]
+    if missing:
+        raise ValueError(f"memory: {src} is damaged: no {missing[0]}")
+    if np.shape(data["feedforward"]) != ctl.feedforward.shape:
+        raise ValueError(f"memory: {src} is damaged: feedforward has shape "
+                         f"{np.shape(data['feedforward'])}, expected {ctl.feedforward.shape}")
     ctl.feedforward = np.array(data["feedforward"], dtype=float)
     if "feedback_model" in data:
         mass, ix, iy = (float(v) for v in data["feedback_model"])

@@ -17,7 +17,7 @@ trial's result lists what happened in ``TrialResult.events``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from typing import Literal
 
 import numpy as np
@@ -148,6 +148,10 @@ def make_fault(spec: dict, path: str = "faults") -> Fault:  # type: ignore[type-
         if key not in allowed:
             raise ValueError(f"{path}.{key}: unknown key; expected one of "
                              f"{', '.join(sorted(allowed))}")
+    for f in fields(cls):
+        if (f.name not in params and f.default is MISSING
+                and f.default_factory is MISSING):
+            raise ValueError(f"{path}.{f.name}: missing (a {kind} fault needs it)")
     try:
         fault: Fault = cls(**params)
     except TypeError as exc:
