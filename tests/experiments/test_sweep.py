@@ -209,3 +209,21 @@ def test_the_shipped_mismatch_sweep_varies_mass_inertia_lag_and_drag():
     spec = load_sweep(CONFIGS / "sweep-mismatch.toml")
     for factor in ("mass_mismatch", "inertia_mismatch", "motor_lag", "drag_scale"):
         assert len({getattr(t, factor) for t in spec.tasks}) >= 2, factor
+
+
+@pytest.mark.parametrize("patch,message", [
+    (("seed = [0, 1]", "seed = [-1]"), "factors.seed: values must be >= 0"),
+    (("trials = [2]", "trials = [0]"), "factors.trials: values must be >= 1"),
+    (("[overrides.grid]", "[overrides.experiment]\ntrials = 7\n[overrides.grid]"),
+     "overrides.experiment.trials: set by the sweep's factors"),
+    (("[overrides.grid]", "[overrides.experiment]\nfoo = 1\n[overrides.grid]"),
+     "experiment.foo: unknown key"),
+])
+def test_a_sweep_names_the_field_it_refuses(tiny, patch, message):
+    """The base's [experiment] is the base's but for what the factors set: a key it cannot
+    hold is refused, a factor's key set by an override too (it would be silently replaced)."""
+    from quadilc.experiments.config import ConfigError
+
+    tiny.write_text(TINY.replace(*patch))
+    with pytest.raises((SweepError, ConfigError), match=message):
+        load_sweep(tiny)

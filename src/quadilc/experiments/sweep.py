@@ -148,6 +148,12 @@ def load_sweep(path: str | Path) -> SweepSpec:
     overrides = raw.get("overrides", {})
     if not isinstance(overrides, dict):
         raise SweepError("overrides: expected a table")
+    exp = overrides.get("experiment", {})
+    for key in ("trials", "controllers", "seed") if isinstance(exp, dict) else ():
+        if key in exp:
+            factor = "controller" if key == "controllers" else key
+            raise SweepError(f"overrides.experiment.{key}: set by the sweep's factors; "
+                             f"give factors.{factor} instead")
     base = _merge(base, overrides)
     factors = raw.get("factors", {})
     if not isinstance(factors, dict):
@@ -177,8 +183,10 @@ def load_sweep(path: str | Path) -> SweepSpec:
     for key in ("mass_mismatch", "inertia_mismatch"):
         if any(v <= 0 for v in levels[key]):
             raise SweepError(f"factors.{key}: values must be > 0")
-    if any(v < 1 for v in levels["trials"]) or any(v < 0 for v in levels["seed"]):
-        raise SweepError("factors.trials: values must be >= 1; factors.seed: >= 0")
+    if any(v < 1 for v in levels["trials"]):
+        raise SweepError("factors.trials: values must be >= 1")
+    if any(v < 0 for v in levels["seed"]):
+        raise SweepError("factors.seed: values must be >= 0")
     combos = list(itertools.product(*(levels[f] for f in FACTORS)))
     mode = raw.get("mode", "grid")
     if mode == "random":
@@ -241,8 +249,11 @@ def task_config(base: dict[str, Any], task: Task) -> Any:
     if vehicle.get("plant", "paper") != "paper" or task.drag_scale != 1.0:
         vehicle["drag_scale"] = task.drag_scale
     raw["vehicle"] = vehicle
-    raw["experiment"] = {"trials": task.trials, "controllers": [task.controller],
-                         "seed": task.seed}
+    # the factors replace these three; anything else the base's [experiment] holds is still
+    # validated as the base's (a table that is not one is refused by parse_config)
+    experiment = raw.get("experiment", {})
+    raw["experiment"] = ({**experiment, "trials": task.trials, "controllers": [task.controller],
+                          "seed": task.seed} if isinstance(experiment, dict) else experiment)
     return parse_config(raw, f"task-{task.task_id}")
 
 
