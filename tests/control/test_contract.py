@@ -120,3 +120,12 @@ def test_a_time_so_large_its_period_overflows_is_refused_in_one_line():
     ctl.begin_trial()
     with pytest.raises(ValueError, match="beyond the trial"):
         ctl.compute(1.797693134862316e306, np.zeros(12))
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_help_on_what_a_user_holds_gives_units_and_shapes(name):
+    ctl = _BUILT[name]
+    doc = type(ctl).compute.__doc__ or ""
+    assert "(12,)" in doc and "(4,)" in doc and "rad/s" in doc and "N·m" in doc
+    for method in ("begin_trial", "end_trial"):
+        assert getattr(type(ctl), method).__doc__, method

@@ -75,6 +75,28 @@ class ControlDiagnostics:
         self.slack_steps += int(np.count_nonzero(f & FLAG_SLACK))
 
 
+#: What ``compute(t, state)`` takes and returns, for every controller (docs/conventions.md).
+COMPUTE_DOC = """The input to hold over the next control period.
+
+Args:
+    t: s since this trial began (``begin_trial``); read as period ``round(t / T)``, which
+        must be later than the last call's; at or beyond the trial's duration, before
+        ``-T/2`` or not finite is refused.
+    state: (12,) ``[x, y, z (m, world, z up), φ, θ, ψ (rad, Z-Y-X Euler), ẋ, ẏ, ż (m/s,
+        world), φ̇, θ̇, ψ̇ (rad/s, Euler-angle rates, not body rates)]``; a non-finite
+        entry is a sensor dropout (the last finite measurement is held).
+
+Returns:
+    (4,): ``[u1 thrust (N, body +z), u2 = F4 − F2 (N), u3 = F3 − F1 (N), u4 yaw moment
+    (N·m)]``; with ``output = "rates"`` ``[thrust (N), p, q, r (rad/s, body)]``, with
+    ``"attitude"`` ``[thrust (N), φ, θ, ψ (rad)]``.
+
+Raises:
+    ValueError / RuntimeError: one line naming what is wrong (shape, time, call order);
+    a refused call does not use up its period.
+"""
+
+
 @runtime_checkable
 class Controller(Protocol):
     """What the simulator, and any user's own loop, needs from a controller."""
@@ -86,7 +108,6 @@ class Controller(Protocol):
         """Clear per-trial state (estimates, integrators, warm starts); keep learned memory."""
 
     def compute(self, t: float, state: np.ndarray) -> np.ndarray:
-        """The input (4,) to hold over the next period, from the time (s) and state (12,)."""
         ...
 
     def end_trial(self) -> None:
@@ -96,6 +117,9 @@ class Controller(Protocol):
     def diagnostics(self) -> ControlDiagnostics:
         """Counts for the trial in progress (or just ended)."""
         ...
+
+
+Controller.compute.__doc__ = COMPUTE_DOC
 
 
 class KernelSpec(NamedTuple):

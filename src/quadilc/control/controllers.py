@@ -19,6 +19,7 @@ from quadilc._dispatch import entry_point
 from quadilc._validate import positive
 from quadilc.control.bandwidth import bandwidth_scale, brake_gains, scaled_law
 from quadilc.control.base import (
+    COMPUTE_DOC,
     CompiledFlight,
     ControlDiagnostics,
     KernelSpec,
@@ -291,6 +292,8 @@ class FeedbackController:
 
     # ---- the Controller contract
     def begin_trial(self) -> None:
+        """Start a trial: the controller state (estimates, integrators, the QPs' warm
+        starts) and the diagnostics cleared, the trial clock at 0."""
         self._state = self.new_state()
         self._diag = ControlDiagnostics()
         self._clock.begin()
@@ -334,10 +337,14 @@ class FeedbackController:
         return self._entry
 
     def end_trial(self) -> None:
+        """Close the trial (once per trial; ``compute`` is refused until the next
+        ``begin_trial``)."""
         self._clock.end()
 
     @property
     def diagnostics(self) -> ControlDiagnostics:
+        """Counts of the trial in progress or just ended (QP failures, saturations,
+        non-finite measurements)."""
         return self._diag
 
     @property
@@ -352,6 +359,9 @@ class FeedbackController:
 
     def absorb(self, flight: CompiledFlight) -> None:
         self._diag.count_all(flight.flags)  # a Python loop over 2,000 flags took ~3 ms
+
+
+FeedbackController.compute.__doc__ = COMPUTE_DOC
 
 
 def command_limits(model: QuadrotorParams, s: CascadeSettings

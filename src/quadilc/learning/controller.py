@@ -19,6 +19,7 @@ import numpy as np
 
 from quadilc._validate import positive, positive_int
 from quadilc.control.base import (
+    COMPUTE_DOC,
     CompiledFlight,
     ControlDiagnostics,
     KernelSpec,
@@ -226,6 +227,8 @@ class LearningController:
 
     # ---- the Controller contract
     def begin_trial(self) -> None:
+        """Start a trial: the feedback's state cleared, the learned feedforward (and any
+        start or clock correction) read for this trial; the memory is kept."""
         self.feedback.begin_trial()
         self._clock.begin()
         self._allocate()
@@ -388,6 +391,9 @@ class LearningController:
         return u
 
     def end_trial(self) -> None:
+        """Close the trial and learn from it: the vehicle identified, the next trial's
+        feedforward updated (or the memory rolled back by the safety monitor); a trial
+        with gaps, or too short, is not learned from. ``events[-1]`` says what was done."""
         self._clock.end()
         self.feedback.end_trial()
         record, gap = self._record()
@@ -509,6 +515,8 @@ class LearningController:
 
     @property
     def diagnostics(self) -> ControlDiagnostics:
+        """The feedback's counts of the trial, with the learning's (rollback, gain, constraint
+        activity) after ``end_trial``."""
         return self._diag if self._diag.steps else self.feedback.diagnostics
 
     @property
@@ -888,3 +896,6 @@ class LearningController:
                            feedforward=self._readout[:n].copy(), error=err, error_rate=rate,
                            control_period=self.control_period,
                            commands=self._commands[:n].copy()), False
+
+
+LearningController.compute.__doc__ = COMPUTE_DOC
