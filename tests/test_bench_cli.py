@@ -38,3 +38,24 @@ def test_the_first_run_of_a_benchmark_says_it_is_compiling(tmp_path, monkeypatch
     assert run_all.run("sim", []) == 0  # warm now: silent
     assert capsys.readouterr().err == ""
     monkeypatch.delitem(sys.modules, "run_all")
+
+
+def test_a_json_path_that_cannot_be_written_is_refused_before_any_figure(tmp_path, capsys):
+    """Checked at parse time: the benchmark never starts (it would take minutes), and the
+    user's file is untouched."""
+    import pytest
+
+    mine = tmp_path / "mine.json"
+    mine.write_text('{"mine": 1}')
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for argv, message in ((["bench", "sim", "--json", str(mine)], "exists; not overwriting"),
+                          (["bench", "sim", "--json", str(tmp_path / "no" / "x.json")],
+                           "is not a directory"),
+                          (["bench", "all", "--json", str(afile)], "is a file")):
+        with pytest.raises(SystemExit) as exc:
+            cli.main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert message in err and "--json" in err, err
+    assert mine.read_text() == '{"mine": 1}'

@@ -535,7 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
              "controllers) and write the tables, logs and figures.")
     p.add_argument("--iterations", type=int, default=None, metavar="N",
                    help="trials per controller (default: the config's, 5)")
-    p.add_argument("--out", default="results", metavar="DIR",
+    p.add_argument("--out", type=_directory_path, default="results", metavar="DIR",
                    help=out_help + " (default: results)")
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help=argparse.SUPPRESS)
     p.add_argument("--literal", action="store_true",
@@ -549,7 +549,7 @@ def build_parser() -> argparse.ArgumentParser:
              "Fly every controller of a scenario file (TOML) for its trials and print the "
              "RMSE tables; with --out, also write the results directory.")
     p.add_argument("config", metavar="SCENARIO.toml", help="scenario file (see configs/)")
-    p.add_argument("--out", default=None, metavar="DIR",
+    p.add_argument("--out", type=_directory_path, default=None, metavar="DIR",
                    help=out_help + " (default: print only)")
     p.add_argument("--review", action="store_true", help=review_help)
     p.add_argument("--continue", dest="resume", default=None, metavar="DIR",
@@ -601,7 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
              "Fly every task of a sweep file (controllers x seeds x disturbances x ...), each "
              "stored as it finishes: rerun the same command to resume a stopped sweep.")
     p.add_argument("sweep", metavar="SWEEP.toml", help="sweep file (see configs/sweep-smoke)")
-    p.add_argument("--out", required=True, metavar="DIR",
+    p.add_argument("--out", type=_directory_path, required=True, metavar="DIR",
                    help="sweep store (resumed if it holds this sweep)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="a running Dask scheduler (default: a local cluster of 2 workers)")
@@ -615,6 +615,13 @@ def build_parser() -> argparse.ArgumentParser:
     _sub(sub, "bench", "benchmarks: sim | mpc | step | learning | batch | all",
          "quadilc bench sim --json bench.json")
     return parser
+
+
+def _directory_path(value: str) -> str:
+    """``--out``: a path, not an empty string (which would mean no output at all)."""
+    if not value.strip():
+        raise argparse.ArgumentTypeError("expected a directory path, got an empty string")
+    return value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -631,6 +638,11 @@ def main(argv: list[str] | None = None) -> int:
             for key in _WARMING:
                 mark_warm(key)
         return code
+    except BrokenPipeError:
+        # the reader closed early (``quadilc run ... | head``): nothing to report; what is
+        # flushed at exit goes nowhere, and the exit status is a pipe's (128 + SIGPIPE)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except (ConfigError, ValueError, OSError) as exc:
         print(f"quadilc: error: {exc}", file=sys.stderr)
         return 2

@@ -113,3 +113,10 @@ def test_a_directory_given_as_a_config_is_named_as_one(tmp_path):
     (tmp_path / "dir.toml").mkdir()
     with pytest.raises(ConfigError, match="dir.toml: is a directory, expected a TOML file"):
         load_config(tmp_path / "dir.toml")
+
+
+@pytest.mark.parametrize("key,value", [("name", 5), ("name", ["a"]), ("description", 7)])
+def test_a_name_or_description_that_is_not_a_string_is_refused(key, value):
+    doc = copy.deepcopy(RAW)
+    doc[key] = value
+    assert _refusal(doc).startswith(f"{key}: expected a string")

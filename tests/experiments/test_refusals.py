@@ -220,3 +220,26 @@ def test_reproduce_iterations_are_held_to_the_limits(tmp_path, capsys):
                                    str(tmp_path / "o")])
     assert "--iterations" in err and "limits.max_trials" in err, err
     assert not (tmp_path / "o").exists()
+
+
+def test_an_empty_out_is_refused_not_read_as_no_output(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", str(CONFIGS / "circle.toml"), "--out", ""])
+    assert exc.value.code == 2
+    assert "--out: expected a directory path" in capsys.readouterr().err
+
+
+def test_a_reader_that_closes_early_ends_the_run_quietly(tmp_path):
+    """``quadilc run ... | head``: no error line, the pipe's own exit status."""
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(PAPER.replace("trials = 5", "trials = 1")
+                   .replace('controllers = ["pid", "mpc", "mpc-ilc", "mpc-ilc-paper", "smc-ilc", '
+                            '"robust-ilc"]', 'controllers = ["pid"]'))
+    run = subprocess.run(["bash", "-o", "pipefail", "-c",
+                          f"{sys.executable} -m quadilc run {cfg} | head -c 0"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 141, run.stderr
+    assert "error" not in run.stderr, run.stderr

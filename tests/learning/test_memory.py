@@ -42,7 +42,7 @@ def test_a_saved_memory_continues_learning_exactly(tmp_path, name):
 @pytest.mark.parametrize("other,field", [
     (lambda: learner(ref=Circle()), "reference"),
     (lambda: learner("smc-ilc"), "controller"),
-    (lambda: learner(model=P.scaled(mass=1.1)), "model"),
+    (lambda: learner(model=P.scaled(mass=1.1)), r"model\.mass"),  # the field, not the repr
     (lambda: make_controller("mpc-ilc", SC.reference, P, duration=3.0), "steps"),
 ])
 def test_loading_into_another_flight_is_refused_in_one_line(tmp_path, other, field):

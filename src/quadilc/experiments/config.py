@@ -353,6 +353,9 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
         raise ConfigError(f"config: expected a table, got {type(raw).__name__}")
     _check_keys(raw, "")
     _check_tree(raw, "config")
+    for key in ("name", "description"):
+        if key in raw and not isinstance(raw[key], str):
+            raise ConfigError(f"{key}: expected a string, got {type(raw[key]).__name__}")
     limits = limits_from(_table(raw, "limits"))
     exp_t = _table(raw, "experiment")
     _check_keys(exp_t, "experiment")

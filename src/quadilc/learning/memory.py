@@ -56,6 +56,37 @@ def provenance(ctl: LearningController) -> dict[str, Any]:
             "model": repr(nominal), "fingerprint": h.hexdigest()}
 
 
+def _fields(text: str) -> dict[str, str] | None:
+    """``Name(a=1, b=(2, 3))`` as {"a": "1", "b": "(2, 3)"}; None for anything else."""
+    head, _, body = text.partition("(")
+    if not head.isidentifier() or not body.endswith(")"):
+        return None
+    out, depth, start = {}, 0, 0
+    body = body[:-1]
+    for i, ch in enumerate(body + ","):
+        depth += ch in "([{"
+        depth -= ch in ")]}"
+        if ch == "," and depth == 0:
+            name, eq, value = body[start:i].strip().partition("=")
+            if not eq:
+                return None
+            out[name] = value
+            start = i + 1
+    return out
+
+
+def _first_difference(key: str, theirs: object, ours: object) -> tuple[str, str, str]:
+    """The first field of a dataclass repr (``model``, ``law``) that differs, so a refusal
+    names ``model.max_rotor_thrust`` rather than two whole reprs."""
+    if isinstance(theirs, str) and isinstance(ours, str):
+        a, b = _fields(theirs), _fields(ours)
+        if a is not None and b is not None and theirs.partition("(")[0] == ours.partition("(")[0]:
+            for name in [*a, *(n for n in b if n not in a)]:
+                if a.get(name) != b.get(name):
+                    return f"{key}.{name}", str(a.get(name)), str(b.get(name))
+    return key, repr(theirs), repr(ours)
+
+
 def _is_memory(path: Path) -> bool:
     try:
         with np.load(path, allow_pickle=False) as data:
@@ -156,8 +187,9 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
     for key in ("controller", "law", "reference", "control_period", "steps", "model",
                 "fingerprint"):
         if prov.get(key) != here[key]:
-            raise ValueError(f"memory: {src} was learned with {key} = {prov.get(key)!r}; this "
-                             f"controller has {here[key]!r}")
+            field, theirs, ours = _first_difference(key, prov.get(key), here[key])
+            raise ValueError(f"memory: {src} was learned with {field} = {theirs}; this "
+                             f"controller has {ours}")
     # checked whole before anything is loaded: a damaged file leaves the controller as it was
     missing = [key for key in ("feedforward", "scalars") if key not in data]
     if missing:
