@@ -98,7 +98,7 @@ def machine() -> str:
 
 def parser(description: str, repeats: int) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=description)
-    p.add_argument("--repeats", type=int, default=repeats,
+    p.add_argument("--repeats", type=_positive_count, default=repeats,
                    help=f"interleaved repeats per figure (default {repeats})")
     p.add_argument("--json", metavar="PATH", default=None, type=json_path,
                    help="also write the figures here (a new file)")
@@ -116,9 +116,14 @@ def json_path(value: str) -> str:
     return value
 
 
-def positive_repeats(n: int) -> int:
+def _positive_count(value: str) -> int:
+    """``--repeats``' value, refused by the parser (one line, exit 2) unless an integer >= 1."""
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
     if n < 1:
-        raise SystemExit(f"--repeats: expected a positive integer, got {n}")
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {n}")
     return n
 
 

@@ -23,7 +23,7 @@ import sys
 import time
 
 import numpy as np
-from _common import Timing, machine, paper_disturbance, parser, positive_repeats, write_json
+from _common import Timing, machine, paper_disturbance, parser, write_json
 
 from quadilc.disturbances import DrydenGust, Sum
 from quadilc.experiments.registry import ControllerFactory, make_controller
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pool", choices=("threads", "processes"), default="threads",
                    help="what the workers are (default threads)")
     args = p.parse_args(argv)
-    repeats = positive_repeats(args.repeats)
+    repeats = args.repeats
     if args.rollouts < 4 or args.workers < 2:
         raise SystemExit("--rollouts: at least 4; --workers: at least 2")
     print(f"({machine()})")

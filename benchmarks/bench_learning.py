@@ -40,7 +40,6 @@ from _common import (
     machine,
     paper_disturbance,
     parser,
-    positive_repeats,
     ratio,
     write_json,
 )
@@ -206,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trials", type=int, default=12,
                    help="trials mpc-ilc flies at most for the as-flown figures (default 12)")
     args = p.parse_args(argv)
-    repeats = positive_repeats(args.repeats)
+    repeats = args.repeats
     if any(n < 10 for n in args.lengths):
         raise SystemExit("--lengths: each must be at least 10 samples")
     print(f"({machine()})")

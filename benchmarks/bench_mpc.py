@@ -35,7 +35,6 @@ from _common import (
     machine,
     paper_disturbance,
     parser,
-    positive_repeats,
     ratio,
     write_json,
 )
@@ -131,7 +130,7 @@ def quiet_stdout() -> Iterator[None]:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser(__doc__.splitlines()[0], 7).parse_args(argv)
-    repeats = positive_repeats(args.repeats)
+    repeats = args.repeats
     print(f"({machine()})")
     natural = record_qps(None)[3]
     for bound in (6.0, 4.0, 3.0, 2.5, 2.0, 1.5, 1.2, 1.0, 0.8):

@@ -39,7 +39,6 @@ from _common import (
     machine,
     paper_disturbance,
     parser,
-    positive_repeats,
     ratio,
     write_json,
 )
@@ -205,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     p = parser(__doc__.splitlines()[0], 5)
     p.add_argument("--no-reproduce", action="store_true", help="skip quadilc reproduce")
     args = p.parse_args(argv)
-    repeats = positive_repeats(args.repeats)
+    repeats = args.repeats
     print(f"({machine()})")
     out = {"simulator": simulator(repeats), "closed_loop": closed_loop(repeats)}
     if not args.no_reproduce:

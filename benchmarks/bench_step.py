@@ -28,7 +28,6 @@ from _common import (
     machine,
     paper_disturbance,
     parser,
-    positive_repeats,
     ratio,
     write_json,
 )
@@ -57,7 +56,7 @@ def replay(bundle, states, cstates, ffs, cs, u, ticks):  # type: ignore[no-untyp
 
 def main(argv: list[str] | None = None) -> int:
     args = parser(__doc__.splitlines()[0], 5).parse_args(argv)
-    repeats = positive_repeats(args.repeats)
+    repeats = args.repeats
     print(f"({machine()})")
     params, ref, grid = QuadrotorParams.paper(), Lemniscate(), TimeGrid(20.0, 0.01, 10)
     learner = make_controller("mpc-ilc", ref, params, grid.control_period, grid.duration)

@@ -41,6 +41,16 @@ def positive_int(name: str, value: int) -> int:
     return int(value)
 
 
+def whole_periods(duration: float, control_period: float) -> int:
+    """The number of control periods in ``duration`` (s), or a one-line ValueError naming
+    ``duration`` when it is not a whole number of them."""
+    ratio = positive("duration", duration) / positive("control_period", control_period)
+    if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+        raise ValueError(f"duration: {duration} s is not a whole number of control "
+                         f"periods ({control_period} s)")
+    return int(round(ratio))
+
+
 def vector(name: str, value: Sequence[float] | np.ndarray | float, size: int) -> np.ndarray:
     """A finite float vector of ``size`` entries (a scalar is broadcast)."""
     arr = np.asarray(value, dtype=float)

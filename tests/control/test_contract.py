@@ -129,3 +129,10 @@ def test_help_on_what_a_user_holds_gives_units_and_shapes(name):
     assert "(12,)" in doc and "(4,)" in doc and "rad/s" in doc and "N·m" in doc
     for method in ("begin_trial", "end_trial"):
         assert getattr(type(ctl), method).__doc__, method
+
+
+def test_a_duration_that_is_not_whole_periods_is_refused_as_the_grid_refuses_it():
+    with pytest.raises(ValueError, match=r"^duration: 1.005 s is not a whole number"):
+        make_controller("mpc", Circle(), P, duration=1.005)
+    with pytest.raises(ValueError, match=r"^duration: 1.005 s is not a whole number"):
+        TimeGrid(duration=1.005)

@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from quadilc._dispatch import entry_point
-from quadilc._validate import positive
+from quadilc._validate import positive, whole_periods
 from quadilc.control.bandwidth import bandwidth_scale, brake_gains, scaled_law
 from quadilc.control.base import (
     COMPUTE_DOC,
@@ -269,7 +269,7 @@ class FeedbackController:
         self.model = model
         self.settings = settings
         self.control_period = positive("control_period", control_period)
-        self.steps = int(round(positive("duration", duration) / control_period))
+        self.steps = whole_periods(duration, control_period)
         if self.steps < 1:
             raise ValueError(f"duration: {duration} s is shorter than one control period")
         rows = self.steps + settings.lookahead(control_period) + 1

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadilc._validate import positive, positive_int
+from quadilc._validate import positive_int, whole_periods
 
 
 @dataclass(frozen=True)
@@ -24,13 +24,8 @@ class TimeGrid:
     plant_substeps: int = 10
 
     def __post_init__(self) -> None:
-        positive("duration", self.duration)
-        positive("control_period", self.control_period)
+        whole_periods(self.duration, self.control_period)
         positive_int("plant_substeps", self.plant_substeps)
-        ratio = self.duration / self.control_period
-        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
-            raise ValueError(f"duration: {self.duration} s is not a whole number of control "
-                             f"periods ({self.control_period} s)")
 
     @property
     def steps(self) -> int:
