@@ -81,6 +81,9 @@ def compile_estimate(learning: bool) -> str:
 def _trial_line(name: str, trial: TrialResult, trials: int) -> str:
     """One progress line: controller, trial, RMSE, and how the trial ended."""
     head = f"{name} trial {trial.trial + 1}/{trials}: RMSE {1000 * trial.rmse_3d():.3g} mm"
+    if trial.diagnostics.learning_step == 0.0 and trial.trial + 1 < trials:
+        # said where it matters: a learner far from its path can find no step at all
+        head += ", no learning step found for the next trial"
     if trial.status.ok:
         return f"{head} (completed)"
     return f"{head} over the first {float(trial.times[-1]):.2f} s only ({trial.status})"

@@ -7,7 +7,7 @@ import pytest
 from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
 from quadilc.learning.controller import LearningController, SafetySettings
-from quadilc.learning.laws import PaperTanhLaw
+from quadilc.learning.laws import LawUpdate, PaperTanhLaw
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Circle
 from quadilc.sim.faults import MeasurementDropout
@@ -136,5 +136,34 @@ def test_a_trial_with_gaps_is_neither_learned_from_nor_rolled_back(gap):
     event = ctl.events[events]
     assert not event.rolled_back and event.gain_scale == 1.0
     assert np.array_equal(ctl.feedforward, ff)
+    assert ctl.diagnostics.learning_step == 0.0  # said in the results, not silent
     # and the next trial flies the memory it had, learning on from it
     assert run_trial(SCENARIO, ctl, trial=3).rmse_3d() < 1.02 * ctl.events[events - 1].rmse
+
+
+class _LearnsNothing:
+    name = "nothing"
+
+    def update(self, ff, record, step):
+        return LawUpdate(ff, step.memory)
+
+
+def test_the_step_learned_after_each_trial_is_reported():
+    """``diagnostics.learning_step``: the RMS change made to the feedforward for the next
+    trial; None for feedback alone. A learner that finds nothing to learn says 0, and the
+    CLI's progress line says so."""
+    from quadilc.cli import _trial_line
+
+    ctl = make_controller("mpc-ilc", REF, P, duration=3.0)
+    first = run_trial(SCENARIO, ctl, trial=0)
+    assert first.diagnostics.learning_step > 0.0
+    assert np.isclose(first.diagnostics.learning_step, np.sqrt(np.mean(ctl.feedforward ** 2)))
+    assert "no learning step" not in _trial_line("mpc-ilc", first, 3)
+    assert run_trial(SCENARIO, make_controller("mpc", REF, P, duration=3.0)
+                     ).diagnostics.learning_step is None
+    stuck = make_controller("mpc-ilc", REF, P, duration=3.0)
+    stuck.identification = None  # no rehearsal: the law's step is the one taken
+    stuck.law = _LearnsNothing()
+    nothing = run_trial(SCENARIO, stuck, trial=0)
+    assert nothing.diagnostics.learning_step == 0.0
+    assert "no learning step found for the next trial" in _trial_line("mpc-ilc", nothing, 3)

@@ -45,6 +45,10 @@ class ControlDiagnostics:
             trial, 3-D RMS in m (None without a filter).
         constraint_activity: fraction of the learning update's constraints that are active
             (None for unconstrained laws).
+        learning_step: RMS over the trial of the change a learning controller made to its
+            feedforward for the next trial (the feedforward's units: m/s² for the cascade);
+            0.0 when the update found no step worth flying or did not learn from the trial;
+            None for a feedback controller.
     """
 
     steps: int = 0
@@ -56,6 +60,7 @@ class ControlDiagnostics:
     learning_gain: float = 1.0
     repeating_error: float | None = None
     constraint_activity: float | None = None
+    learning_step: float | None = None
 
     def count(self, flags: int) -> None:
         """Count one step's FLAG_* bits (the per-call path of ``compute``: no arrays)."""

@@ -396,6 +396,7 @@ class LearningController:
         with gaps, or too short, is not learned from. ``events[-1]`` says what was done."""
         self._clock.end()
         self.feedback.end_trial()
+        flown_memory = self.feedforward.copy()
         record, gap = self._record()
         self.offset_estimate = None
         # the trial's offset from the whole trial, before anything is learned from it
@@ -508,10 +509,13 @@ class LearningController:
         est, rep = self.memory.estimate, self.repeatability
         repeating = (est.rms if est is not None
                      else rep.repeating_rms if rep is not None else None)
+        change = (float(np.sqrt(np.mean((self.feedforward - flown_memory) ** 2)))
+                  if self.feedforward.shape == flown_memory.shape else None)
         self._diag = replace(self.feedback.diagnostics, rolled_back=rolled_back,
                              learning_gain=self._gain_scale,
                              repeating_error=repeating,
-                             constraint_activity=self._constraint_activity)
+                             constraint_activity=self._constraint_activity,
+                             learning_step=change)
 
     @property
     def diagnostics(self) -> ControlDiagnostics:
