@@ -46,9 +46,9 @@ class ControlDiagnostics:
         constraint_activity: fraction of the learning update's constraints that are active
             (None for unconstrained laws).
         learning_step: RMS over the trial of the change a learning controller made to its
-            feedforward for the next trial (the feedforward's units: m/s² for the cascade);
-            0.0 when the update found no step worth flying or did not learn from the trial;
-            None for a feedback controller.
+            feedforward for the next trial (the feedforward's units: m/s² for the cascade; a
+            rollback's restore counts); 0.0 when the update found no step worth flying or
+            did not learn from the trial; None for a feedback controller.
     """
 
     steps: int = 0
