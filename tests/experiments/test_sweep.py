@@ -218,6 +218,7 @@ def test_the_shipped_mismatch_sweep_varies_mass_inertia_lag_and_drag():
      "overrides.experiment.trials: set by the sweep's factors"),
     (("[overrides.grid]", "[overrides.experiment]\nfoo = 1\n[overrides.grid]"),
      "experiment.foo: unknown key"),
+    (("seed = [0, 1]", "seed = [0, 0]"), r"factors.seed: a value is given twice"),
 ])
 def test_a_sweep_names_the_field_it_refuses(tiny, patch, message):
     """The base's [experiment] is the base's but for what the factors set: a key it cannot

@@ -90,3 +90,10 @@ def test_faults_window_is_half_open():
     sched = schedule((MeasurementDropout(start=0.5, end=0.7, mode="nan"),),
                      TimeGrid(1.0, 0.1, 1), P.max_rotor_thrust)
     assert [int(m == MEAS_NAN) for m in sched.measurement] == [0] * 5 + [1] * 2 + [0] * 3
+
+
+def test_a_fault_that_would_start_after_the_trial_is_refused():
+    raw = {"grid": {"duration": 2.0},
+           "faults": [{"type": "gust_burst", "start": 3.0, "end": 4.0, "force": [1, 0, 0]}]}
+    with pytest.raises(ConfigError, match=r"^faults\[0\]\.start: 3.0 s is not inside the trial"):
+        parse_config(raw)

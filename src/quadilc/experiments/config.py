@@ -426,6 +426,10 @@ def parse_config(raw: dict[str, Any], name: str = "scenario") -> ExperimentConfi
                        make_fault({}, f"faults[{i}]") for i, f in enumerate(fault_specs))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    for i, fault in enumerate(faults):
+        if fault.start >= grid.duration:
+            raise ConfigError(f"faults[{i}].start: {fault.start} s is not inside the trial "
+                              f"(grid.duration {grid.duration} s): it would never act")
     autopilot = _settings(raw, "autopilot", AutopilotSettings)
     output = autopilot.mode if autopilot is not None else "moments"
     plant = plant_from(_table(raw, "vehicle"), params, output,

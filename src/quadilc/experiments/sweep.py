@@ -131,6 +131,9 @@ def _levels(factors: dict[str, Any], key: str, default: list[Any], kind: type) -
             ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
         if not ok:
             raise SweepError(f"factors.{key}: expected {kind.__name__} values, got {v!r}")
+    if len(set(values)) < len(values):
+        # a level twice would fly the same tasks twice, as a controller named twice would
+        raise SweepError(f"factors.{key}: a value is given twice ({values!r})")
     return values
 
 
