@@ -10,6 +10,7 @@ machine kinds pinned, the first learning trial of ``mismatch-lighter`` differs b
 trial's status are checked against each pinned kind, and the learning trials are not.
 """
 
+import copy
 import sys
 from pathlib import Path
 
@@ -22,12 +23,12 @@ import pin_configs  # noqa: E402
 PINS = pin_configs.load()
 
 
-@pytest.mark.parametrize("config", pin_configs.shipped(), ids=lambda p: p.stem)
-def test_shipped_config_flies_to_its_pins(config):
-    here = pin_configs.machine()
-    got = pin_configs.fly(config, pin_configs.TRIALS)
-    for kind, pins in ([(here, PINS[here])] if here in PINS else PINS.items()):
-        want = pins[config.stem]
+def check(stem, got, pins, here):
+    """``got`` (pin_configs.fly of config ``stem``) against ``pins`` as seen from machine kind
+    ``here``: bit for bit against its own kind's pins, else the feedback trial to 1e-6 and
+    the statuses against every kind's."""
+    for kind, by_config in ([(here, pins[here])] if here in pins else pins.items()):
+        want = by_config[stem]
         assert set(got) == set(want), kind
         for name, rows in got.items():
             for j, row in enumerate(rows):
@@ -38,6 +39,24 @@ def test_shipped_config_flies_to_its_pins(config):
                 elif j == 0:
                     np.testing.assert_allclose(row["rmse"], pin["rmse"], rtol=1e-6,
                                                err_msg=f"{kind} {name} {j}")
+
+
+@pytest.mark.parametrize("config", pin_configs.shipped(), ids=lambda p: p.stem)
+def test_shipped_config_flies_to_its_pins(config):
+    check(config.stem, pin_configs.fly(config, pin_configs.TRIALS), PINS, pin_configs.machine())
+
+
+def test_off_a_pinned_kind_the_feedback_trial_is_still_checked():
+    """The branch another machine kind runs (CI may be one): the feedback trial passes
+    against every kind pinned, and a feedback figure moved by 1e-5 is caught."""
+    config = next(p for p in pin_configs.shipped() if p.stem == "circle")
+    got = pin_configs.fly(config, pin_configs.TRIALS)
+    check("circle", got, PINS, "a machine kind never pinned")
+    moved = copy.deepcopy(got)
+    for rows in moved.values():
+        rows[0]["rmse"] = [v * (1 + 1e-5) for v in rows[0]["rmse"]]
+    with pytest.raises(AssertionError):
+        check("circle", moved, PINS, "a machine kind never pinned")
 
 
 def test_the_pins_cover_a_machine_kind_and_every_shipped_config():

@@ -648,7 +648,7 @@ def _client(scheduler: str | None,  # type: ignore[no-untyped-def]
         except BaseException:
             cluster.close(fast=True)
             raise
-    _probe(scheduler, connect_timeout)
+    # the scheduler answered run_sweep's probe before the store was made
     try:
         return Client(scheduler, timeout=f"{connect_timeout}s"), None
     except (OSError, TimeoutError, ValueError) as exc:
