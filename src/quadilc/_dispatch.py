@@ -13,15 +13,18 @@ functions as arguments, the alternative, defeats numba's cache).
 from __future__ import annotations
 
 import inspect
+import re
+import warnings
 from collections.abc import Callable
 from typing import Any
 
 from numba import types
+from numba.core.errors import NumbaIRAssumptionWarning
 from numba.extending import overload
 
 
-def implements(stub: Callable[..., Any], bundle: type, *, nrt: bool = True
-               ) -> Callable[[Callable[..., Any]], Any]:
+def implements(stub: Callable[..., Any], bundle: type, *, nrt: bool = True,
+               inline: bool = False) -> Callable[[Callable[..., Any]], Any]:
     """Register the decorated function as ``stub``'s implementation for ``bundle`` arguments.
 
     ``stub`` is a plain function that documents the generic signature; its first argument
@@ -32,6 +35,10 @@ def implements(stub: Callable[..., Any], bundle: type, *, nrt: bool = True
     allocates nothing. Every read of a nested bundle field (``law.mpc``) otherwise costs an
     atomic increment and decrement per array inside it, which measured about half of a full
     control step (docs/architecture.md).
+
+    ``inline=True`` inlines it into its caller's IR: a call passes every array of the
+    bundles it is given, field by field, which for a loop law's bundle (its QP and work
+    arrays) cost more than the law's own arithmetic (docs/architecture.md, "Calls").
     """
     options: dict[str, Any] = {"cache": True} if nrt else {"cache": True, "_nrt": False}
 
@@ -44,7 +51,15 @@ def implements(stub: Callable[..., Any], bundle: type, *, nrt: bool = True
             return None
 
         typer.__signature__ = inspect.signature(impl)  # type: ignore[attr-defined]
-        overload(stub, jit_options=options, strict=False)(typer)  # type: ignore[arg-type]
+        if inline:
+            # numba's SSA pass, on Python 3.11, flags the variables an inlined overload
+            # defines in a branch as out of scope (numba issues 7802 and 9489): a pedantic
+            # check, not an error; the inlined kernels are tested bit for bit against the
+            # pinned trials. Silenced for this implementation's own variables only.
+            warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning,
+                                    message=rf"variable '{re.escape(impl.__name__)}_v")
+        overload(stub, jit_options=options, strict=False,  # type: ignore[arg-type]
+                 inline="always" if inline else "never")(typer)
         return impl
 
     return register

@@ -174,7 +174,7 @@ def build_axis_mpc(s: MPCSettings, control_period: float) -> AxisMPCData:
         dz=np.zeros((m + 1, 5)), free_dz=free_dz, free_rates=free_rates)
 
 
-@numba.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
+@numba.njit(cache=True, _nrt=False, inline="always")  # type: ignore[call-overload]
 def solve_axis_mpc(data, err_pos, err_rate, ff_acc, dhat, u_min, u_max):  # type: ignore[no-untyped-def]
     """First move δ_0 of one axis and the QP status.
 
@@ -315,13 +315,13 @@ def _bounded(dhat, lim):  # type: ignore[no-untyped-def]
     return min(span, max(-span, dhat))
 
 
-@implements(law_estimate, MPCLaw, nrt=False)
+@implements(law_estimate, MPCLaw, nrt=False, inline=True)
 def _mpc_estimate(law, cs, base, pos, rate, lim):  # type: ignore[no-untyped-def]
     cs[base] = _bounded(update_disturbance_estimate(law.mpc, cs[base], cs[base + 1],
                                                     cs[base + 2], pos, rate), lim)
 
 
-@implements(law_command, MPCLaw, nrt=False)
+@implements(law_command, MPCLaw, nrt=False, inline=True)
 def _mpc_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ignore[no-untyped-def]
     flags = 0
     if k % law.every == 0:
@@ -338,6 +338,6 @@ def _mpc_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ign
     return table[k, col] - cs[base] + cs[base + 3], flags
 
 
-@implements(law_predict, MPCLaw, nrt=False)
+@implements(law_predict, MPCLaw, nrt=False, inline=True)
 def _mpc_predict(law, cs, base, pos, rate, applied):  # type: ignore[no-untyped-def]
     cs[base + 1], cs[base + 2] = predict_one_step(law.mpc, pos, rate, applied + cs[base])
