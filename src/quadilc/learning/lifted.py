@@ -380,6 +380,14 @@ def _matmul_add(a, b, out):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(**_LEAF)  # type: ignore[call-overload]
+def _law_command(law, cs, base, k, err, err_rate, table, col, lim):  # type: ignore[no-untyped-def]
+    """:func:`~quadilc.control.loop_laws.law_command` as a call. The MPC's is inlined where
+    it is called (docs/architecture.md, "Calls"), which made the cascade's step faster and
+    this linearization slower (44 against 37 ms at 2k samples, measured)."""
+    return law_command(law, cs, base, k, err, err_rate, table, col, lim)
+
+
+@numba.njit(**_LEAF)  # type: ignore[call-overload]
 def _axis_command(law, c, cs, cs0, axis, k, inp, correct, cmd_lim, out):  # type: ignore[no-untyped-def]
     """One axis law's estimate and command exactly as the cascade's step runs them, from the
     recorded slots ``cs0`` with the carried slots replaced by ``inp``'s. Position axis
@@ -401,7 +409,7 @@ def _axis_command(law, c, cs, cs0, axis, k, inp, correct, cmd_lim, out):  # type
         err_rate = inp[1] - tb.attitude[k, 3 + ax]
         if correct:
             law_estimate(law, cs, base, inp[0], inp[1], lim)
-        a, _ = law_command(law, cs, base, k, err, err_rate, tb.attitude, 6 + ax, cmd_lim)
+        a, _ = _law_command(law, cs, base, k, err, err_rate, tb.attitude, 6 + ax, cmd_lim)
         if ax < 2:
             a = braking_guard(a, inp[0], inp[1], c.brake_angle, c.brake_gains)
         a = min(cmd_lim[1], max(cmd_lim[0], a))
@@ -411,7 +419,7 @@ def _axis_command(law, c, cs, cs0, axis, k, inp, correct, cmd_lim, out):  # type
         err_rate = inp[1] - tb.velocity[k, ax]
         if correct:
             law_estimate(law, cs, base, inp[0], inp[1], lim)
-        a, _ = law_command(law, cs, base, k, err, err_rate, tb.acceleration, ax, lim)
+        a, _ = _law_command(law, cs, base, k, err, err_rate, tb.acceleration, ax, lim)
     out[0] = a
     for i in range(4):
         out[1 + i] = cs[base + i]
