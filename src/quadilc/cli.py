@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import copy
 import gc
+import json
 import math
 import os
 import sys
@@ -112,6 +113,47 @@ class _Progress:
             self.bar = None
 
 
+#: The sections of a scenario document that are not the flight itself: its name, its trials
+#: and controllers, the run's limits and the safety bounds. ``--continue`` refuses a results
+#: directory flown with any other section different.
+_NOT_THE_FLIGHT = frozenset({"name", "description", "experiment", "limits", "bounds"})
+
+
+def _first_difference(theirs: Any, ours: Any, where: str) -> tuple[str, Any, Any] | None:
+    """The first key (dotted) at which two parsed documents differ, with both values."""
+    if isinstance(theirs, dict) and isinstance(ours, dict):
+        for key in [*theirs, *(k for k in ours if k not in theirs)]:
+            found = _first_difference(theirs.get(key, "(absent)"), ours.get(key, "(absent)"),
+                                      f"{where}.{key}" if where else str(key))
+            if found is not None:
+                return found
+        return None
+    return None if theirs == ours else (where, theirs, ours)
+
+
+def _same_flight(resume: Path, cfg: ExperimentConfig) -> None:
+    """Refuse, naming the key, a results directory flown on another flight than ``cfg``'s:
+    another vehicle, disturbance, noise, sensing, faults, start... (the memory's own
+    provenance covers the controller, its model, the reference and the grid only)."""
+    try:
+        flown = json.loads((resume / "summary.json").read_text())["config"]
+        if not isinstance(flown, dict):
+            raise TypeError
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ConfigError(f"--continue: {resume} has no readable summary.json (the flight "
+                          "its memories were learned on)") from None
+    ours = json.loads(json.dumps(cfg.raw))  # as summary.json holds it (lists, not tuples)
+    for section in [*flown, *(k for k in ours if k not in flown)]:
+        if section in _NOT_THE_FLIGHT:
+            continue
+        found = _first_difference(flown.get(section, "(absent)"),
+                                  ours.get(section, "(absent)"), section)
+        if found is not None:
+            key, theirs, mine = found
+            raise ConfigError(f"--continue: {resume} was flown with {key} = {theirs!r}; this "
+                              f"config has {mine!r}")
+
+
 def _memories(resume: Path | None, cfg: ExperimentConfig) -> dict[str, tuple[Path, int]]:
     """The saved learning memories of a previous results directory, checked before flying,
     with the trials each had learned from."""
@@ -133,6 +175,7 @@ def _memories(resume: Path | None, cfg: ExperimentConfig) -> dict[str, tuple[Pat
             found[name] = (path, learner.trials_done)
     if not found:
         raise ConfigError(f"--continue: {cfg.name} flies no learning controller")
+    _same_flight(resume, cfg)
     return found
 
 

@@ -69,3 +69,25 @@ def test_continue_refuses_a_memory_of_another_flight(tmp_path, capsys):
     assert main(["run", str(other), "--continue", str(tmp_path / "a")]) == 2
     err = capsys.readouterr().err.strip()
     assert "learned with" in err and len(err.splitlines()) == 1
+
+
+def test_continue_refuses_a_directory_flown_under_another_disturbance(tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(SCENARIO)
+    assert main(["run", str(cfg), "--out", str(tmp_path / "a")]) == 0
+    capsys.readouterr()
+    # the memory's own provenance (controller, model, reference, grid) is the same here
+    stronger = tmp_path / "d.toml"
+    stronger.write_text(SCENARIO.replace("gains = [0.027,", "gains = [0.054,"))
+    assert main(["run", str(stronger), "--out", str(tmp_path / "b"), "--continue",
+                 str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "disturbance.gains" in err and "0.054" in err
+    assert not (tmp_path / "b").exists()
+    # the flight's name, trials and safety bounds are not the flight: continued
+    renamed = tmp_path / "r.toml"
+    renamed.write_text(SCENARIO.replace('name = "short"', 'name = "longer"')
+                       .replace("trials = 2", "trials = 1")
+                       + "[bounds]\nmax_position_error = 3.0\n")
+    assert main(["run", str(renamed), "--out", str(tmp_path / "c"), "--continue",
+                 str(tmp_path / "a")]) == 0
