@@ -167,3 +167,32 @@ def test_the_step_learned_after_each_trial_is_reported():
     nothing = run_trial(SCENARIO, stuck, trial=0)
     assert nothing.diagnostics.learning_step == 0.0
     assert "no learning step found for the next trial" in _trial_line("mpc-ilc", nothing, 3)
+
+
+def _fly_by_hand(ctl, periods):
+    """A user's own loop through the contract, ended after ``periods`` periods; the trial
+    starts level and still at the origin, off the circle (its start is its worst part)."""
+    from quadilc.plant.integrators import rk4_period
+
+    ctl.begin_trial()
+    x, rotor, d = np.zeros(12), np.full(4, P.weight / 4), np.zeros((21, 6))
+    for k in range(periods):
+        x, rotor = rk4_period(P, x, rotor, ctl.compute(k * 0.01, x), d, 0.001)
+    ctl.end_trial()
+    return ctl.events[-1]
+
+
+@pytest.mark.parametrize("saved", [False, True])
+def test_a_trial_ended_early_is_judged_over_the_part_it_flew(tmp_path, saved):
+    ctl = make_controller("mpc-ilc", REF, P, duration=3.0)
+    whole = _fly_by_hand(ctl, ctl.steps).rmse
+    if saved:  # what the monitor compares with crosses a saved memory too
+        ctl.save(tmp_path / "m.npz")
+        ctl = make_controller("mpc-ilc", REF, P, duration=3.0)
+        ctl.load(tmp_path / "m.npz")
+    part = _fly_by_hand(ctl, 100)
+    # the first second, the start's transient, flown after one learning step: worse than
+    # the whole first trial by more than the monitor allows, but better than that trial
+    # over the same second; the step is kept, not rolled back
+    assert part.rmse > ctl.safety.growth_limit * whole
+    assert not part.rolled_back and part.gain_scale == 1.0

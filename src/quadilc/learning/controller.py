@@ -190,6 +190,9 @@ class LearningController:
         self._previous: TrialRecord | None = None
         self._constraint_activity: float | None = None
         self._best: tuple[float, np.ndarray] | None = None
+        #: the kept trial's squared 3-D error summed instant by instant, (n + 1,) m²: a
+        #: trial stopped early is judged against that trial over the instants it flew
+        self._best_error: np.ndarray | None = None
         self._retried = False  # the trial being flown retries a rolled-back feedforward
         self._rejected = math.inf  # 3-D RMSE of the trial that rollback rejected, m
         #: the feedback's model that trial flew with (the retry compares like with like
@@ -432,7 +435,7 @@ class LearningController:
                 # changed, or what does not repeat did), so the gain it cost is given back
                 self._gain_scale = min(1.0, self._gain_scale / self.safety.gain_reduction)
             worse = (self.safety.enabled and best is not None and not retried
-                     and rmse > self.safety.growth_limit * self._allowed(best[0]))
+                     and rmse > self.safety.growth_limit * self._allowed(self._best_over(record)))
             # the rehearsal may excuse one trial, not two in a row: where its model is what
             # is wrong, the step it excused is caught on the next trial
             excused, self._excused = self._excused, False
@@ -454,14 +457,14 @@ class LearningController:
                     self._previous = None
             elif self._remodel(record):
                 # the loop changed: learning starts afresh on it from the next trial
-                self._keep_best(rmse)
+                self._keep_best(record)
                 self.memory = LawMemory()
                 self._previous = None
             else:
                 flown = record.steps
                 if flown == self.steps and (best is None or rmse < best[0]
                                             or self.safety.compare == "previous"):
-                    self._keep_best(rmse)
+                    self._keep_best(record)
                 step = LearningStep(trial, self._gain_scale, self._previous, self.memory,
                                     self.linearize)
                 lim = self._feedforward_bound
@@ -853,11 +856,26 @@ class LearningController:
         """The feedback commands an autopilot's setpoints (not the paper's inputs)."""
         return bool(getattr(self.feedback.bundle, "output", 0))
 
-    def _keep_best(self, rmse: float) -> None:
+    def _keep_best(self, record: TrialRecord) -> None:
         """Keep the memory just flown (feedforward and split slope) as the one a rollback
-        restores, with its trial's RMSE (m)."""
-        self._best = (rmse, self.feedforward.copy())
+        restores, with its trial's RMSE (m) and squared error instant by instant."""
+        self._best = (record.rmse, self.feedforward.copy())
+        self._best_error = np.cumsum(np.sum(record.error ** 2, axis=1))
         self._best_slope = self.slope.copy()
+
+    def _best_over(self, record: TrialRecord) -> float:
+        """The kept trial's 3-D RMSE (m) over the instants ``record`` flew: its own RMSE for
+        a trial as long as it (or without its errors: a memory saved before they were
+        kept), else over the first instants only. A trial stopped early (a safety stop, or
+        a user ending the trial) is compared over the same part of the path: its start is
+        typically the worst part of a flight, and against the whole trial's RMSE a step
+        that flew that part better was rolled back."""
+        assert self._best is not None
+        rows = record.error.shape[0]
+        kept = self._best_error
+        if kept is None or rows >= kept.shape[0]:
+            return self._best[0]
+        return math.sqrt(float(kept[rows - 1]) / rows)
 
     def _roll_back(self) -> bool:
         if not self.safety.enabled or self._best is None:

@@ -140,6 +140,8 @@ def save(ctl: LearningController, path: str | Path, overwrite: bool = False) -> 
     if ctl._best is not None:
         arrays["best_rmse"] = np.array(ctl._best[0])
         arrays["best_feedforward"] = ctl._best[1]
+        if ctl._best_error is not None:
+            arrays["best_error"] = ctl._best_error
     prev = ctl._previous
     if prev is not None:
         for name in ("states", "controller_states", "feedforward", "error", "error_rate",
@@ -235,6 +237,8 @@ def load(ctl: LearningController, path: str | Path) -> dict[str, Any]:
                      if "expected_error" in data else None)
     ctl._best = ((float(data["best_rmse"]), np.array(data["best_feedforward"]))
                  if "best_rmse" in data else None)
+    ctl._best_error = (np.array(data["best_error"], dtype=float)
+                       if ctl._best is not None and "best_error" in data else None)
     ctl._previous = None
     if "previous_states" in data:
         ctl._previous = TrialRecord(
