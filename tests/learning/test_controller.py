@@ -1,6 +1,8 @@
 """The learning controller's bookkeeping: which memory it keeps, what it reports, and what it
 learns from a trial with gaps or a trial too short to learn from."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -196,3 +198,16 @@ def test_a_trial_ended_early_is_judged_over_the_part_it_flew(tmp_path, saved):
     # over the same second; the step is kept, not rolled back
     assert part.rmse > ctl.safety.growth_limit * whole
     assert not part.rolled_back and part.gain_scale == 1.0
+
+
+def test_a_trial_after_which_the_feedback_is_re_modelled_reports_its_own_counts():
+    # mpc-ilc-adaptive gives its feedback the identified mass: 30 % off here, so the loop is
+    # rebuilt at the end of the first trial, and that trial's counts must survive it
+    heavier = dataclasses.replace(P, mass=1.3 * P.mass)
+    sc = Scenario(params=heavier, reference=REF, grid=TimeGrid(3.0, 0.01, 10),
+                  disturbance=DIST)
+    ctl = make_controller("mpc-ilc-adaptive", REF, P, duration=3.0)
+    res = run_trial(sc, ctl)
+    assert ctl.feedback.model.mass != P.mass  # re-modelled
+    assert res.diagnostics.steps == ctl.steps
+    assert res.diagnostics.learning_step is not None

@@ -188,6 +188,17 @@ def test_safe_learning_extends_the_horizon_and_never_leaves_the_bound():
     assert max(t.max_error() for t in s_run.trials) < stop + 0.01
     assert max(t.max_error() for t in p_run.trials) > stop  # plain learning leaves it
     assert s_run.trials[-1].rmse_3d() < p_run.trials[-1].rmse_3d()
+    # once whole, the trials fall: the trials stopped in the burst fitted the mass higher
+    # than the whole ones after them, and that read as a sagging vehicle re-modelled the
+    # feedback after a 2 mm trial; the next flew 70 mm
+    r3 = [t.rmse_3d() for t in s_run.trials]
+    whole = [i for i, t in enumerate(s_run.trials) if t.status.ok]
+    assert whole[0] > 2 and whole == list(range(whole[0], len(r3))), r3
+    later = r3[whole[1]:]
+    assert all(b <= 1.02 * a for a, b in zip(later, later[1:], strict=False)), r3
+    assert r3[-1] < 0.005, r3  # half the 10 mm the learning targets
+    # each trial reports its own counts, also one after which the feedback is re-modelled
+    assert all(t.diagnostics.steps == len(t.times) - 1 for t in s_run.trials)
 
 
 def test_kalman_filter_learns_less_noise_than_the_raw_error():

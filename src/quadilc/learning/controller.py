@@ -399,6 +399,8 @@ class LearningController:
         with gaps, or too short, is not learned from. ``events[-1]`` says what was done."""
         self._clock.end()
         self.feedback.end_trial()
+        # the trial's counts, read now: re-modelling the feedback below rebuilds it empty
+        flown_diag = self.feedback.diagnostics
         flown_memory = self.feedforward.copy()
         record, gap = self._record()
         self.offset_estimate = None
@@ -451,7 +453,8 @@ class LearningController:
                     self._retried = True
                     self._rejected = rmse
                     self._rejected_model = self.feedback.model
-                self._follow_drift(trial, record)  # the vehicle drifted while it flew
+                # the vehicle drifted while it flew
+                self._follow_drift(trial, record.steps, record)
                 if self._remodel(record):  # what the vehicle is holds, rejected or not
                     self.memory = LawMemory()
                     self._previous = None
@@ -503,7 +506,7 @@ class LearningController:
                 else:
                     self.feedforward[:flown] = proposed
                 self.memory = memory
-                self._follow_drift(trial)
+                self._follow_drift(trial, flown)
                 if activity is not None:
                     self._constraint_activity = activity
                 self._previous = record
@@ -514,7 +517,7 @@ class LearningController:
                      else rep.repeating_rms if rep is not None else None)
         change = (float(np.sqrt(np.mean((self.feedforward - flown_memory) ** 2)))
                   if self.feedforward.shape == flown_memory.shape else None)
-        self._diag = replace(self.feedback.diagnostics, rolled_back=rolled_back,
+        self._diag = replace(flown_diag, rolled_back=rolled_back,
                              learning_gain=self._gain_scale,
                              repeating_error=repeating,
                              constraint_activity=self._constraint_activity,
@@ -776,7 +779,8 @@ class LearningController:
             return compared
         return math.hypot(compared, rep.nonrepeating_rms)
 
-    def _follow_drift(self, trial: int, record: TrialRecord | None = None) -> None:
+    def _follow_drift(self, trial: int, flown: int, record: TrialRecord | None = None
+                      ) -> None:
         """Re-model the feedback by how the vehicle drifts (``identification.follow_drift``).
 
         The loop the feedforward is learned in is kept while the vehicle drifts (a battery
@@ -792,12 +796,18 @@ class LearningController:
         window spans (the vehicle drifted while the trend was not yet significant), and
         each later one moves it by the line's change since the trial it was last set for.
         A trial rolled back (``record``) is fitted too: the vehicle drifted while it flew.
+        A trial stopped early (``flown`` periods of fewer) is not: it flew another part of
+        the path under another part of the repeating disturbance, and its fit is not the
+        same measurement as a whole trial's (``safe-learning``: trials stopped in a 2 N gust
+        burst fitted 0.894 kg, the whole trials after them 0.845 kg, on a vehicle that never
+        changed; read as a 7 % sag, the re-modelled loop flew 70 mm after 2.05).
         The vehicle's offset from the model is left to the learning: re-modelling it
         changes the loop (the attitude authority follows the hover thrust,
         ``mpc-ilc-adaptive``).
         """
         ident, est = self.identification, self.identified
-        if ident is None or not ident.follow_drift or ident.feedback or self._setpoints():
+        if (ident is None or not ident.follow_drift or ident.feedback or self._setpoints()
+                or flown < self.steps):
             return
         if record is not None:
             found = self._identify(record)
