@@ -796,7 +796,7 @@ class LearningController:
         window spans (the vehicle drifted while the trend was not yet significant), and
         each later one moves it by the line's change since the trial it was last set for.
         A trial rolled back (``record``) is fitted too: the vehicle drifted while it flew.
-        A trial stopped early (``flown`` periods of fewer) is not: it flew another part of
+        A trial stopped early (``flown`` < N periods) is not: it flew another part of
         the path under another part of the repeating disturbance, and its fit is not the
         same measurement as a whole trial's (``safe-learning``: trials stopped in a 2 N gust
         burst fitted 0.894 kg, the whole trials after them 0.845 kg, on a vehicle that never
