@@ -26,7 +26,8 @@ PINS = pin_configs.load()
 def check(stem, got, pins, here):
     """``got`` (pin_configs.fly of config ``stem``) against ``pins`` as seen from machine kind
     ``here``: bit for bit against its own kind's pins, else the feedback trial to 1e-6 and
-    the statuses against every kind's."""
+    the statuses against every kind's. Returns the trials compared."""
+    compared = 0
     for kind, by_config in ([(here, pins[here])] if here in pins else pins.items()):
         want = by_config[stem]
         assert set(got) == set(want), kind
@@ -39,11 +40,15 @@ def check(stem, got, pins, here):
                 elif j == 0:
                     np.testing.assert_allclose(row["rmse"], pin["rmse"], rtol=1e-6,
                                                err_msg=f"{kind} {name} {j}")
+                compared += 1
+    return compared
 
 
 @pytest.mark.parametrize("config", pin_configs.shipped(), ids=lambda p: p.stem)
 def test_shipped_config_flies_to_its_pins(config):
-    check(config.stem, pin_configs.fly(config, pin_configs.TRIALS), PINS, pin_configs.machine())
+    got = pin_configs.fly(config, pin_configs.TRIALS)
+    # every trial flown was compared with a pin (none skipped, and some flown)
+    assert check(config.stem, got, PINS, pin_configs.machine()) >= sum(map(len, got.values())) > 0
 
 
 def test_off_a_pinned_kind_the_feedback_trial_is_still_checked():

@@ -119,12 +119,13 @@ class _Progress:
 _NOT_THE_FLIGHT = frozenset({"name", "description", "experiment", "limits", "bounds"})
 
 
-def _first_difference(theirs: Any, ours: Any, where: str) -> tuple[str, Any, Any] | None:
+def _first_differing_key(theirs: Any, ours: Any, where: str) -> tuple[str, Any, Any] | None:
     """The first key (dotted) at which two parsed documents differ, with both values."""
     if isinstance(theirs, dict) and isinstance(ours, dict):
         for key in [*theirs, *(k for k in ours if k not in theirs)]:
-            found = _first_difference(theirs.get(key, "(absent)"), ours.get(key, "(absent)"),
-                                      f"{where}.{key}" if where else str(key))
+            found = _first_differing_key(theirs.get(key, "(absent)"),
+                                         ours.get(key, "(absent)"),
+                                         f"{where}.{key}" if where else str(key))
             if found is not None:
                 return found
         return None
@@ -135,19 +136,18 @@ def _same_flight(resume: Path, cfg: ExperimentConfig) -> None:
     """Refuse, naming the key, a results directory flown on another flight than ``cfg``'s:
     another vehicle, disturbance, noise, sensing, faults, start... (the memory's own
     provenance covers the controller, its model, the reference and the grid only)."""
+    from quadilc.report.store import ResultsDirError, load_config_flown
+
     try:
-        flown = json.loads((resume / "summary.json").read_text())["config"]
-        if not isinstance(flown, dict):
-            raise TypeError
-    except (OSError, ValueError, KeyError, TypeError):
-        raise ConfigError(f"--continue: {resume} has no readable summary.json (the flight "
-                          "its memories were learned on)") from None
+        flown = load_config_flown(resume)
+    except ResultsDirError as exc:
+        raise ConfigError(f"--continue: {exc}") from None
     ours = json.loads(json.dumps(cfg.raw))  # as summary.json holds it (lists, not tuples)
     for section in [*flown, *(k for k in ours if k not in flown)]:
         if section in _NOT_THE_FLIGHT:
             continue
-        found = _first_difference(flown.get(section, "(absent)"),
-                                  ours.get(section, "(absent)"), section)
+        found = _first_differing_key(flown.get(section, "(absent)"),
+                                     ours.get(section, "(absent)"), section)
         if found is not None:
             key, theirs, mine = found
             raise ConfigError(f"--continue: {resume} was flown with {key} = {theirs!r}; this "

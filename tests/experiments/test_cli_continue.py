@@ -91,3 +91,10 @@ def test_continue_refuses_a_directory_flown_under_another_disturbance(tmp_path, 
                        + "[bounds]\nmax_position_error = 3.0\n")
     assert main(["run", str(renamed), "--out", str(tmp_path / "c"), "--continue",
                  str(tmp_path / "a")]) == 0
+    # the flight is read from the directory as quadilc wrote it: an edited summary is refused
+    summary = tmp_path / "a" / "summary.json"
+    summary.write_text(summary.read_text().replace('"short"', '"edited"'))
+    capsys.readouterr()
+    assert main(["run", str(cfg), "--continue", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "changed since quadilc wrote it" in err, err

@@ -514,12 +514,8 @@ def _verified(d: Path, manifest: Manifest, rel: str, directory: str | Path) -> P
     return path
 
 
-def load_results(directory: str | Path) -> ExperimentResult:
-    """Read a results directory back (for redrawing plots and reports), checking every file
-    read against the manifest. The scenario document is returned as written, not parsed."""
-    from quadilc.control.base import ControlDiagnostics
-    from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
-
+def _complete(directory: str | Path) -> Manifest:
+    """The manifest of a complete results directory (else a ResultsDirError)."""
     d = Path(directory)
     manifest = Manifest.read(d)
     if manifest is None:
@@ -528,6 +524,35 @@ def load_results(directory: str | Path) -> ExperimentResult:
     if not manifest.complete:
         raise ResultsDirError(f"{directory}: incomplete results (a write was interrupted); "
                               "run the experiment again")
+    return manifest
+
+
+def load_config_flown(directory: str | Path) -> dict[str, Any]:
+    """The scenario document a results directory was flown from (as written, not parsed),
+    its ``summary.json`` checked against the manifest; the logs are not read."""
+    manifest = _complete(directory)
+    try:
+        summ = json.loads(_verified(Path(directory), manifest, "summary.json",
+                                    directory).read_text())
+        config = summ["config"]
+        if not isinstance(config, dict):
+            raise TypeError("config is not a table")
+    except ResultsDirError:
+        raise
+    except (KeyError, OSError, ValueError, TypeError) as exc:
+        raise ResultsDirError(f"{directory}: corrupt results ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+    return config
+
+
+def load_results(directory: str | Path) -> ExperimentResult:
+    """Read a results directory back (for redrawing plots and reports), checking every file
+    read against the manifest. The scenario document is returned as written, not parsed."""
+    from quadilc.control.base import ControlDiagnostics
+    from quadilc.sim.result import ExitKind, ExitStatus, TrialResult
+
+    d = Path(directory)
+    manifest = _complete(directory)
     diag_fields = {f.name for f in dataclasses.fields(ControlDiagnostics)}
     try:
         summ = json.loads(_verified(d, manifest, "summary.json", directory).read_text())
