@@ -48,13 +48,10 @@ def test_mpc_ilc_reaches_the_papers_row_on_the_papers_literal_scenario(controlle
 
 @pytest.mark.parametrize("controller", [
     # mpc-ilc's attitude loop has the rotors' authority at the thrust commanded, so a learned
-    # acceleration can turn the vehicle; mpc-ilc-moments also learns the moments
-    "mpc-ilc",
-    "mpc-ilc-moments",
-    pytest.param("mpc-ilc-fixed", marks=pytest.mark.xfail(
-        strict=True, reason="with the fixed attitude limits of the hover thrust the learning "
-        "stays near 180 mm (3-D) every trial: a learned acceleration cannot turn the vehicle "
-        "faster than its saturated attitude loop"))])
+    # acceleration can turn the vehicle; mpc-ilc-moments also learns the moments;
+    # mpc-ilc-fixed's saturated attitude loop is where the lifted model mispredicts every
+    # undamped step, and its damped steps learn (docs/learning.md, "Damped steps")
+    "mpc-ilc", "mpc-ilc-moments", "mpc-ilc-fixed"])
 def test_mpc_ilc_converges_at_the_full_feasible_torque_disturbance(controller):
     trials = _fly("paper-full-torque.toml", controller, 5)
     rmse = np.array([t.rmse() for t in trials])

@@ -138,6 +138,54 @@ def test_gauss_newton_stops_when_no_rehearsed_step_is_worth_it():
                                NormOptimalSolver.factor(model, 1e-6, 1e-6).step(e0))
 
 
+
+def test_gauss_newton_damps_a_step_the_model_promised_and_the_rehearsal_denied(monkeypatch):
+    """A rehearsal right to first order and wrong for large steps (a cubic term): the
+    undamped step, whole, halved and quartered, overshoots; the model promised it, so the
+    step is solved again with the regularization raised (Levenberg-Marquardt), and a
+    damped step is accepted. Without the damping the search does not move."""
+    from quadilc.learning.lifted import LTVModel, NormOptimalSolver
+
+    n, c, cubic = 12, 0.033, 200.0
+    # no memory between samples: Δy_{k+1} = c Δf_k, so a regularization λ scales the step's
+    # output by c² / (c² + λ): ≈ 1 undamped, 0.92 at 1e-4, 0.1 at 1e-2
+    model = LTVModel(np.zeros((n, 3, 3)), np.tile(c * np.eye(3), (n, 1, 1)))
+    e0 = np.ones((n + 1, 3))
+    flight = rehearsal.Rehearsed(np.zeros((n + 1, 12)), np.zeros((n, 1)), True)
+
+    def rehearse(ff):
+        y = model.apply(ff)
+        return e0 - y - cubic * y ** 3, flight
+
+    def factor(_flight, _ff):
+        return NormOptimalSolver.factor(model, 1e-6, 1e-6)
+
+    ff0 = np.zeros((n, 3))
+    start = (ff0, rehearse(ff0), float(np.sum(e0 ** 2)))
+    found = rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4, 0.01)
+    assert found.moved and found.cost < 0.5 * start[2]
+    # the first iteration: three undamped tries, then 1e2 and 1e4 (accepted)
+    assert found.flights >= 5
+    monkeypatch.setattr(rehearsal, "DAMPING", ())
+    undamped = rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4, 0.01)
+    assert not undamped.moved and undamped.flights == 3
+
+
+def test_mpc_ilc_learns_on_a_loop_at_its_tilt_limit():
+    """Twice the Hummingbird's drag on the rigid-body plant, which the model does not have:
+    the path needs more tilt than the cascade's limit for part of the trial, and the lifted
+    model at that limit mispredicts every undamped step (before the damped steps, 493, 486,
+    486, 486 mm on 6 s, the same step refused every trial). Every trial must be better
+    than the one before, and the fourth below half the first."""
+    raw = read_toml("configs/rigid-body.toml")
+    raw["vehicle"] = {**raw["vehicle"], "drag_scale": 2.0}
+    raw["grid"] = {**raw.get("grid", {}), "duration": 6.0}
+    cfg = parse_config(raw, "drag-2")
+    ctl = cfg.controller("mpc-ilc")
+    r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(4)])
+    assert np.all(r3[1:] < r3[:-1]), r3
+    assert r3[3] < 0.5 * r3[0], r3
+
 def _short(name):
     raw = read_toml(f"configs/{name}.toml")
     raw["grid"] = {**raw.get("grid", {}), "duration": 6.0}

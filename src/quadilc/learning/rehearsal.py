@@ -35,7 +35,7 @@ import numba
 import numpy as np
 
 from quadilc.control.base import controller_step
-from quadilc.learning.lifted import NormOptimalSolver
+from quadilc.learning.lifted import LTVModel, NormOptimalSolver
 from quadilc.plant.dynamics import paper_plant
 from quadilc.plant.integrators import plant_period
 from quadilc.plant.mixer import clip_rotor_forces, forces_from_input
@@ -247,6 +247,11 @@ class GaussNewton:
     flights: int
 
 
+#: The regularization's multipliers, in turn, for a step whose model promised a gain the
+#: rehearsal did not show (Levenberg-Marquardt damping; see :func:`gauss_newton`).
+DAMPING = (1e2, 1e4, 1e6)
+
+
 def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
                  factor: Callable[[Rehearsed, np.ndarray], NormOptimalSolver],
                  start: tuple[np.ndarray, Attempt, float], offset: np.ndarray,
@@ -265,26 +270,60 @@ def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
         iterations: Gauss-Newton iterations at most.
         worthwhile: a step is accepted when it lowers the cost by this fraction.
 
-    Each step is tried whole, halved and quartered; when none is accepted the search ends.
-    (A model kept between iterations, re-linearized only when its whole step failed, took
-    the 20 % lighter vehicle to 4.8 mm instead of 3.9 mm: docs/architecture.md.)
+    Each step is tried whole, halved and quartered. When none is accepted although the
+    lifted model predicted the whole step to gain the worthwhile fraction, the model is
+    what failed, not the optimum that was reached: the step is solved again on the same
+    linearization with the regularization multiplied by each of :data:`DAMPING` in turn
+    and tried whole (Levenberg-Marquardt: a damped step is shorter and turns towards the
+    gradient, which a model right to first order gets right), and an iteration that
+    needed damping starts the next one a level lower. When no step is accepted the search
+    ends. (A model kept between iterations, re-linearized only when its whole step failed,
+    took the 20 % lighter vehicle to 4.8 mm instead of 3.9 mm: docs/architecture.md.)
     """
     ff, attempt, cost = start
     moved = False
     flights = 0
+    schedule = (1.0, *DAMPING)  # the regularization's multipliers
+    first = 0  # where the search along the schedule starts: a level below the last success
     for it in range(iterations):
-        delta = factor(attempt[1], ff).step(attempt[0] + offset)
-        for alpha in (1.0, 0.5, 0.25):
-            cand = np.clip(ff + alpha * delta, -bound, bound)
-            got = rehearse(cand)
-            flights += 1
-            if got is None:
-                continue
-            c = float(np.sum((got[0] + offset) ** 2))
-            if c < (1.0 - worthwhile) * cost:
-                ff, attempt, cost = cand, got, c
-                moved = True
+        solver = factor(attempt[1], ff)
+        error = attempt[0] + offset
+        undamped = solver.step(error) if first == 0 else None
+        accepted = False
+        alphas: tuple[float, ...]
+        for level in range(first, len(schedule)):
+            if undamped is not None and level == 0:
+                delta, alphas = undamped, (1.0, 0.5, 0.25)
+            else:
+                if (undamped is not None and level == 1
+                        and not _promised(solver.model, undamped, error, cost, worthwhile)):
+                    break  # nothing worth it was predicted: an optimum, not a failed model
+                delta = NormOptimalSolver.factor(solver.model,
+                                                 solver.regularization * schedule[level],
+                                                 solver.smoothness).step(error)
+                alphas = (1.0,)
+            for alpha in alphas:
+                cand = np.clip(ff + alpha * delta, -bound, bound)
+                got = rehearse(cand)
+                flights += 1
+                if got is None:
+                    continue
+                c = float(np.sum((got[0] + offset) ** 2))
+                if c < (1.0 - worthwhile) * cost:
+                    ff, attempt, cost = cand, got, c
+                    moved = accepted = True
+                    break
+            if accepted:
+                first = max(0, level - 1)
                 break
-        else:
+        if not accepted:
             return GaussNewton(ff, attempt, cost, moved, it + 1, flights)
     return GaussNewton(ff, attempt, cost, moved, iterations, flights)
+
+
+def _promised(model: LTVModel, delta: np.ndarray, error: np.ndarray, cost: float,
+              worthwhile: float) -> bool:
+    """Whether ``model`` predicts the step ``delta`` (N, F) to take ``error`` (N + 1, 3) m,
+    whose cost is ``cost`` = Σ‖error‖² m², down by the worthwhile fraction."""
+    predicted = error - model.apply(delta)
+    return float(np.sum(predicted ** 2)) < (1.0 - worthwhile) * cost
