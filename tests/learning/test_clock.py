@@ -67,6 +67,16 @@ def test_bad_settings_name_the_field():
         ClockSettings(max_offset=-0.1)
 
 
+@pytest.mark.parametrize("explained", [-0.5, 0.0, 1.0, 1.5])
+def test_an_explained_share_outside_zero_to_one_is_refused(explained):
+    """``explained`` is a share of a miss that the best shift removes: both ends of (0, 1)
+    are open, and a negative share is refused as one above 1 is (a negative one would let a
+    shift that explains nothing, or makes the match worse, count as confident)."""
+    with pytest.raises(ValueError, match="explained"):
+        ClockSettings(explained=explained)
+    assert ClockSettings(explained=0.01).explained == 0.01
+
+
 from dataclasses import dataclass  # noqa: E402
 
 from quadilc.disturbances import PaperDisturbance  # noqa: E402

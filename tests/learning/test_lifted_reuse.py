@@ -129,3 +129,20 @@ def test_a_rehearsal_flown_again_from_the_same_inputs_is_the_one_flown():
     assert again is not one
     np.testing.assert_array_equal(again.states, one.states)
     np.testing.assert_array_equal(again.controller_states, one.controller_states)
+
+
+def test_a_rehearsal_asked_with_other_plant_substeps_is_flown_afresh():
+    """The plant's RK4 substeps are one of the inputs a rehearsal is flown from: the same
+    feedforward rehearsed with finer or coarser substeps is not the flight kept from the
+    first (a finer one is not served by a coarser flight, nor the reverse)."""
+    ctl = _learner()
+    rec = _fly(ctl, _scenario(), 0)
+    d = rehearsal.disturbance_estimate(rec.states, rec.commands, P, rec.control_period)
+    start = (rec.states[0], rec.controller_states[0])
+    one = rehearsal.fly(ctl.feedback, P, start, rec.feedforward, d, plant_substeps=10)
+    for substeps in (20, 5):
+        other = rehearsal.fly(ctl.feedback, P, start, rec.feedforward, d,
+                              plant_substeps=substeps)
+        assert other is not one, substeps
+        assert other.finite
+    assert rehearsal.fly(ctl.feedback, P, start, rec.feedforward, d, plant_substeps=10) is one

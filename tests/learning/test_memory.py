@@ -5,6 +5,8 @@ import pytest
 
 from quadilc.disturbances import PaperDisturbance
 from quadilc.experiments.registry import make_controller
+from quadilc.learning.controller import LearningController
+from quadilc.learning.identification import VehicleEstimate
 from quadilc.learning.start import StartSettings
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Circle, Lemniscate
@@ -149,3 +151,56 @@ def test_a_damaged_memory_is_refused_in_one_line_and_loads_nothing(tmp_path, dam
         fresh.load(path)
     assert "\n" not in str(exc.value)
     assert np.all(fresh.feedforward == 0.0) and fresh.memory.model is None
+
+
+def test_an_existing_memory_is_replaced_only_when_asked(tmp_path):
+    """Saving over a memory already there, even one of quadilc's own, is refused unless
+    ``overwrite=True`` is passed (through the controller and through
+    :func:`quadilc.learning.memory.save` alike), and the refused save leaves the file as
+    it was."""
+    from quadilc.learning import memory
+
+    ctl = learner()
+    run_trial(SC, ctl, 0)
+    path = ctl.save(tmp_path / "m.npz")
+    before = path.read_bytes()
+    run_trial(SC, ctl, 1)  # a memory that differs from the one on disk
+    for save in (ctl.save, lambda p: memory.save(ctl, p)):
+        with pytest.raises(FileExistsError, match="overwrite=True"):
+            save(path)
+        assert path.read_bytes() == before
+    ctl.save(path, overwrite=True)
+    assert path.read_bytes() != before
+
+
+def test_the_identified_vehicle_crosses_the_file(tmp_path):
+    """The vehicle identified last is saved whole: its mass, every inertia (the yaw one
+    too, which a rehearsal flies), the mass's standard error (the drift follower's floor),
+    the fit's residual and its sample count come back as they were."""
+    ctl = learner()
+    run_trial(SC, ctl, 0)
+    # values that differ from each other and from the model's, so a field read from its
+    # neighbour's slot shows
+    ctl.identified = VehicleEstimate(0.83, (0.041, 0.043, 0.079), 0.0042, 0.12, 150)
+    ctl.save(tmp_path / "m.npz")
+    later = learner()
+    later.load(tmp_path / "m.npz")
+    got = later.identified
+    assert got is not None
+    assert (got.mass, got.inertia, got.mass_std, got.residual, got.samples) == (
+        0.83, (0.041, 0.043, 0.079), 0.0042, 0.12, 150)
+
+
+def test_a_memory_learned_by_another_law_names_both_laws(tmp_path):
+    """Loading into a controller of the same name whose law is of another class is refused
+    naming the law and both laws whole (their fields are not comparable one by one)."""
+    ctl = learner()
+    run_trial(SC, ctl, 0)
+    ctl.save(tmp_path / "m.npz")
+    fresh = learner()
+    other = LearningController(fresh.feedback, learner("mpc-ilc-paper").law, fresh.steps,
+                               name=fresh.name)
+    with pytest.raises(ValueError, match=r'learned with law = "NormOptimalLaw\(') as exc:
+        other.load(tmp_path / "m.npz")
+    assert 'this controller has "PaperTanhLaw(' in str(exc.value)
+    assert "\n" not in str(exc.value)

@@ -49,6 +49,27 @@ def test_identification_refuses_too_little_data_and_bad_settings():
         IdentificationSettings(bounds=(1.5, 2.0))
 
 
+def test_fifty_samples_between_the_edges_are_enough_to_identify():
+    """The identification needs 50 samples of the trial once its ignored edges are cut
+    off (``edge`` s at each end, and the last state, which starts no period): a trial of
+    exactly that many is identified, over that many samples, and one sample fewer is
+    too short to tell."""
+    model = load_config("configs/paper.toml").model
+    dt, edge = 0.01, 50  # IdentificationSettings().edge = 0.5 s
+    n = 50 + 2 * edge + 1
+    t = np.arange(n) * dt
+    commands = np.zeros((n, 4))
+    commands[:, 0] = model.mass * model.gravity * (1.0 + 0.2 * np.sin(2 * np.pi * 0.3 * t))
+    states = np.zeros((n, 12))
+    # the vertical speed that thrust gives the model's vehicle (a = u1 / m - g)
+    states[1:, 8] = np.cumsum(commands[:-1, 0] / model.mass - model.gravity) * dt
+    est = identify(states, commands, model, dt)
+    assert est is not None and est.samples == 50
+    assert est.mass == model.mass  # the model's vehicle: the model is kept
+    assert identify(states[:-1], commands[:-1], model, dt) is None
+
+
+
 def test_trust_region_grows_on_a_good_prediction_and_shrinks_on_a_poor_one():
     tr = TrustRegion()
     state = StepState(gain=0.5, before=100.0, predicted=0.0)

@@ -53,7 +53,24 @@ def test_a_prediction_of_another_shape_or_not_finite_is_refused_naming_it():
     c, n = _trials(0.004, 0.003)
     with pytest.raises(ValueError, match="predicted"):
         split(c, c[:-1])
+    # a longer prediction, or an error of one row that would broadcast against it
+    with pytest.raises(ValueError, match="predicted: shape"):
+        split(c[:-1], c)
+    with pytest.raises(ValueError, match="predicted: shape"):
+        split(c[:1], c)
     bad = c.copy()
     bad[3, 1] = np.nan
     with pytest.raises(ValueError, match="predicted"):
         split(c, bad)
+
+
+def test_a_prediction_that_misses_by_more_than_the_error_leaves_no_repeating_part():
+    """Half the squared miss can exceed the trial's whole error (a prediction that was far
+    off): nothing is then counted as repeating, its RMS is 0 (not a NaN), and no step is
+    worth taking."""
+    c, n = _trials(0.004, 0.003)
+    got = split(n[1], n[1] + 10.0 * c)  # a miss of 10 c against an error of the noise alone
+    assert got.nonrepeating > got.total > 0.0
+    assert got.repeating_rms == 0.0
+    assert got.step_fraction == 0.0
+    assert got.nonrepeating_rms > 0.0

@@ -11,6 +11,7 @@ from quadilc.experiments.config import ConfigError, parse_config
 from quadilc.experiments.registry import make_controller
 from quadilc.learning.controller import LearningController, SafetySettings
 from quadilc.learning.laws import LawUpdate
+from quadilc.learning.lifted import LTVModel
 from quadilc.learning.start import StartSettings, free_response, start_correction, start_deviation
 from quadilc.plant.params import QuadrotorParams
 from quadilc.references import Circle, Lemniscate
@@ -147,3 +148,16 @@ def test_a_yaw_that_scatters_across_the_cut_deviates_by_its_scatter():
     assert start_deviation(b, mean)[5] == pytest.approx(0.01)
     assert start_deviation(a, mean)[5] == pytest.approx(-0.01)
     assert np.array_equal(start_deviation(a, mean)[:5], np.zeros(5))
+
+
+@pytest.mark.parametrize("shape", [(13,), (15,), (20,), (14, 1)],
+                         ids=["short", "long", "longer", "column"])
+def test_a_deviation_of_another_shape_than_the_lifted_state_is_refused_naming_it(shape):
+    """The initial deviation must be the lifted state's (n,): one entry short, too long or
+    a column is refused with one line naming ``deviation``, not propagated as a
+    broadcasting error or a silently reshaped response."""
+    n, steps = 14, 5
+    model = LTVModel(np.tile(np.eye(n), (steps, 1, 1)), np.zeros((steps, n, 3)))
+    assert free_response(model, np.ones(n)).shape == (steps + 1, 3)
+    with pytest.raises(ValueError, match=rf"^deviation: expected shape \({n},\), got"):
+        free_response(model, np.ones(shape))
