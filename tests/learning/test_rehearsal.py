@@ -166,6 +166,9 @@ def test_gauss_newton_damps_a_step_the_model_promised_and_the_rehearsal_denied(m
     assert found.moved and found.cost < 0.5 * start[2]
     # the first iteration: three undamped tries, then 1e2 and 1e4 (accepted)
     assert found.flights >= 5
+    # the damped factorizations are not kept with the model (one per level at 200k
+    # samples is 370 MB)
+    assert list(model.factored) == [(1e-6, 1e-6)]
     monkeypatch.setattr(rehearsal, "DAMPING", ())
     undamped = rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4, 0.01)
     assert not undamped.moved and undamped.flights == 3

@@ -298,9 +298,13 @@ def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
                 if (undamped is not None and level == 1
                         and not _promised(solver.model, undamped, error, cost, worthwhile)):
                     break  # nothing worth it was predicted: an optimum, not a failed model
-                delta = NormOptimalSolver.factor(solver.model,
-                                                 solver.regularization * schedule[level],
-                                                 solver.smoothness).step(error)
+                damped = NormOptimalSolver.factor(solver.model,
+                                                  solver.regularization * schedule[level],
+                                                  solver.smoothness)
+                delta = damped.step(error)
+                # not kept with the model (a model kept between trials would carry a
+                # factorization per level: 1.1 GB more at 200k samples)
+                del solver.model.factored[(damped.regularization, damped.smoothness)]
                 alphas = (1.0,)
             for alpha in alphas:
                 cand = np.clip(ff + alpha * delta, -bound, bound)
