@@ -6,6 +6,7 @@ import pytest
 from quadilc.experiments.config import load_config, parse_config, read_toml
 from quadilc.learning import rehearsal
 from quadilc.learning.identification import IdentificationSettings
+from quadilc.learning.laws import LearningStep
 from quadilc.sim.runner import run_trial
 
 
@@ -169,9 +170,12 @@ def test_gauss_newton_damps_a_step_the_model_promised_and_the_rehearsal_denied(m
     # the damped factorizations are not kept with the model (one per level at 200k
     # samples is 370 MB)
     assert list(model.factored) == [(1e-6, 1e-6)]
-    monkeypatch.setattr(rehearsal, "DAMPING", ())
-    undamped = rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4, 0.01)
+    undamped = rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4, 0.01,
+                                      damp=False)
     assert not undamped.moved and undamped.flights == 3
+    monkeypatch.setattr(rehearsal, "DAMPING", ())
+    assert not rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4,
+                                      0.01).moved
 
 
 def test_mpc_ilc_learns_on_a_loop_at_its_tilt_limit():
@@ -188,6 +192,30 @@ def test_mpc_ilc_learns_on_a_loop_at_its_tilt_limit():
     r3 = np.array([run_trial(cfg.scenario, ctl, trial=j).rmse_3d() for j in range(4)])
     assert np.all(r3[1:] < r3[:-1]), r3
     assert r3[3] < 0.5 * r3[0], r3
+
+
+@pytest.mark.parametrize("fraction", [1.0, 0.6, 0.5, 0.2])
+def test_the_search_is_damped_only_where_most_of_the_error_repeats(monkeypatch, fraction):
+    """Where most of the last trial's error does not repeat (the step fraction C / (C + ν)
+    at or below 1/2), a damped search would fit the rehearsed realization of it: the
+    rehearsal searches undamped there, damped elsewhere."""
+    cfg = _short("paper")
+    ctl = cfg.controller("mpc-ilc")
+    seen = []
+    search = rehearsal.gauss_newton
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("damp", True))
+        return search(*args, **kwargs)
+
+    monkeypatch.setattr(rehearsal, "gauss_newton", spy)
+    rec = run_trial(cfg.scenario, ctl, trial=0)
+    assert rec.status.ok and seen == [True]  # the first update: nothing measured, fraction 1
+    step = ctl._previous
+    seen.clear()
+    ctl._rehearsed(ctl.last_record, LearningStep(1, 1.0, step, ctl.memory, ctl.linearize),
+                   fraction)
+    assert seen == [fraction > 0.5]
 
 def _short(name):
     raw = read_toml(f"configs/{name}.toml")

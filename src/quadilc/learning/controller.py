@@ -672,9 +672,13 @@ class LearningController:
                                            flight.controller_states, ff, plant=plant)
             return NormOptimalSolver.factor(lifted, terms.regularization, terms.smoothness)
 
+        # a damped search fits the rehearsed trial harder: where most of its error does not
+        # repeat (gusts, noise), that is the last trial's realization it fits (on the circle
+        # under gusts and noise it took trial 5 from 81 to 481 mm), so it is for a model
+        # that fails where the error mostly repeats (the step fraction C / (C + ν) > 1/2)
         found = rehearsal.gauss_newton(
             rehearse, factor, (flown_ff.copy(), base, float(np.sum(record.error ** 2))),
-            offset, lim, ident.rehearsal, ident.worthwhile)
+            offset, lim, ident.rehearsal, ident.worthwhile, damp=fraction > 0.5)
         ff, cost, moved = found.feedforward, found.cost, found.moved
         err = found.attempt[0]
         gain = step.gain_scale * (1.0 if step.previous is None else terms.state.gain)

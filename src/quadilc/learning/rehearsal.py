@@ -255,7 +255,8 @@ DAMPING = (1e2, 1e4, 1e6)
 def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
                  factor: Callable[[Rehearsed, np.ndarray], NormOptimalSolver],
                  start: tuple[np.ndarray, Attempt, float], offset: np.ndarray,
-                 bound: float, iterations: int, worthwhile: float) -> GaussNewton:
+                 bound: float, iterations: int, worthwhile: float,
+                 damp: bool = True) -> GaussNewton:
     """Up to ``iterations`` norm-optimal steps on the rehearsed loop, each on the last
     accepted rehearsal linearized afresh.
 
@@ -269,6 +270,7 @@ def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
         bound: the feedforward's bound (its units), applied to every candidate.
         iterations: Gauss-Newton iterations at most.
         worthwhile: a step is accepted when it lowers the cost by this fraction.
+        damp: whether a step the model promised and the rehearsal denied is damped (below).
 
     Each step is tried whole, halved and quartered. When none is accepted although the
     lifted model predicted the whole step to gain the worthwhile fraction, the model is
@@ -283,7 +285,7 @@ def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
     ff, attempt, cost = start
     moved = False
     flights = 0
-    schedule = (1.0, *DAMPING)  # the regularization's multipliers
+    schedule = (1.0, *DAMPING) if damp else (1.0,)  # the regularization's multipliers
     first = 0  # where the search along the schedule starts: a level below the last success
     for it in range(iterations):
         solver = factor(attempt[1], ff)
