@@ -143,15 +143,13 @@ def _same_flight(resume: Path, cfg: ExperimentConfig) -> None:
     except ResultsDirError as exc:
         raise ConfigError(f"--continue: {exc}") from None
     ours = json.loads(json.dumps(cfg.raw))  # as summary.json holds it (lists, not tuples)
-    for section in [*flown, *(k for k in ours if k not in flown)]:
-        if section in _NOT_THE_FLIGHT:
-            continue
-        found = _first_differing_key(flown.get(section, "(absent)"),
-                                     ours.get(section, "(absent)"), section)
-        if found is not None:
-            key, theirs, mine = found
-            raise ConfigError(f"--continue: {resume} was flown with {key} = {theirs!r}; this "
-                              f"config has {mine!r}")
+    found = _first_differing_key(
+        {k: v for k, v in flown.items() if k not in _NOT_THE_FLIGHT},
+        {k: v for k, v in ours.items() if k not in _NOT_THE_FLIGHT}, "")
+    if found is not None:
+        key, theirs, mine = found
+        raise ConfigError(f"--continue: {resume} was flown with {key} = {theirs!r}; this "
+                          f"config has {mine!r}")
 
 
 def _memories(resume: Path | None, cfg: ExperimentConfig) -> dict[str, tuple[Path, int]]:

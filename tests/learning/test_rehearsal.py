@@ -127,12 +127,13 @@ def test_gauss_newton_stops_when_no_rehearsed_step_is_worth_it():
     def rehearse(ff):
         return e0 - model.apply(ff), flight
 
-    def factor(_flight, _ff):
-        return NormOptimalSolver.factor(model, 1e-6, 1e-6)
+    def linearize(_flight, _ff):
+        return model
 
     ff0 = np.zeros((n, f))
     start = (ff0, rehearse(ff0), float(np.sum(e0 ** 2)))
-    found = rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4, 0.02)
+    found = rehearsal.gauss_newton(rehearse, linearize, (1e-6, 1e-6), start,
+                                   np.zeros_like(e0), 1e3, 4, 0.02)
     assert found.moved and found.linearizations == 2 and found.flights == 4
     assert found.cost < 0.5 * start[2]
     np.testing.assert_allclose(found.feedforward,
@@ -145,7 +146,7 @@ def test_gauss_newton_damps_a_step_the_model_promised_and_the_rehearsal_denied(m
     undamped step, whole, halved and quartered, overshoots; the model promised it, so the
     step is solved again with the regularization raised (Levenberg-Marquardt), and a
     damped step is accepted. Without the damping the search does not move."""
-    from quadilc.learning.lifted import LTVModel, NormOptimalSolver
+    from quadilc.learning.lifted import LTVModel
 
     n, c, cubic = 12, 0.033, 200.0
     # no memory between samples: Δy_{k+1} = c Δf_k, so a regularization λ scales the step's
@@ -158,24 +159,23 @@ def test_gauss_newton_damps_a_step_the_model_promised_and_the_rehearsal_denied(m
         y = model.apply(ff)
         return e0 - y - cubic * y ** 3, flight
 
-    def factor(_flight, _ff):
-        return NormOptimalSolver.factor(model, 1e-6, 1e-6)
+    def linearize(_flight, _ff):
+        return model
 
     ff0 = np.zeros((n, 3))
     start = (ff0, rehearse(ff0), float(np.sum(e0 ** 2)))
-    found = rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4, 0.01)
+    search = (rehearse, linearize, (1e-6, 1e-6), start, np.zeros_like(e0), 1e3, 4, 0.01)
+    found = rehearsal.gauss_newton(*search)
     assert found.moved and found.cost < 0.5 * start[2]
     # the first iteration: three undamped tries, then 1e2 and 1e4 (accepted)
     assert found.flights >= 5
     # the damped factorizations are not kept with the model (one per level at 200k
     # samples is 370 MB)
     assert list(model.factored) == [(1e-6, 1e-6)]
-    undamped = rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4, 0.01,
-                                      damp=False)
+    undamped = rehearsal.gauss_newton(*search, damp=False)
     assert not undamped.moved and undamped.flights == 3
     monkeypatch.setattr(rehearsal, "DAMPING", ())
-    assert not rehearsal.gauss_newton(rehearse, factor, start, np.zeros_like(e0), 1e3, 4,
-                                      0.01).moved
+    assert not rehearsal.gauss_newton(*search).moved
 
 
 def test_mpc_ilc_learns_on_a_loop_at_its_tilt_limit():

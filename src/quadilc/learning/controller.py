@@ -51,7 +51,7 @@ from quadilc.learning.laws import (
     RehearsableLaw,
     TrialRecord,
 )
-from quadilc.learning.lifted import LTVModel, NormOptimalSolver, linearize_closed_loop
+from quadilc.learning.lifted import LTVModel, linearize_closed_loop
 from quadilc.learning.repeatability import Repeatability, split
 from quadilc.learning.start import StartSettings, start_correction, start_deviation
 from quadilc.plant.dynamics import paper_plant
@@ -667,17 +667,17 @@ class LearningController:
         lim = self._feedforward_bound
         plant = paper_plant(params)
 
-        def factor(flight: rehearsal.Rehearsed, ff: np.ndarray) -> NormOptimalSolver:
-            lifted = linearize_closed_loop(self.feedback, flight.states[:n],
-                                           flight.controller_states, ff, plant=plant)
-            return NormOptimalSolver.factor(lifted, terms.regularization, terms.smoothness)
+        def linearize(flight: rehearsal.Rehearsed, ff: np.ndarray) -> LTVModel:
+            return linearize_closed_loop(self.feedback, flight.states[:n],
+                                         flight.controller_states, ff, plant=plant)
 
         # a damped search fits the rehearsed trial harder: where most of its error does not
         # repeat (gusts, noise), that is the last trial's realization it fits (on the circle
         # under gusts and noise it took trial 5 from 81 to 481 mm), so it is for a model
         # that fails where the error mostly repeats (the step fraction C / (C + ν) > 1/2)
         found = rehearsal.gauss_newton(
-            rehearse, factor, (flown_ff.copy(), base, float(np.sum(record.error ** 2))),
+            rehearse, linearize, (terms.regularization, terms.smoothness),
+            (flown_ff.copy(), base, float(np.sum(record.error ** 2))),
             offset, lim, ident.rehearsal, ident.worthwhile, damp=fraction > 0.5)
         ff, cost, moved = found.feedforward, found.cost, found.moved
         err = found.attempt[0]

@@ -253,9 +253,9 @@ DAMPING = (1e2, 1e4, 1e6)
 
 
 def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
-                 factor: Callable[[Rehearsed, np.ndarray], NormOptimalSolver],
-                 start: tuple[np.ndarray, Attempt, float], offset: np.ndarray,
-                 bound: float, iterations: int, worthwhile: float,
+                 linearize: Callable[[Rehearsed, np.ndarray], LTVModel],
+                 weights: tuple[float, float], start: tuple[np.ndarray, Attempt, float],
+                 offset: np.ndarray, bound: float, iterations: int, worthwhile: float,
                  damp: bool = True) -> GaussNewton:
     """Up to ``iterations`` norm-optimal steps on the rehearsed loop, each on the last
     accepted rehearsal linearized afresh.
@@ -263,8 +263,9 @@ def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
     Args:
         rehearse: the rehearsal of a feedforward (N, F): its error and flight, or None if
             it did not stay finite.
-        factor: the norm-optimal solver of the rehearsal linearized along ``flight`` with
-            feedforward ``ff``.
+        linearize: the lifted model of the rehearsal ``flight`` with feedforward ``ff``.
+        weights: the norm-optimal step's (regularization, smoothness)
+            (:class:`~quadilc.learning.lifted.NormOptimalSolver`).
         start: (feedforward, its rehearsal, its cost Σ‖e + offset‖² m²).
         offset: what the replay misses, added to every rehearsal's error, (N + 1, 3) m.
         bound: the feedforward's bound (its units), applied to every candidate.
@@ -283,48 +284,54 @@ def gauss_newton(rehearse: Callable[[np.ndarray], Attempt | None],
     took the 20 % lighter vehicle to 4.8 mm instead of 3.9 mm: docs/architecture.md.)
     """
     ff, attempt, cost = start
+    regularization, smoothness = weights
     moved = False
     flights = 0
     schedule = (1.0, *DAMPING) if damp else (1.0,)  # the regularization's multipliers
     first = 0  # where the search along the schedule starts: a level below the last success
     for it in range(iterations):
-        solver = factor(attempt[1], ff)
+        model = linearize(attempt[1], ff)
         error = attempt[0] + offset
-        undamped = solver.step(error) if first == 0 else None
-        accepted = False
-        alphas: tuple[float, ...]
+        accepted = None
         for level in range(first, len(schedule)):
-            if undamped is not None and level == 0:
-                delta, alphas = undamped, (1.0, 0.5, 0.25)
+            if level == 0:
+                # the undamped solver is kept with the model (a model kept between trials
+                # brings its factorization); a damped one is not: one per level would add
+                # 370 MB a level at 200k samples
+                delta = NormOptimalSolver.factor(model, regularization, smoothness).step(error)
+                alphas: tuple[float, ...] = (1.0, 0.5, 0.25)
+            elif first == 0 and level == 1 and not _promised(model, delta, error, cost,
+                                                              worthwhile):
+                break  # nothing worth it was predicted: an optimum, not a failed model
             else:
-                if (undamped is not None and level == 1
-                        and not _promised(solver.model, undamped, error, cost, worthwhile)):
-                    break  # nothing worth it was predicted: an optimum, not a failed model
-                damped = NormOptimalSolver.factor(solver.model,
-                                                  solver.regularization * schedule[level],
-                                                  solver.smoothness)
-                delta = damped.step(error)
-                # not kept with the model (a model kept between trials would carry a
-                # factorization per level: 1.1 GB more at 200k samples)
-                del solver.model.factored[(damped.regularization, damped.smoothness)]
+                delta = _damped_step(model, regularization * schedule[level], smoothness,
+                                     error)
                 alphas = (1.0,)
             for alpha in alphas:
                 cand = np.clip(ff + alpha * delta, -bound, bound)
                 got = rehearse(cand)
                 flights += 1
-                if got is None:
-                    continue
-                c = float(np.sum((got[0] + offset) ** 2))
-                if c < (1.0 - worthwhile) * cost:
-                    ff, attempt, cost = cand, got, c
-                    moved = accepted = True
+                if got is not None and float(np.sum((got[0] + offset) ** 2)) < (
+                        1.0 - worthwhile) * cost:
+                    accepted = (cand, got)
                     break
-            if accepted:
+            if accepted is not None:
                 first = max(0, level - 1)
                 break
-        if not accepted:
+        if accepted is None:
             return GaussNewton(ff, attempt, cost, moved, it + 1, flights)
+        ff, attempt = accepted
+        cost, moved = float(np.sum((attempt[0] + offset) ** 2)), True
     return GaussNewton(ff, attempt, cost, moved, iterations, flights)
+
+
+def _damped_step(model: LTVModel, regularization: float, smoothness: float,
+                 error: np.ndarray) -> np.ndarray:
+    """The norm-optimal step for ``error`` at a damped ``regularization``, its factorization
+    dropped after it (not kept with the model)."""
+    solver = NormOptimalSolver.factor(model, regularization, smoothness)
+    del model.factored[(solver.regularization, solver.smoothness)]
+    return solver.step(error)
 
 
 def _promised(model: LTVModel, delta: np.ndarray, error: np.ndarray, cost: float,
